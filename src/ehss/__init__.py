@@ -1,0 +1,8 @@
+"""ehss: simulate, control and tune electro-hydraulic servo systems.
+
+Implements the system of Ayinde & El-Ferik, "Artificial Bee Colony-based Adaptive
+Position Control of Electrohydraulic Servo Systems with Parameter Uncertainty", as
+resolved by ``shared/spec/PAPER-SPEC.md``. All quantities are SI.
+"""
+
+__version__ = "0.1.0"
