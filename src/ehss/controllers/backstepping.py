@@ -1,0 +1,365 @@
+"""Adaptive backstepping position control (paper Section 3, Theorem; PAPER-SPEC section 3).
+
+The controller is the paper's ``u`` (MyEq2ccc) with ``v`` (MyEq110) and the adaptation law
+(MyEq99aaa), with every undefined symbol resolved as PAPER-SPEC section 3 says:
+
+====================  ==========================================================  =========
+symbol                meaning                                                     unit
+====================  ==========================================================  =========
+lam (lambda)          Young's-inequality design gain, tuned by ABC                 1
+gamma_a               adaptation gain (the paper's gamma_1 / gamma_6), tuned        see note
+k_o                   linear gain on h in v                                         1
+epsilon               boundary layer of the smooth sign in v                        same as h
+d_max                 bound of |d(t)|                                              m/s
+F_max                 bound of |Delta f|                                            kg/s
+theta_min, theta_max  parameter box of theta (beta = theta^T phi)                   see plant
+====================  ==========================================================  =========
+
+gamma_a multiplies ``h w phi``; its unit makes theta_hat' come out in the unit of theta per
+second. Errors (MyEq5): ``e1 = xi1 - r``, ``e2 = xi2 - r'``, ``e3 = a - r''`` with ``a`` the
+rod acceleration, measured (taken from the plant) by default or estimated from the nominal
+model (``acceleration="model"``).
+
+``FixedGainBackstepping`` (the figures' "BSC") is the same law with hand-picked gains,
+lambda = 10, gamma_a = 1e-8 by default; gamma_a = 0 freezes the estimates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numba as nb
+import numpy as np
+
+from ..plant import (
+    P_ALPHA,
+    P_B,
+    P_B0,
+    P_K,
+    P_M,
+    P_PD,
+    P_S,
+    P_VT,
+    acceleration,
+    regressor,
+)
+from .base import Gains, check_sample_period
+
+__all__ = [
+    "BacksteppingGains",
+    "AdaptiveBackstepping",
+    "fixed_gain_backstepping",
+    "VARIANTS",
+    "ADAPTATION_LAWS",
+    "REGRESSORS",
+    "ACCELERATIONS",
+    "coefficients",
+]
+
+CODE = 0  # controller kind code in the flat vector
+
+# Layout of the flat controller vector.
+C_CODE, C_LAM, C_GAMMA, C_KO, C_EPS, C_DMAX, C_FMAX = range(7)
+C_VARIANT, C_LAW, C_ACCEL, C_PDFLOOR, C_GAMMA7 = 7, 8, 9, 10, 11
+C_THMIN, C_THMAX, C_WEIGHT = 12, 16, 20  # 4 entries each
+N_CTRL = 24
+
+VARIANTS = ("paper", "certainty-equivalence")
+ADAPTATION_LAWS = ("projection", "paper-literal")
+REGRESSORS = ("raw", "normalised")
+ACCELERATIONS = ("measured", "model")
+
+
+@dataclass(frozen=True)
+class BacksteppingGains(Gains):
+    """The two gains ABC tunes: lambda [1] and the adaptation gain gamma_a.
+
+    Bounds are Table 2's search box (the paper prints the gamma bounds reversed).
+    """
+
+    lam: float = 13.5585
+    gamma_a: float = 1e-10
+
+    NAMES: ClassVar[tuple[str, ...]] = ("lam", "gamma_a")
+    BOUNDS: ClassVar[tuple[tuple[float, float], ...]] = ((9.0, 16.0), (1e-10, 1e-7))
+    SCALES: ClassVar[tuple[str, ...]] = ("linear", "log")
+
+    def __post_init__(self):
+        if not (math.isfinite(self.lam) and self.lam > 0):
+            raise ValueError(f"gains.lam must be a finite number > 0 [1], got {self.lam!r}")
+        if not (math.isfinite(self.gamma_a) and self.gamma_a >= 0):
+            raise ValueError(
+                f"gains.gamma_a must be a finite number >= 0, got {self.gamma_a!r}"
+            )
+
+
+def coefficients(lam: float) -> tuple[float, float, float]:
+    """(alpha4, alpha5, alpha6) of MyEq14 at lambda."""
+    return 1.5 + lam, 1.0 + 1.0 / lam**3 + 1.0 / (2.0 * lam), 1.0 / lam**4
+
+
+def _four(name, value):
+    value = tuple(float(v) for v in value)
+    if len(value) != 4 or not all(math.isfinite(v) for v in value):
+        raise ValueError(f"{name} must be 4 finite numbers, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class AdaptiveBackstepping:
+    """Adaptive backstepping controller with projection-based adaptation of theta.
+
+    Parameters
+    ----------
+    gains : BacksteppingGains
+        lambda and gamma_a.
+    k_o : float
+        Linear gain on h in v [1]; 1 is what MyEq111 needs.
+    epsilon : float
+        Boundary layer of the smooth domination term ``M^2 h / (M |h| + epsilon)``.
+    d_max : float
+        Disturbance bound known to the controller [m/s].
+    F_max : float
+        Friction perturbation bound [kg/s] (paper: 10).
+    theta_min, theta_max : 4 floats
+        Projection box for theta_hat, units of ``LoadModel.theta``.
+    theta0 : 4 floats
+        theta_hat(0): the nominal model k_l = 12500 N/m.
+    variant : {"paper", "certainty-equivalence"}
+        Reading of v (PAPER-SPEC 3): domination as printed, or cancel known terms.
+    adaptation : {"projection", "paper-literal"}
+        ``projection`` (default): theta_hat' = gamma_a Proj(h w phi). ``paper-literal``:
+        MyEq99aaa as printed, with the extra ``alpha6 F_max |xi1| phi`` term and the theta_d
+        law; both drift without bound (documented as divergent; kept for comparison).
+    regressor : {"raw", "normalised"}
+        ``normalised`` scales component i of the rate by ``(range_i / range_0)^2`` where
+        range = theta_max - theta_min, i.e. the gain is isotropic in box-normalised
+        coordinates; ``raw`` is the paper's scalar gain.
+    acceleration : {"measured", "model"}
+        Source of ``a`` in e3: the plant's acceleration or ``(S xi3 - b0 xi2 - beta_hat xi1)/m``.
+    pressure_floor : float
+        The valve-gain square root's argument is floored at this fraction of P_d [1].
+    gamma7 : float or None
+        Gain of the paper-literal theta_d law; None means gamma_a.
+    sample_period : float or None
+        Zero-order-hold period [s]; None runs the law continuously.
+    label : str
+        Name in figures and tables.
+    """
+
+    gains: BacksteppingGains = field(default_factory=BacksteppingGains)
+    k_o: float = 1.0
+    epsilon: float = 1e-4
+    d_max: float = 0.1  # [m/s]
+    F_max: float = 10.0  # [kg/s]
+    theta_min: tuple[float, float, float, float] = (10000.0, 0.0, 0.0, 0.0)
+    theta_max: tuple[float, float, float, float] = (20000.0, 2e5, 1e3, 1e-9)
+    theta0: tuple[float, float, float, float] = (12500.0, 0.0, 0.0, 0.0)
+    variant: str = "paper"
+    adaptation: str = "projection"
+    regressor: str = "raw"
+    acceleration: str = "measured"
+    pressure_floor: float = 0.01
+    gamma7: float | None = None
+    sample_period: float | None = None
+    label: str = "ABC-BSC"
+
+    name: ClassVar[str] = "adaptive-backstepping"
+
+    def __post_init__(self):
+        if not isinstance(self.gains, BacksteppingGains):
+            raise ValueError(f"gains must be BacksteppingGains, got {type(self.gains).__name__}")
+        for fname, allowed in (
+            ("variant", VARIANTS),
+            ("adaptation", ADAPTATION_LAWS),
+            ("regressor", REGRESSORS),
+            ("acceleration", ACCELERATIONS),
+        ):
+            if getattr(self, fname) not in allowed:
+                raise ValueError(f"{fname} must be one of {allowed}, got {getattr(self, fname)!r}")
+        for fname in ("k_o", "epsilon", "pressure_floor"):
+            v = getattr(self, fname)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{fname} must be a finite number > 0, got {v!r}")
+        for fname, unit in (("d_max", "m/s"), ("F_max", "kg/s")):
+            v = getattr(self, fname)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{fname} must be a finite number >= 0 [{unit}], got {v!r}")
+        lo = _four("theta_min", self.theta_min)
+        hi = _four("theta_max", self.theta_max)
+        th0 = _four("theta0", self.theta0)
+        for i in range(4):
+            if not lo[i] < hi[i]:
+                raise ValueError(
+                    f"theta box [{i}] must satisfy theta_min < theta_max, got ({lo[i]}, {hi[i]})"
+                )
+            if not lo[i] <= th0[i] <= hi[i]:
+                raise ValueError(
+                    f"theta0[{i}] must lie in [{lo[i]}, {hi[i]}], got {th0[i]}"
+                )
+        object.__setattr__(self, "theta_min", lo)
+        object.__setattr__(self, "theta_max", hi)
+        object.__setattr__(self, "theta0", th0)
+        if self.pressure_floor >= 1:
+            raise ValueError(f"pressure_floor must be in (0, 1), got {self.pressure_floor!r}")
+        check_sample_period(self.sample_period)
+
+    @property
+    def n_states(self) -> int:
+        """theta_hat (4), plus theta_d_hat (4) for the paper-literal laws."""
+        return 8 if self.adaptation == "paper-literal" else 4
+
+    def initial_state(self, plant) -> np.ndarray:
+        """theta_hat(0) (and theta_d_hat(0) = theta_hat(0) / m_t for the literal laws)."""
+        th0 = np.array(self.theta0)
+        if self.adaptation == "paper-literal":
+            return np.concatenate([th0, th0 / plant.params.mass])
+        return th0
+
+    def state_labels(self) -> tuple[str, ...]:
+        base = tuple(f"theta_hat{i}" for i in range(4))
+        if self.adaptation == "paper-literal":
+            return base + tuple(f"theta_d_hat{i}" for i in range(4))
+        return base
+
+    def with_gains(self, gains) -> AdaptiveBackstepping:
+        if not isinstance(gains, BacksteppingGains):
+            gains = BacksteppingGains.from_vector(gains)
+        return dataclasses.replace(self, gains=gains)
+
+    def replace(self, **changes) -> AdaptiveBackstepping:
+        return dataclasses.replace(self, **changes)
+
+    def to_vector(self) -> np.ndarray:
+        v = np.zeros(N_CTRL)
+        v[C_CODE] = CODE
+        v[C_LAM] = self.gains.lam
+        v[C_GAMMA] = self.gains.gamma_a
+        v[C_KO], v[C_EPS], v[C_DMAX], v[C_FMAX] = self.k_o, self.epsilon, self.d_max, self.F_max
+        v[C_VARIANT] = VARIANTS.index(self.variant)
+        v[C_LAW] = ADAPTATION_LAWS.index(self.adaptation)
+        v[C_ACCEL] = ACCELERATIONS.index(self.acceleration)
+        v[C_PDFLOOR] = self.pressure_floor
+        v[C_GAMMA7] = self.gains.gamma_a if self.gamma7 is None else self.gamma7
+        lo, hi = np.array(self.theta_min), np.array(self.theta_max)
+        v[C_THMIN : C_THMIN + 4] = lo
+        v[C_THMAX : C_THMAX + 4] = hi
+        if self.regressor == "normalised":
+            rng = hi - lo
+            v[C_WEIGHT : C_WEIGHT + 4] = (rng / rng[0]) ** 2
+        else:
+            v[C_WEIGHT : C_WEIGHT + 4] = 1.0
+        return v
+
+    # Slots of the tunable gains in the flat vector, in BacksteppingGains.NAMES order.
+    gain_slots: ClassVar[tuple[int, ...]] = (C_LAM, C_GAMMA)
+    gains_type: ClassVar[type] = BacksteppingGains
+
+
+def fixed_gain_backstepping(
+    lam: float = 10.0, gamma_a: float = 1e-8, **kw
+) -> AdaptiveBackstepping:
+    """The figures' "BSC": the same law with hand-picked, untuned gains (PAPER-SPEC 3)."""
+    kw.setdefault("label", "BSC")
+    return AdaptiveBackstepping(gains=BacksteppingGains(lam=lam, gamma_a=gamma_a), **kw)
+
+
+@nb.njit(cache=True)
+def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
+    """Valve current u [A] (MyEq2ccc) and estimate rates written to ``zdot``.
+
+    x = (xi1, xi2, xi3, theta_hat[4] [, theta_d_hat[4]]).
+    """
+    xi1, xi2, xi3 = x[0], x[1], x[2]
+    lam = cp[C_LAM]
+    m, b0, S, B, Vt = pp[P_M], pp[P_B0], pp[P_S], pp[P_B], pp[P_VT]
+    f0, f1, f2, f3 = regressor(xi1, xi2, xi3)
+    beta_hat = x[3] * f0 + x[4] * f1 + x[5] * f2 + x[6] * f3
+
+    if cp[C_ACCEL] == 0.0:
+        a = acceleration(xi1, xi2, xi3, pp)
+    else:
+        a = (S * xi3 - b0 * xi2 - beta_hat * xi1) / m
+    e1 = xi1 - r
+    e2 = xi2 - r1
+    e3 = a - r2
+
+    a4 = 1.5 + lam  # MyEq14
+    a5 = 1.0 + 1.0 / (lam * lam * lam) + 1.0 / (2.0 * lam)
+    a6 = 1.0 / (lam * lam * lam * lam)
+    h = a4 * e1 + a5 * e2 + a6 * e3  # MyEq99
+    # alpha6 on every model term of e3' (PAPER-SPEC 3; the paper drops it on xi3).
+    g = (
+        e2
+        + lam * e1
+        + a4 * e2
+        + a5 * e3
+        + a6 * ((b0 * b0 / (m * m) - 4.0 * B * S * S / (m * Vt)) * xi2 - b0 * S / (m * m) * xi3 - r3)
+    )
+    A1 = a6 * b0 / (m * m)
+    A2 = a6 / m
+    A3 = 4.0 * B * S * pp[P_ALPHA] * a6 / (m * Vt)
+    w = A1 * xi1 - A2 * xi2
+
+    lo0, lo1, lo2, lo3 = cp[C_THMIN], cp[C_THMIN + 1], cp[C_THMIN + 2], cp[C_THMIN + 3]
+    hi0, hi1, hi2, hi3 = cp[C_THMAX], cp[C_THMAX + 1], cp[C_THMAX + 2], cp[C_THMAX + 3]
+    beta_hi = hi0 * f0 + hi1 * f1 + hi2 * f2 + hi3 * f3
+    dbeta = (hi0 - lo0) * f0 + (hi1 - lo1) * f1 + (hi2 - lo2) * f2 + (hi3 - lo3) * f3
+
+    Fmax = cp[C_FMAX]
+    dmax = cp[C_DMAX]
+    F1 = Fmax / (m * m)  # MyEq87, with the bounds that follow from the definitions
+    F2 = (2.0 * b0 * Fmax + Fmax * Fmax) / (m * m)
+    F3 = S * Fmax / (m * m)
+    bw = beta_hat * w
+    Phi = abs(bw) + A3 * abs(xi3) + a6 * F1 * abs(xi1) * beta_hi + A2 * dmax * dbeta
+    literal = cp[C_LAW] == 1.0
+    if literal:
+        thd = x[7] * f0 + x[8] * f1 + x[9] * f2 + x[10] * f3
+        dcoef = abs(a4 - a6 * thd)
+    else:
+        dcoef = abs(a4 - A2 * beta_hat)
+    M = abs(g) + dcoef * dmax + Phi + a6 * F3 * abs(xi3) + a6 * F2 * abs(xi2)
+
+    eps = cp[C_EPS]
+    ko = cp[C_KO]
+    pd = pp[P_PD]
+    floor = cp[C_PDFLOOR] * pd
+    if cp[C_VARIANT] == 0.0:
+        # MyEq110 with sign(h) restored as a smooth boundary layer.
+        v = -M * M * h / (M * abs(h) + eps) - ko * h
+        arg = pd - abs(xi3)
+    else:
+        Mc = M - abs(g) - abs(bw)
+        v = -(g + bw) - Mc * Mc * h / (Mc * abs(h) + eps) - ko * h
+        sv = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+        arg = pd - sv * xi3
+    # MyEq2ccc, divided by alpha6 (the coefficient of u in alpha6 e3'), not the undefined alpha3.
+    u = m * Vt * v / (4.0 * a6 * S * B * pp[P_K] * math.sqrt(max(arg, floor)))
+
+    gam = cp[C_GAMMA]
+    hw = h * w
+    if literal:
+        extra = a6 * Fmax * abs(xi1)
+        zdot[0] = gam * (hw + extra) * f0
+        zdot[1] = gam * (hw + extra) * f1
+        zdot[2] = gam * (hw + extra) * f2
+        zdot[3] = gam * (hw + extra) * f3
+        g7 = cp[C_GAMMA7]
+        zdot[4] = -g7 * a6 * f0 * dmax
+        zdot[5] = -g7 * a6 * f1 * dmax
+        zdot[6] = -g7 * a6 * f2 * dmax
+        zdot[7] = -g7 * a6 * f3 * dmax
+    else:
+        # MyEq99aaa without the drift terms; Proj stops a component at its box bound.
+        for i in range(4):
+            fi = f0 if i == 0 else (f1 if i == 1 else (f2 if i == 2 else f3))
+            rate = gam * cp[C_WEIGHT + i] * hw * fi
+            th = x[3 + i]
+            if (th <= cp[C_THMIN + i] and rate < 0.0) or (th >= cp[C_THMAX + i] and rate > 0.0):
+                rate = 0.0
+            zdot[i] = rate
+    return u
