@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import Bounds, OptimizeResult
 
-from ._backends import SafeObjective, make_map
+from ._backends import SafeObjective, _is_dask_client, make_map
 
 __all__ = ["bee_colony", "BeeColonySolver"]
 
@@ -68,7 +68,9 @@ def _is_int(value) -> bool:
 def _parse_bounds(bounds) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(bounds, Bounds):
         lb = np.broadcast_to(np.asarray(bounds.lb, dtype=float), np.shape(bounds.ub))
-        pairs = list(zip(np.atleast_1d(lb), np.atleast_1d(np.asarray(bounds.ub, float)), strict=True))
+        pairs = list(
+            zip(np.atleast_1d(lb), np.atleast_1d(np.asarray(bounds.ub, float)), strict=True)
+        )
     else:
         try:
             pairs = [tuple(b) for b in bounds]
@@ -215,8 +217,12 @@ class BeeColonySolver:
                 raise ValueError(f"target must be a real number or None, got {target!r}")
         if stall_cycles is not None and (not _is_int(stall_cycles) or stall_cycles < 1):
             raise ValueError(f"stall_cycles must be an int >= 1 or None, got {stall_cycles!r}")
-        if max_cycles is None and max_evals is None and max_time is None and target is None and (
-            stall_cycles is None
+        if (
+            max_cycles is None
+            and max_evals is None
+            and max_time is None
+            and target is None
+            and (stall_cycles is None)
         ):
             raise ValueError(
                 "max_cycles may be None only when another stop (max_evals, max_time, target, "
@@ -252,9 +258,12 @@ class BeeColonySolver:
                 f"workers must be 1 when vectorized=True (the vectorized func receives the whole "
                 f"batch), got workers={workers!r}"
             )
-        if not (_is_int(workers) or isinstance(workers, str) or callable(workers)) or (
-            _is_int(workers) and workers != -1 and workers < 1
-        ):
+        if not (
+            _is_int(workers)
+            or isinstance(workers, str)
+            or callable(workers)
+            or _is_dask_client(workers)
+        ) or (_is_int(workers) and workers != -1 and workers < 1):
             raise ValueError(
                 "workers must be an int >= 1, -1, a map-like callable, a distributed.Client or "
                 f"a scheduler address string, got {workers!r}"
@@ -344,7 +353,9 @@ class BeeColonySolver:
         return {
             "n_sources": self._SN,
             "dim": self._D,
-            "bounds": [[float(a), float(b)] for a, b in zip(self._ext_lo, self._ext_hi, strict=True)],
+            "bounds": [
+                [float(a), float(b)] for a, b in zip(self._ext_lo, self._ext_hi, strict=True)
+            ],
             "scale": list(self._scales),
             "limit": self._limit,
             "updating": self._updating,
@@ -777,7 +788,9 @@ class BeeColonySolver:
         if self._callback is not None:
             x, fun = self._best()
             try:
-                stop = bool(self._callback(OptimizeResult(x=x, fun=fun, nit=self._nit, nfev=self._nfev)))
+                stop = bool(
+                    self._callback(OptimizeResult(x=x, fun=fun, nit=self._nit, nfev=self._nfev))
+                )
             except StopIteration:
                 stop = True
         if self._checkpoint is not None:
@@ -799,7 +812,9 @@ class BeeColonySolver:
         nfev0 = nfev = self._nfev
         best_f = self._best_f
         done = True
-        for i, j, k, phi in zip(targets.tolist(), js.tolist(), ks.tolist(), phis.tolist(), strict=True):
+        for i, j, k, phi in zip(
+            targets.tolist(), js.tolist(), ks.tolist(), phis.tolist(), strict=True
+        ):
             if nfev - nfev0 >= budget:
                 self._stop_reason = "max_evals"
                 done = False
@@ -865,8 +880,8 @@ class BeeColonySolver:
         V[np.arange(n), js] = ve
         values = self._eval_batch(V)
         P, rows, F, T = self._P, self._rows, self._F, self._T
-        for m, (i, j, a, b, f) in enumerate(
-            zip(targets.tolist(), js.tolist(), vj.tolist(), ve.tolist(), values, strict=True)
+        for i, j, a, b, f in zip(
+            targets.tolist(), js.tolist(), vj.tolist(), ve.tolist(), values, strict=True
         ):
             self._nfev += 1
             # applied in bee order; a later onlooker on the same source meets the updated value
@@ -877,7 +892,7 @@ class BeeColonySolver:
                 rows[i][j] = b
                 if f < self._best_f:
                     self._best_f = f
-                    self._best_x = V[m].copy()
+                    self._best_x = rows[i].copy()
                     self._imp_evals.append(self._nfev)
                     self._imp_values.append(f)
             else:
