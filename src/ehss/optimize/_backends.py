@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 import uuid
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -149,6 +150,8 @@ class DaskMap:
         ``"tcp://127.0.0.1:8786"`` (a client is opened here and closed on :meth:`close`).
     """
 
+    refresh_s = 5.0  # seconds between refreshes of the worker list
+
     def __init__(self, client):
         try:
             import distributed
@@ -157,6 +160,8 @@ class DaskMap:
                 f"workers={client!r} asks for a Dask cluster but dask.distributed is not "
                 f"installed; {_DASK_HINT}"
             ) from exc
+        self._worker_list: list[str] = []
+        self._worker_time = -math.inf
         if isinstance(client, str):
             self._client = distributed.Client(client)
             self._owned = True
@@ -170,10 +175,16 @@ class DaskMap:
         return self._client
 
     def _workers(self) -> list[str]:
+        # The worker list costs a scheduler round trip; refresh it at most every few seconds.
+        # A worker that left meanwhile is harmless: its chunk may run on another worker.
+        now = time.monotonic()
+        if self._worker_list and now - self._worker_time < self.refresh_s:
+            return self._worker_list
         workers = sorted(self._client.scheduler_info()["workers"])
         if not workers:
             self._client.wait_for_workers(1)
             workers = sorted(self._client.scheduler_info()["workers"])
+        self._worker_list, self._worker_time = workers, now
         return workers
 
     @property
