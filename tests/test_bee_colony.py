@@ -193,6 +193,8 @@ def test_cycle_invariants(seed, sn, limit, updating, probability):
     assert res.fun == res.history[-1] == res.history_evals[-1]
     assert res.fun <= res.population_energies.min()
     assert rastrigin(res.x) == res.fun
+    # every stored source is exactly the point whose energy is stored
+    assert [rastrigin(x) for x in res.population] == res.population_energies.tolist()
 
 
 def test_scout_takes_the_source_with_most_trials_and_resets_it():
@@ -257,6 +259,17 @@ def test_deferred_differs_from_canonical_but_shares_initialisation():
     b = bee_colony(rastrigin, BOX3, n_sources=5, max_cycles=10, rng=4, updating="deferred")
     np.testing.assert_array_equal(a.history[:1], b.history[:1])
     assert not np.array_equal(a.population, b.population)
+
+
+def test_deferred_onlookers_on_one_source_keep_position_and_energy_consistent():
+    # early cycles on a steep landscape: several onlookers on one source improve in one batch
+    def f(x):
+        return float(np.sum(np.abs(x)) + 10.0 * abs(x[0]))
+
+    for seed in range(20):
+        res = bee_colony(f, [(-100.0, 100.0)] * 3, n_sources=10, max_cycles=5, rng=seed,
+                         updating="deferred")  # fmt: skip
+        assert [f(x) for x in res.population] == res.population_energies.tolist()
 
 
 def test_split_chunks_cover_the_batch_in_order():

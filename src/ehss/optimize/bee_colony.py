@@ -620,7 +620,8 @@ class BeeColonySolver:
                     self._record_failure(f"objective returned {float(f)!r}")
                 out = np.where(bad, _INF, out)
             return out.tolist()
-        pairs = self._ensure_map()(SafeObjective(self._func, self._args), list(V))
+        # copies: the objective may modify its argument, V must stay as evaluated
+        pairs = self._ensure_map()(SafeObjective(self._func, self._args), list(V.copy()))
         pairs = list(pairs)
         if len(pairs) != n:
             raise ValueError(
@@ -878,21 +879,23 @@ class BeeColonySolver:
             ve[m] = np.clip(10.0 ** vj[m], self._ext_lo[js[m]], self._ext_hi[js[m]])
         V = self._Xe[targets]
         V[np.arange(n), js] = ve
+        Uc = U[targets]
+        Uc[np.arange(n), js] = vj
         values = self._eval_batch(V)
         P, rows, F, T = self._P, self._rows, self._F, self._T
-        for i, j, a, b, f in zip(
-            targets.tolist(), js.tolist(), vj.tolist(), ve.tolist(), values, strict=True
-        ):
+        for m, (i, f) in enumerate(zip(targets.tolist(), values, strict=True)):
             self._nfev += 1
-            # applied in bee order; a later onlooker on the same source meets the updated value
+            # Applied in bee order; a later onlooker on the same source is compared with the
+            # current value, and if it wins the source becomes that candidate as evaluated
+            # (built from the phase-start source), so position and energy always match.
             if f < F[i]:
                 F[i] = f
                 T[i] = 0
-                P[i][j] = a
-                rows[i][j] = b
+                P[i] = Uc[m].tolist()
+                rows[i][:] = V[m]
                 if f < self._best_f:
                     self._best_f = f
-                    self._best_x = rows[i].copy()
+                    self._best_x = V[m].copy()
                     self._imp_evals.append(self._nfev)
                     self._imp_values.append(f)
             else:
