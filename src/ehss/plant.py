@@ -55,7 +55,8 @@ P_B, P_VT, P_S, P_M, P_B0, P_K, P_ALPHA, P_GAMMA, P_PD = range(9)
 P_THETA = 9  # 4 entries: true beta = theta^T phi
 P_FC, P_FA, P_FV = 13, 14, 15  # friction perturbation Delta f = c + a tanh(xi2 / v)
 P_D0, P_DAMP, P_DW, P_DPH = 16, 17, 18, 19  # d(t) = d0 + amp sin(w t + ph)
-N_PLANT = 20
+P_PLAM = 20  # laminar-transition pressure of the orifice law [Pa]; 0 = pure sqrt
+N_PLANT = 21
 
 
 def _check_positive(obj, names: dict[str, str]) -> None:
@@ -96,6 +97,10 @@ class EHSSParams:
     spring_uncertainty: float = 2500.0  # Delta k_l [N/m], unknown to the controller
     supply_pressure: float = 300e5  # P_s [Pa]
     return_pressure: float = 1e5  # P_r [Pa]
+    # Below this valve pressure drop the orifice flow is regularised (laminar transition):
+    # sqrt(dp) is replaced by a C1 quadratic that is Lipschitz at dp = 0. Not in the paper;
+    # see docs/numerics.md. 0 gives the paper's pure square root.
+    laminar_pressure: float = 1e3  # [Pa]
 
     _UNITS = {
         "bulk_modulus": "Pa",
@@ -111,7 +116,7 @@ class EHSSParams:
     def __post_init__(self):
         _check_positive(self, self._UNITS)
         _check_finite(self, {"spring": "N/m", "spring_uncertainty": "N/m"})
-        for name in ("leakage", "return_pressure"):
+        for name in ("leakage", "return_pressure", "laminar_pressure"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(
@@ -271,6 +276,7 @@ class Plant:
         v[P_THETA : P_THETA + 4] = ld.theta
         v[P_FC], v[P_FA], v[P_FV] = ld.friction_offset, ld.friction_amplitude, ld.friction_velocity
         v[P_D0], v[P_DAMP], v[P_DW], v[P_DPH] = d.offset, d.amplitude, d.omega, d.phase
+        v[P_PLAM] = p.laminar_pressure
         return v
 
     def rhs(self, t: float, x, u: float) -> np.ndarray:
@@ -327,11 +333,20 @@ def acceleration(xi1, xi2, xi3, p):
 
 
 @nb.njit(cache=True, inline="always")
+def orifice_root(dp, p_lam):
+    """sqrt(dp) [Pa^1/2] for dp >= p_lam; C1 quadratic below (laminar transition); 0 at dp <= 0."""
+    if dp <= 0.0:
+        return 0.0
+    if dp >= p_lam:
+        return math.sqrt(dp)
+    return dp * (3.0 - dp / p_lam) / (2.0 * math.sqrt(p_lam))
+
+
+@nb.njit(cache=True, inline="always")
 def pressure_rate(xi2, xi3, u, p):
     """Load-pressure rate xi3' [Pa/s] (MyEq4, third line), sqrt argument clamped at 0."""
     s = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
-    arg = max(p[P_PD] - s * xi3, 0.0)
-    flow = p[P_K] * u * math.sqrt(arg)
+    flow = p[P_K] * u * orifice_root(p[P_PD] - s * xi3, p[P_PLAM])
     leak = p[P_ALPHA] * xi3 / (1.0 + p[P_GAMMA] * abs(u))
     return 4.0 * p[P_B] / p[P_VT] * (flow - leak - p[P_S] * xi2)
 

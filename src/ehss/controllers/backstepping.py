@@ -65,7 +65,8 @@ CODE = 0  # controller kind code in the flat vector
 C_CODE, C_LAM, C_GAMMA, C_KO, C_EPS, C_DMAX, C_FMAX = range(7)
 C_VARIANT, C_LAW, C_ACCEL, C_PDFLOOR, C_GAMMA7 = 7, 8, 9, 10, 11
 C_THMIN, C_THMAX, C_WEIGHT = 12, 16, 20  # 4 entries each
-N_CTRL = 24
+C_PLAYER = 24  # projection boundary layer, fraction of the box range
+N_CTRL = 25
 
 VARIANTS = ("paper", "certainty-equivalence")
 ADAPTATION_LAWS = ("projection", "paper-literal")
@@ -140,6 +141,10 @@ class AdaptiveBackstepping:
         coordinates; ``raw`` is the paper's scalar gain.
     acceleration : {"measured", "model"}
         Source of ``a`` in e3: the plant's acceleration or ``(S xi3 - b0 xi2 - beta_hat xi1)/m``.
+    projection_layer : float
+        Width of the layer inside each box bound over which an outward adaptation rate fades
+        linearly to zero, as a fraction of the box range [1]. 0 gives the hard switch of
+        Proj, whose discontinuity stalls implicit integrators at the bound.
     pressure_floor : float
         The valve-gain square root's argument is floored at this fraction of P_d [1].
     gamma7 : float or None
@@ -164,6 +169,7 @@ class AdaptiveBackstepping:
     acceleration: str = "measured"
     pressure_floor: float = 0.01
     gamma7: float | None = None
+    projection_layer: float = 1e-6
     sample_period: float | None = None
     label: str = "ABC-BSC"
 
@@ -180,6 +186,10 @@ class AdaptiveBackstepping:
         ):
             if getattr(self, fname) not in allowed:
                 raise ValueError(f"{fname} must be one of {allowed}, got {getattr(self, fname)!r}")
+        if not (math.isfinite(self.projection_layer) and 0 <= self.projection_layer < 1):
+            raise ValueError(
+                f"projection_layer must be in [0, 1), got {self.projection_layer!r}"
+            )
         for fname in ("k_o", "epsilon", "pressure_floor"):
             v = getattr(self, fname)
             if not (math.isfinite(v) and v > 0):
@@ -244,6 +254,7 @@ class AdaptiveBackstepping:
         v[C_ACCEL] = ACCELERATIONS.index(self.acceleration)
         v[C_PDFLOOR] = self.pressure_floor
         v[C_GAMMA7] = self.gains.gamma_a if self.gamma7 is None else self.gamma7
+        v[C_PLAYER] = self.projection_layer
         lo, hi = np.array(self.theta_min), np.array(self.theta_max)
         v[C_THMIN : C_THMIN + 4] = lo
         v[C_THMAX : C_THMAX + 4] = hi
@@ -354,12 +365,25 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
         zdot[6] = -g7 * a6 * f2 * dmax
         zdot[7] = -g7 * a6 * f3 * dmax
     else:
-        # MyEq99aaa without the drift terms; Proj stops a component at its box bound.
+        # MyEq99aaa without the drift terms. Proj stops a component at its box bound when
+        # the rate points outward; it is made Lipschitz by a thin layer (a fraction
+        # `projection_layer` of the range) over which the outward rate fades to 0, so the
+        # implicit integrator's stage equations keep a solution at the bound.
+        layer = cp[C_PLAYER]
         for i in range(4):
             fi = f0 if i == 0 else (f1 if i == 1 else (f2 if i == 2 else f3))
             rate = gam * cp[C_WEIGHT + i] * hw * fi
             th = x[3 + i]
-            if (th <= cp[C_THMIN + i] and rate < 0.0) or (th >= cp[C_THMAX + i] and rate > 0.0):
+            lo = cp[C_THMIN + i]
+            hi = cp[C_THMAX + i]
+            if rate > 0.0:
+                gap = hi - th
+            else:
+                gap = th - lo
+            width = layer * (hi - lo)
+            if gap <= 0.0:
                 rate = 0.0
+            elif gap < width:
+                rate *= gap / width
             zdot[i] = rate
     return u

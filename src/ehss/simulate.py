@@ -1,0 +1,444 @@
+"""The simulation engine: one public :func:`simulate`, one batch path, one result type.
+
+Integrators (``Integrator.method``):
+
+- ``"sdirk"`` (default): compiled L-stable SDIRK4 with simplified Newton on every stage,
+  error control and cubic-Hermite dense output. The Newton iteration is what copes with the
+  strongly nonlinear boundary layer of the paper variant's v and the orifice law at supply
+  pressure, where a linearly implicit method crawls.
+- ``"rodas"``: compiled Rosenbrock RODAS 4(3); fast on smooth loops (the
+  certainty-equivalence variant), very slow on the paper variant (kept for comparison).
+- ``"rk4"``: compiled classical RK4 at the fixed step ``dt``, the law re-evaluated in every
+  stage; the converged fine-step reference for chattering loops.
+- ``"radau"``: scipy ``solve_ivp(method="Radau")`` on the same compiled right-hand side; the
+  slow reference of the tests.
+
+A controller with ``sample_period`` set is run through a zero-order hold whatever the
+method: u (and the adaptation rates) are computed once per period and held while the plant
+is integrated with RK4 substeps.
+
+A diverging or invalid run is a result with ``success=False`` and a message; the batch path
+never raises on a candidate. See docs/numerics.md for measured accuracy and cost.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import _integrators as _k
+from .objective import METRICS, Objective
+from .plant import Plant
+
+__all__ = [
+    "Integrator",
+    "SimulationResult",
+    "BatchResult",
+    "simulate",
+    "simulate_batch",
+    "default_atol",
+    "STATUS_MESSAGES",
+]
+
+METHODS = ("auto", "sdirk", "rodas", "rk4", "radau")
+
+STATUS_MESSAGES = {
+    _k.ST_OK: "ok",
+    _k.ST_PRESSURE: "load pressure |xi3| reached the supply/return difference P_d",
+    _k.ST_NONFINITE: "state became non-finite (NaN or inf): the loop diverged",
+    _k.ST_UNDERFLOW: "step size underflow: the integrator could not proceed",
+    _k.ST_MAXSTEPS: "step budget (Integrator.max_steps) exhausted",
+    5: "scipy solver failed",
+}
+
+
+@dataclass(frozen=True)
+class Integrator:
+    """Numerical settings (all explicit, with named defaults).
+
+    Parameters
+    ----------
+    method : {"auto", "sdirk", "rodas", "rk4", "radau"}
+        ``auto`` (default) is ``sdirk``, except for a continuous sliding-mode law with pure
+        sign switching, whose discontinuous right-hand side no error-controlled method can
+        step across: that one runs ``rk4`` at ``dt``.
+    rtol : float
+        Relative tolerance [1] of the error-controlled methods.
+    atol_scale : tuple of 3 floats
+        Typical magnitudes of (xi1 [m], xi2 [m/s], xi3 [Pa]); the absolute tolerance of
+        each state is ``rtol * scale`` (controller states use their box range).
+    dt : float
+        Step of ``"rk4"`` [s].
+    zoh_substeps : int
+        RK4 substeps of the plant per zero-order-hold period.
+    h_init, h_max : float
+        First and largest step [s].
+    max_steps : int
+        Step budget; a run past it fails with status 4 (bounds the cost of a chattering
+        candidate during tuning).
+    """
+
+    method: str = "auto"
+    rtol: float = 1e-7
+    atol_scale: tuple[float, float, float] = (0.01, 0.1, 1e6)
+    dt: float = 1e-5
+    zoh_substeps: int = 1
+    h_init: float = 1e-6
+    h_max: float = 0.05
+    max_steps: int = 5_000_000
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"Integrator.method must be one of {METHODS}, got {self.method!r}")
+        if not (0 < self.rtol < 1):
+            raise ValueError(f"Integrator.rtol must be in (0, 1), got {self.rtol!r}")
+        for name in ("dt", "h_init", "h_max"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"Integrator.{name} must be a finite step > 0 [s], got {v!r}")
+        if len(self.atol_scale) != 3 or not all(s > 0 for s in self.atol_scale):
+            raise ValueError(
+                f"Integrator.atol_scale must be 3 positive magnitudes, got {self.atol_scale!r}"
+            )
+        if int(self.zoh_substeps) < 1 or int(self.max_steps) < 1:
+            raise ValueError("Integrator.zoh_substeps and max_steps must be integers >= 1")
+
+
+def resolve_method(controller, integrator: Integrator) -> str:
+    """The method ``auto`` stands for, for this controller."""
+    if integrator.method != "auto":
+        return integrator.method
+    if getattr(controller, "boundary_layer", None) == 0.0 and controller.sample_period is None:
+        return "rk4"
+    return "sdirk"
+
+
+def default_atol(controller, integrator: Integrator) -> np.ndarray:
+    """Absolute tolerance per state: rtol times a typical magnitude."""
+    scale = list(integrator.atol_scale)
+    if controller.n_states:
+        rng = np.array(controller.theta_max) - np.array(controller.theta_min)
+        scale += list(rng) * (controller.n_states // 4)
+    return integrator.rtol * np.array(scale, dtype=float)
+
+
+def _metrics_dict(m: np.ndarray) -> dict:
+    out = {name: float(m[i]) for i, (name, _, _) in enumerate(METRICS)}
+    return out
+
+
+@dataclass
+class SimulationResult:
+    """Time series and scores of one closed-loop run.
+
+    Arrays are unsqueezed: ``x`` has shape (n_samples, n_states) with ``state_labels``.
+    """
+
+    t: np.ndarray  # [s]
+    x: np.ndarray  # states, see state_labels
+    u: np.ndarray  # valve current [A]
+    r: np.ndarray  # reference [m]
+    state_labels: tuple[str, ...]
+    metrics: dict
+    success: bool
+    status: int
+    message: str
+    stats: dict
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def e1(self) -> np.ndarray:
+        """Tracking error xi1 - r [m]."""
+        return self.x[:, 0] - self.r
+
+    @property
+    def objective(self) -> float:
+        """The paper's Obj (MyEq888); +inf for a failed run."""
+        return self.metrics["objective"] if self.success else math.inf
+
+    @property
+    def estimates(self) -> np.ndarray:
+        return self.x[:, 3:]
+
+    def summary(self) -> dict:
+        return {
+            "success": self.success,
+            "status": self.status,
+            "message": self.message,
+            "objective": self.objective,
+            "metrics": self.metrics,
+            "stats": self.stats,
+            "settings": self.settings,
+        }
+
+    def save(self, path) -> Path:
+        """Write ``.npz`` (one file) or, for a directory, ``timeseries.csv`` + ``result.json``."""
+        path = Path(path)
+        meta = dict(self.summary(), state_labels=list(self.state_labels))
+        if path.suffix == ".npz":
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(
+                path, t=self.t, x=self.x, u=self.u, r=self.r, meta=json.dumps(meta, default=str)
+            )
+            return path
+        path.mkdir(parents=True, exist_ok=True)
+        with open(path / "timeseries.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t_s", *self.state_labels, "u_A", "r_m", "e1_m"])
+            e1 = self.e1
+            for i in range(self.t.size):
+                w.writerow(
+                    [f"{self.t[i]:.9g}", *(f"{v:.12g}" for v in self.x[i]),
+                     f"{self.u[i]:.12g}", f"{self.r[i]:.12g}", f"{e1[i]:.12g}"]
+                )  # fmt: skip
+        (path / "result.json").write_text(json.dumps(meta, indent=2, default=str))
+        return path
+
+    @classmethod
+    def load(cls, path) -> SimulationResult:
+        path = Path(path)
+        if path.suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                t, x, u, r = z["t"], z["x"], z["u"], z["r"]
+        else:
+            meta = json.loads((path / "result.json").read_text())
+            data = np.loadtxt(path / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
+            ns = len(meta["state_labels"])
+            t, x, u, r = data[:, 0], data[:, 1 : 1 + ns], data[:, 1 + ns], data[:, 2 + ns]
+        return cls(
+            t=t, x=x, u=u, r=r, state_labels=tuple(meta["state_labels"]),
+            metrics=meta["metrics"], success=meta["success"], status=meta["status"],
+            message=meta["message"], stats=meta["stats"], settings=meta["settings"],
+        )  # fmt: skip
+
+
+@dataclass
+class BatchResult:
+    """Scores of many candidates: ``objective`` (+inf where failed), ``metrics`` rows."""
+
+    gains: np.ndarray
+    objective: np.ndarray
+    metrics: np.ndarray  # (n, N_METRICS), columns named by objective.METRICS
+    success: np.ndarray
+    status: np.ndarray
+    wall_time: float
+
+    def messages(self) -> list[str]:
+        return [STATUS_MESSAGES.get(int(s), "unknown") for s in self.status]
+
+
+def _prepare(plant, controller, reference, objective, integrator):
+    if not isinstance(plant, Plant):
+        raise ValueError(f"plant must be an ehss.plant.Plant, got {type(plant).__name__}")
+    pp = plant.to_vector()
+    rp = reference.to_vector()
+    cp = controller.to_vector()
+    x0 = np.concatenate([np.array(plant.x0), controller.initial_state(plant)])
+    atol = default_atol(controller, integrator)
+    n_obj = int(round(objective.t_final / objective.sample_dt))
+    if abs(n_obj * objective.sample_dt - objective.t_final) > 1e-9 * objective.t_final:
+        raise ValueError(
+            f"Objective.t_final ({objective.t_final} s) must be a multiple of sample_dt "
+            f"({objective.sample_dt} s)"
+        )
+    return pp, rp, cp, x0, atol
+
+
+def _fixed_step(controller, integrator: Integrator, objective: Objective, refine: int):
+    """(dt, hold) of the fixed-step kernel, or None for the adaptive methods."""
+    if controller.sample_period is not None:
+        dt, hold = float(controller.sample_period), True
+    elif resolve_method(controller, integrator) == "rk4":
+        dt, hold = float(integrator.dt), False
+    else:
+        return None
+    ratio = objective.sample_dt / refine / dt
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        what = "sample_period" if hold else "Integrator.dt"
+        raise ValueError(
+            f"{what} must divide the output step {objective.sample_dt / refine:g} s "
+            f"into an integer number of steps, got {dt:g} s"
+        )
+    return dt, hold
+
+
+def simulate(
+    plant: Plant,
+    controller,
+    reference,
+    *,
+    objective: Objective | None = None,
+    integrator: Integrator | None = None,
+    refine: int = 1,
+) -> SimulationResult:
+    """Simulate one closed loop over ``objective.t_final`` seconds.
+
+    Parameters
+    ----------
+    plant : Plant
+    controller : AdaptiveBackstepping or SlidingMode
+    reference : SineSum
+    objective : Objective
+        Horizon, sampling grid and weights of Obj (defaults: 20 s, 0.01 s, 1, 1).
+    integrator : Integrator
+    refine : int
+        Store ``refine`` samples per objective sample (for smooth plots); the objective
+        always uses the 0.01 s grid.
+
+    Returns
+    -------
+    SimulationResult
+        ``success=False`` with a message where the run failed; never raises for that.
+    """
+    objective = objective or Objective()
+    integrator = integrator or Integrator()
+    refine = int(refine)
+    if refine < 1:
+        raise ValueError(f"refine must be an integer >= 1, got {refine!r}")
+    pp, rp, cp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
+    n_out = int(round(objective.t_final / objective.sample_dt)) * refine
+    t = np.arange(n_out + 1) * (objective.sample_dt / refine)
+    X = np.zeros((n_out + 1, x0.size))
+    U = np.zeros(n_out + 1)
+    m = np.zeros(_k.N_METRICS)
+    fixed = _fixed_step(controller, integrator, objective, refine)
+    t0 = time.perf_counter()
+    if fixed is not None:
+        dt, hold = fixed
+        _k.fixed_run(
+            x0, objective.t_final, pp, rp, cp, dt, hold, int(integrator.zoh_substeps),
+            int(integrator.max_steps), objective.sample_dt, refine, objective.t_late,
+            objective.weight_error, objective.weight_control, True, X, U, m,
+        )  # fmt: skip
+        method = "zoh" if hold else "rk4"
+    elif resolve_method(controller, integrator) == "radau":
+        _radau(x0, objective, pp, rp, cp, integrator, atol, refine, X, U, m)
+        method = "radau"
+    else:
+        method = resolve_method(controller, integrator)
+        kernel = _k.sdirk_run if method == "sdirk" else _k.rodas_run
+        kernel(
+            x0, objective.t_final, pp, rp, cp, integrator.rtol, atol, integrator.h_init,
+            integrator.h_max, int(integrator.max_steps), objective.sample_dt, refine,
+            objective.t_late, objective.weight_error, objective.weight_control, True, X, U, m,
+        )  # fmt: skip
+    wall = time.perf_counter() - t0
+    status = int(m[_k.M_STATUS])
+    r = reference(t)[0]
+    labels = ("xi1", "xi2", "xi3", *controller.state_labels())
+    stats = {
+        "method": method,
+        "steps": int(m[_k.M_NSTEP]),
+        "rejected": int(m[_k.M_NREJ]),
+        "rhs_evaluations": int(m[_k.M_NRHS]),
+        "wall_time_s": wall,
+        "failure_time_s": None if math.isnan(m[_k.M_TFAIL]) else float(m[_k.M_TFAIL]),
+    }
+    settings = {
+        "integrator": asdict(integrator),
+        "objective": asdict(objective),
+        "sample_period": controller.sample_period,
+        "refine": refine,
+    }
+    return SimulationResult(
+        t=t, x=X, u=U, r=r, state_labels=labels, metrics=_metrics_dict(m),
+        success=status == _k.ST_OK, status=status, message=STATUS_MESSAGES[status],
+        stats=stats, settings=settings,
+    )  # fmt: skip
+
+
+def _radau(x0, objective, pp, rp, cp, integrator, atol, refine, X, U, m):
+    """scipy Radau on the compiled right-hand side; fills X, U, m like the kernels."""
+    from scipy.integrate import solve_ivp
+
+    n = x0.size
+    scratch = np.empty(n)
+
+    def rhs(t, x):
+        out = np.empty(n)
+        _k.closed_loop(t, x, pp, rp, cp, out)
+        return out
+
+    t_grid = np.arange(X.shape[0]) * (objective.sample_dt / refine)
+    sol = solve_ivp(
+        rhs, (0.0, objective.t_final), x0, method="Radau", rtol=integrator.rtol,
+        atol=atol, t_eval=t_grid, dense_output=False,
+    )  # fmt: skip
+    _k._init_metrics(m)
+    if sol.status != 0 or sol.y.shape[1] != t_grid.size:
+        m[_k.M_STATUS] = 5
+        m[_k.M_NRHS] = sol.nfev
+        return
+    pd = pp[8]
+    for j, tj in enumerate(t_grid):
+        y = sol.y[:, j].copy()
+        u = _k.control_only(tj, y, pp, rp, cp, scratch)
+        _k._record(j, tj, y, u, rp, objective.sample_dt, refine, objective.t_late,
+                   objective.weight_error, objective.weight_control, True, X, U, m)  # fmt: skip
+        _k._track_u(u, y, pd, m)
+        if not _k._check_state(tj, y, pd, m):
+            break
+    m[_k.M_NSTEP] = sol.t.size
+    m[_k.M_NRHS] = sol.nfev
+
+
+def simulate_batch(
+    plant: Plant,
+    controller,
+    reference,
+    gains,
+    *,
+    objective: Objective | None = None,
+    integrator: Integrator | None = None,
+) -> BatchResult:
+    """Score many gain vectors in one compiled, thread-parallel call.
+
+    ``gains`` has shape (n, D) in ``controller.gains_type.NAMES`` order (for the
+    backstepping controllers: lambda, gamma_a). Candidates that fail score +inf; nothing
+    raises for a candidate. The ``"radau"`` method is not available here.
+    """
+    objective = objective or Objective()
+    integrator = integrator or Integrator()
+    gains = np.atleast_2d(np.asarray(gains, dtype=float))
+    names = controller.gains_type.NAMES
+    if gains.ndim != 2 or gains.shape[1] != len(names):
+        raise ValueError(
+            f"gains must have shape (n, {len(names)}) with columns {names}, got {gains.shape}"
+        )
+    if integrator.method == "radau":
+        raise ValueError("simulate_batch supports methods 'sdirk', 'rodas', 'rk4', not 'radau'")
+    pp, rp, cp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
+    fixed = _fixed_step(controller, integrator, objective, 1)
+    method, dt, hold = (0, 1.0, False) if fixed is None else (1, fixed[0], fixed[1])
+    if fixed is None and resolve_method(controller, integrator) == "rodas":
+        method = 2
+    slots = np.array(controller.gain_slots, dtype=np.int64)
+    out = np.zeros((gains.shape[0], _k.N_METRICS))
+    bad = ~np.isfinite(gains).all(axis=1)
+    run = np.where(~bad)[0]
+    t0 = time.perf_counter()
+    if run.size:
+        sub = np.empty((run.size, _k.N_METRICS))
+        _k.batch_run(
+            np.ascontiguousarray(gains[run]), slots, x0, objective.t_final, pp, rp, cp, method,
+            integrator.rtol, atol, integrator.h_init, integrator.h_max,
+            int(integrator.max_steps), dt, hold, int(integrator.zoh_substeps),
+            objective.sample_dt, 1, objective.t_late, objective.weight_error,
+            objective.weight_control, sub,
+        )  # fmt: skip
+        out[run] = sub
+    out[bad, _k.M_STATUS] = _k.ST_NONFINITE
+    wall = time.perf_counter() - t0
+    status = out[:, _k.M_STATUS].astype(int)
+    success = status == _k.ST_OK
+    obj = np.where(success, out[:, _k.M_OBJ], np.inf)
+    return BatchResult(
+        gains=gains, objective=obj, metrics=out, success=success, status=status, wall_time=wall
+    )
