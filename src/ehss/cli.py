@@ -1,0 +1,222 @@
+"""Command line: ``ehss simulate``, ``ehss reproduce``, ``ehss list``.
+
+The CLI is a function of argv (``main(argv=None) -> int``) calling the library in-process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from . import __version__
+
+_SET_KEYS = {
+    "adaptive-backstepping": ("lam", "gamma_a", "k_o", "epsilon", "d_max", "F_max",
+                              "sample_period", "variant", "adaptation", "regressor",
+                              "acceleration"),
+    "backstepping": ("lam", "gamma_a", "k_o", "epsilon", "d_max", "F_max", "sample_period",
+                     "variant", "adaptation", "regressor", "acceleration"),
+    "sliding-mode": ("omega", "eta", "boundary_layer", "d_max", "F_max", "sample_period"),
+}  # fmt: skip
+_STRING_KEYS = {"variant", "adaptation", "regressor", "acceleration"}
+
+
+def _parse_sets(controller: str, items: list[str]) -> dict:
+    valid = _SET_KEYS[controller]
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        if key not in valid:
+            raise ValueError(
+                f"--set: unknown key {key!r} for controller {controller!r}; valid: {list(valid)}"
+            )
+        if key in _STRING_KEYS:
+            out[key] = value
+            continue
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise ValueError(f"--set {key}: expected a number, got {value!r}") from None
+        if not math.isfinite(out[key]):
+            raise ValueError(f"--set {key}: expected a finite number, got {value!r}")
+    return out
+
+
+def _build_controller(name: str, sets: dict):
+    from .controllers import (
+        AdaptiveBackstepping,
+        BacksteppingGains,
+        SlidingMode,
+        SlidingModeGains,
+        fixed_gain_backstepping,
+    )
+
+    sets = dict(sets)
+    if name == "sliding-mode":
+        gains = SlidingModeGains(
+            omega=sets.pop("omega", 40.0), eta=sets.pop("eta", 50.0)
+        )
+        return SlidingMode(gains=gains, **sets)
+    lam_default, gam_default = (13.5585, 1e-10) if name == "adaptive-backstepping" else (10.0, 1e-8)
+    gains = BacksteppingGains(lam=sets.pop("lam", lam_default), gamma_a=sets.pop("gamma_a", gam_default))
+    if name == "backstepping":
+        return fixed_gain_backstepping(gains.lam, gains.gamma_a, **sets)
+    return AdaptiveBackstepping(gains=gains, **sets)
+
+
+def _cmd_simulate(args) -> int:
+    from .plant import Disturbance, plant_from_name
+    from .references import parse_reference
+    from .simulate import Integrator, simulate
+
+    controller = _build_controller(args.controller, _parse_sets(args.controller, args.set))
+    plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
+    reference = parse_reference(args.reference)
+    from .objective import Objective
+
+    res = simulate(
+        plant, controller, reference, objective=Objective(t_final=args.t_final),
+        integrator=Integrator(method=args.method, rtol=args.rtol), refine=args.refine,
+    )  # fmt: skip
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res.save(out)
+    summary = {
+        "controller": args.controller,
+        "gains": dict(zip(controller.gains_type.NAMES, controller.gains.to_vector().tolist(),
+                          strict=True)),
+        "settings": {
+            "plant": args.plant, "reference": args.reference, "disturbance": args.disturbance,
+            "controller": {k: (v if not hasattr(v, "__dataclass_fields__") else str(v))
+                           for k, v in vars(controller).items() if k != "gains"},
+            **res.settings,
+        },
+        "success": res.success,
+        "message": res.message,
+        "objective": res.objective if res.success else None,
+        "metrics": res.metrics,
+        "peak_valve_current_A": res.metrics["max_abs_u"],
+        "peak_pressure_ratio": res.metrics["peak_pressure_ratio"],
+        "integrator": res.stats,
+    }  # fmt: skip
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    from .report import plot_response
+
+    plot_response([res], [controller.label], out / "response.png",
+                  title=f"{args.controller}, {args.reference}, {args.plant}")  # fmt: skip
+    state = "ok" if res.success else f"FAILED: {res.message}"
+    print(
+        f"{args.controller} on {args.reference} ({args.plant}): {state}; "
+        f"Obj = {res.objective:.6g}; steady-state e1 = {res.metrics['steady_state_e1']:.6g} m; "
+        f"peak |u| = {res.metrics['max_abs_u']:.4g} A; {res.stats['steps']} steps "
+        f"({res.stats['method']}, {res.stats['wall_time_s']:.3f} s) -> {out}"
+    )
+    return 0 if res.success else 1
+
+
+def _cmd_reproduce(args) -> int:
+    from .experiments import load_config, reproduce
+
+    config = load_config(args.config) if args.config else None
+    progress = sys.stderr.isatty()
+    html = reproduce(
+        args.experiments or ["all"], out=args.out, quick=args.quick, workers=args.workers,
+        scheduler=args.scheduler, config=config, resume=args.resume, progress=progress,
+    )  # fmt: skip
+    print(f"report: {html}")
+    return 0
+
+
+def _cmd_list(args) -> int:
+    from .experiments import REGISTRY
+
+    print(f"{'key':<10} {'paper':<20} {'expected':>9}  title")
+    for key, spec in REGISTRY.items():
+        print(f"{key:<10} {spec.paper_ref:<20} {spec.expected_time_s:>8.0f}s  {spec.title}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .controllers import CONTROLLERS
+    from .experiments import REGISTRY
+    from .plant import LOAD_MODELS
+    from .simulate import METHODS
+
+    p = argparse.ArgumentParser(
+        prog="ehss",
+        description="Electro-hydraulic servo position control: simulate the EHSS under "
+        "adaptive backstepping (ABC-BSC), fixed-gain backstepping (BSC) or sliding-mode "
+        "control (SMC), and reproduce Ayinde & El-Ferik's ABC tuning (Table 2, Figs. 5-10).",
+    )
+    p.add_argument("--version", action="version", version=f"ehss {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser(
+        "simulate", help="simulate one closed loop for 20 s and score it with the paper's Obj",
+        description="Simulate the EHSS (MyEq4) under one controller and reference; write "
+        "summary.json (gains, settings, Obj and every metric), timeseries.csv and a PNG.",
+    )
+    s.add_argument("--controller", choices=CONTROLLERS, default="adaptive-backstepping",
+                   help="adaptive-backstepping (ABC-BSC law), backstepping (fixed gains, "
+                   "BSC), sliding-mode (SMC)")
+    s.add_argument("--reference", default="step:0.2",
+                   help="r(t): step:A, sine:A or sum-of-sines:A with A in m (default step:0.2)")
+    s.add_argument("--plant", choices=LOAD_MODELS, default="vibrator-ground",
+                   help="load model: nominal spring k_l + Delta k_l, or the nonlinear "
+                   "vibrator-ground load of MyEq85 (default)")
+    s.add_argument("--disturbance", type=float, default=0.1,
+                   help="constant velocity disturbance d [m/s] (default 0.1)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="controller setting, e.g. lam=13.5585, gamma_a=1e-10, "
+                   "variant=certainty-equivalence, sample_period=1e-4 (repeatable)")
+    s.add_argument("--method", choices=METHODS, default="auto", help="integrator")
+    s.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance")
+    s.add_argument("--t-final", type=float, default=20.0, help="horizon [s] (default 20)")
+    s.add_argument("--refine", type=int, default=10,
+                   help="stored samples per 0.01 s objective sample (default 10)")
+    s.add_argument("--out", default="out", help="output directory")
+    s.set_defaults(func=_cmd_simulate)
+
+    r = sub.add_parser(
+        "reproduce", help="reproduce the paper's experiments and write report.md/html",
+        description="Run Table 2 (8 ABC tuning runs per controller variant), Figs. 5-10 and "
+        "the objective landscape; write figures, CSVs, report.md and report.html.",
+    )
+    r.add_argument("experiments", nargs="*", choices=["all", *REGISTRY], metavar="EXPERIMENT",
+                   help=f"all (default) or any of {', '.join(REGISTRY)}")
+    r.add_argument("--quick", action="store_true", help="small budget (smoke test)")
+    r.add_argument("--workers", type=int, default=1,
+                   help="processes for candidate evaluation (default 1: one compiled, "
+                   "thread-parallel batch per ABC phase)")
+    r.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask scheduler address, e.g. tcp://host:8786 (needs ehss[dask])")
+    r.add_argument("--config", default=None, metavar="FILE", help="TOML overrides per experiment")
+    r.add_argument("--out", default="results", help="output directory (default results/)")
+    r.add_argument("--resume", action="store_true", help="continue from saved checkpoints")
+    r.set_defaults(func=_cmd_reproduce)
+
+    ls = sub.add_parser("list", help="list the experiments with paper reference and run time")
+    ls.set_defaults(func=_cmd_list)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"ehss: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ehss: interrupted; rerun with --resume to continue", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,174 @@
+"""The paper's experiments as data: one frozen spec per table or figure.
+
+Keys follow the paper: ``table2`` (8 ABC tuning runs), ``fig5`` ... ``fig10`` (responses),
+and ``landscape`` (Obj over the tuning box, not in the paper). A TOML file overrides any
+field per key (``[table2]`` ``n_runs = 4``); unknown keys or fields are errors that name
+them. Every output records the resolved spec.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["ExperimentSpec", "REGISTRY", "resolve", "load_config", "QUICK"]
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """One experiment of the paper (all times in s, amplitudes in m).
+
+    ``kind`` is ``"table2"``, ``"response"`` or ``"landscape"``.
+    """
+
+    key: str
+    kind: str
+    title: str
+    paper_ref: str
+    plant: str = "vibrator-ground"
+    reference: str = "step:0.2"
+    disturbance: float = 0.1  # d [m/s]
+    variants: tuple[str, ...] = ("paper", "certainty-equivalence")
+    controllers: tuple[str, ...] = ("ABC-BSC", "BSC", "SMC")
+    panel: str = "output"  # what the paper's figure shows: "output" or "control"
+    # Table 2 / ABC settings.
+    n_runs: int = 8
+    colony_size: int = 50
+    max_cycles: int = 100
+    lam_bounds: tuple[float, float] = (9.0, 16.0)
+    gamma_bounds: tuple[float, float] = (1e-10, 1e-7)
+    seed: int = 20160524
+    updating: str = "deferred"
+    # Step budget per candidate during tuning: a candidate past it (a chattering loop)
+    # scores +inf instead of stalling the run.
+    tuning_max_steps: int = 20000
+    # Landscape grid.
+    grid_lam: int = 15
+    grid_gamma: int = 7
+    # Sliding-mode sample period for the comparisons [s] (PAPER-SPEC 4).
+    smc_sample_period: float = 1e-4
+    # Fixed-gain BSC of the figures.
+    bsc_lam: float = 10.0
+    bsc_gamma: float = 1e-8
+    t_final: float = 20.0
+    paper_values: dict = field(default_factory=dict)
+    expected_time_s: float = 10.0
+
+    def __post_init__(self):
+        if self.kind not in ("table2", "response", "landscape"):
+            raise ValueError(f"ExperimentSpec.kind must be table2|response|landscape, got {self.kind!r}")
+        if self.n_runs < 1 or self.colony_size < 4 or self.max_cycles < 0:
+            raise ValueError(
+                f"{self.key}: n_runs >= 1, colony_size >= 4, max_cycles >= 0 required, got "
+                f"{self.n_runs}, {self.colony_size}, {self.max_cycles}"
+            )
+        for name in ("lam_bounds", "gamma_bounds"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                raise ValueError(f"{self.key}.{name} must satisfy low < high, got ({lo}, {hi})")
+        if self.panel not in ("output", "control"):
+            raise ValueError(f"{self.key}.panel must be output|control, got {self.panel!r}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+_TABLE2_PAPER = {
+    "objective": [2.1368, 2.1368, 2.1368, 2.1368, 2.1369, 2.1368, 2.1368, 2.1369],
+    "gamma_a": [1e-10] * 8,
+    "lam": [13.5585, 13.5580, 13.5583, 13.5585, 13.5580, 13.5585, 13.5581, 13.5589],
+}
+
+REGISTRY: dict[str, ExperimentSpec] = {
+    s.key: s
+    for s in (
+        ExperimentSpec(
+            key="table2", kind="table2", paper_ref="Table 2",
+            title="Minimum objective with optimal parameters, 8 independent ABC runs",
+            paper_values=_TABLE2_PAPER, expected_time_s=600.0,
+        ),
+        ExperimentSpec(
+            key="fig5", kind="response", paper_ref="Fig. 5", reference="step:0.2",
+            title="Output, r = 0.2 m: ABC-BSC vs BSC vs SMC", expected_time_s=15.0,
+        ),
+        ExperimentSpec(
+            key="fig6", kind="response", paper_ref="Fig. 6", reference="step:0.2",
+            panel="control", title="Control input, r = 0.2 m", expected_time_s=15.0,
+        ),
+        ExperimentSpec(
+            key="fig7", kind="response", paper_ref="Fig. 7", reference="step:0.3",
+            title="Output, r = 0.3 m: ABC-BSC vs BSC vs SMC", expected_time_s=15.0,
+        ),
+        ExperimentSpec(
+            key="fig8", kind="response", paper_ref="Fig. 8", reference="step:0.3",
+            panel="control", title="Control input, r = 0.3 m", expected_time_s=15.0,
+        ),
+        ExperimentSpec(
+            key="fig9", kind="response", paper_ref="Fig. 9", reference="sum-of-sines:0.05",
+            title="Output, r = 0.05 (sin t + sin 2t + sin 3t) m", expected_time_s=60.0,
+        ),
+        ExperimentSpec(
+            key="fig10", kind="response", paper_ref="Fig. 10", reference="sine:0.05",
+            title="Output, r = 0.05 sin t m", expected_time_s=60.0,
+        ),
+        ExperimentSpec(
+            key="landscape", kind="landscape", paper_ref="(not in the paper)",
+            title="Obj over the (lambda, gamma_a) box", variants=("paper", "certainty-equivalence"),
+            expected_time_s=30.0,
+        ),
+    )
+}  # fmt: skip
+
+# Small budgets for smoke tests (`ehss reproduce --quick`).
+QUICK = {
+    "n_runs": 2,
+    "colony_size": 6,
+    "max_cycles": 2,
+    "grid_lam": 3,
+    "grid_gamma": 2,
+    "t_final": 2.0,
+    "tuning_max_steps": 5000,
+}
+
+
+def load_config(path) -> dict:
+    """Read a TOML override file: ``{key: {field: value}}``; unknown names are errors."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"config file {str(path)!r} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+    fields = {f.name for f in dataclasses.fields(ExperimentSpec)} - {"key", "kind"}
+    for key, table in data.items():
+        if key not in REGISTRY and key != "all":
+            raise ValueError(
+                f"config {str(path)!r}: unknown experiment [{key}]; valid: "
+                f"{sorted(REGISTRY)} or [all]"
+            )
+        if not isinstance(table, dict):
+            raise ValueError(f"config {str(path)!r}: [{key}] must be a table of fields")
+        unknown = sorted(set(table) - fields)
+        if unknown:
+            raise ValueError(
+                f"config {str(path)!r}: unknown field(s) {unknown} in [{key}]; valid: "
+                f"{sorted(fields)}"
+            )
+    return data
+
+
+def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> ExperimentSpec:
+    """The spec of ``key`` with the quick budget and the config's overrides applied."""
+    if key not in REGISTRY:
+        raise ValueError(f"experiment must be one of {sorted(REGISTRY)}, got {key!r}")
+    spec = REGISTRY[key]
+    changes: dict = dict(QUICK) if quick else {}
+    for section in ("all", key):
+        for name, value in (config or {}).get(section, {}).items():
+            if isinstance(getattr(spec, name), tuple) and isinstance(value, list):
+                value = tuple(value)
+            changes[name] = value
+    return dataclasses.replace(spec, **changes)
