@@ -187,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run Table 2 (8 ABC tuning runs per controller variant), Figs. 5-10 and "
         "the objective landscape; write figures, CSVs, report.md and report.html.",
     )
-    r.add_argument("experiments", nargs="*", choices=["all", *REGISTRY], metavar="EXPERIMENT",
+    r.add_argument("experiments", nargs="*", default=["all"], metavar="EXPERIMENT",
                    help=f"all (default) or any of {', '.join(REGISTRY)}")
     r.add_argument("--quick", action="store_true", help="small budget (smoke test)")
     r.add_argument("--workers", type=int, default=1,

@@ -130,7 +130,7 @@ class Reproduction:
         func = ClosedLoopObjective(
             plant, controller, parse_reference(spec.reference),
             objective=self.objective(spec),
-            integrator=Integrator(max_steps=spec.tuning_max_steps),
+            integrator=Integrator(rtol=spec.tuning_rtol, max_steps=spec.tuning_max_steps),
         )  # fmt: skip
         seeds = np.random.SeedSequence(spec.seed).spawn(spec.n_runs)
         runs = []
@@ -277,7 +277,7 @@ class Reproduction:
                 make_plant(spec), AdaptiveBackstepping(variant=variant),
                 parse_reference(spec.reference), np.column_stack([L.ravel(), G.ravel()]),
                 objective=self.objective(spec),
-                integrator=Integrator(max_steps=spec.tuning_max_steps),
+                integrator=Integrator(rtol=spec.tuning_rtol, max_steps=spec.tuning_max_steps),
             )  # fmt: skip
             obj = res.objective.reshape(G.shape)
             path.parent.mkdir(parents=True, exist_ok=True)

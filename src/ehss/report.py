@@ -1,0 +1,727 @@
+"""Figures and the self-contained report.
+
+Every plot function writes one 150 dpi PNG and returns its path. Figures are styled like a
+control paper: the reference dashed black, units on every axis, a legend and a grid.
+matplotlib is imported only here, and only through ``matplotlib.figure.Figure`` (the Agg
+canvas), so making a figure never touches pyplot's global state or a GUI backend.
+
+:func:`write_report` turns a list of sections into ``report.md`` (figures by relative path)
+and ``report.html``: one file with the figures embedded as base64 data URIs, inline CSS and no
+external reference. A tiny inline script records ``document.body.dataset.imagesOk = "N/M"``
+after the load event; ``scripts/check_report.py`` reads it from a headless browser.
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import csv
+import html
+import json
+import math
+import os
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "PAPER_OPTIMUM",
+    "plot_bound",
+    "plot_control_zoom",
+    "plot_convergence",
+    "plot_landscape",
+    "plot_response",
+    "markdown_to_html",
+    "write_report",
+    "write_response_csv",
+]
+
+PAPER_OPTIMUM = (13.5585, 1e-10)  # (lambda, gamma_a) reported by the paper
+DPI = 150
+_PANELS = {
+    # name: (axis label, value getter)
+    "output": (r"output $\xi_1$ [m]", lambda res: res.x[:, 0]),
+    "error": (r"tracking error $e_1$ [m]", lambda res: res.e1),
+    "control": (r"control input $u$ [A]", lambda res: res.u),
+}
+_STYLE = {
+    "font.family": "serif",
+    "font.size": 9,
+    "axes.titlesize": 10,
+    "axes.labelsize": 9,
+    "legend.fontsize": 8,
+    "legend.framealpha": 0.9,
+    "axes.grid": True,
+    "grid.linestyle": ":",
+    "grid.linewidth": 0.6,
+    "grid.alpha": 0.8,
+    "lines.linewidth": 1.2,
+    "xtick.direction": "in",
+    "ytick.direction": "in",
+    "xtick.top": True,
+    "ytick.right": True,
+    "savefig.dpi": DPI,
+}
+# Colour-blind safe (Okabe-Ito) line colours; black is kept for the reference.
+_COLORS = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442"]
+
+
+# --------------------------------------------------------------------------- figure helpers
+@contextlib.contextmanager
+def _style():
+    import matplotlib as mpl
+    from cycler import cycler
+
+    rc = dict(_STYLE, **{"axes.prop_cycle": cycler(color=_COLORS)})
+    with mpl.rc_context(rc):
+        yield
+
+
+def _figure(figsize, nrows=1, ncols=1, **subplot_kw):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, **subplot_kw)
+    return fig, axes
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI, format="png")
+    return path
+
+
+def _check_labels(results, labels, name="results"):
+    results = list(results)
+    labels = [str(s) for s in labels]
+    if not results:
+        raise ValueError(f"{name} must hold at least one SimulationResult, got none")
+    if len(labels) != len(results):
+        raise ValueError(
+            f"labels must have one entry per result: got {len(labels)} labels "
+            f"for {len(results)} results"
+        )
+    return results, labels
+
+
+def _crop(t, t_max):
+    if t_max is None:
+        return np.ones(t.shape, dtype=bool)
+    return t <= t_max
+
+
+# --------------------------------------------------------------------------- time responses
+def plot_response(
+    results,
+    labels,
+    path,
+    *,
+    title: str = "",
+    panels: Sequence[str] = ("output", "error", "control"),
+    t_max: float | None = None,
+) -> Path:
+    """Stacked time responses of several closed-loop runs sharing one reference.
+
+    Parameters
+    ----------
+    results : sequence of SimulationResult
+        Runs to compare; the reference is taken from ``results[0]``.
+    labels : sequence of str
+        Legend name of each run.
+    path : path-like
+        Output PNG.
+    title : str
+        Figure title.
+    panels : sequence of {"output", "error", "control"}
+        Panels from top to bottom: output xi1 [m] with the reference r dashed, tracking
+        error e1 = xi1 - r [m], valve current u [A].
+    t_max : float, optional
+        Crop the time axis at ``t_max`` [s].
+    """
+    results, labels = _check_labels(results, labels)
+    panels = tuple(panels)
+    bad = [p for p in panels if p not in _PANELS]
+    if not panels or bad:
+        raise ValueError(f"panels must be a non-empty subset of {tuple(_PANELS)}, got {panels}")
+    with _style():
+        fig, axes = _figure((6.4, 1.9 * len(panels) + 0.5), len(panels), 1, sharex=True)
+        for ax, panel in zip(axes[:, 0], panels, strict=True):
+            ylabel, get = _PANELS[panel]
+            for k, (res, label) in enumerate(zip(results, labels, strict=True)):
+                keep = _crop(res.t, t_max)
+                ax.plot(res.t[keep], get(res)[keep], color=_COLORS[k % len(_COLORS)], label=label)
+            if panel == "output":
+                ref = results[0]
+                keep = _crop(ref.t, t_max)
+                ax.plot(ref.t[keep], ref.r[keep], "k--", lw=1.0, label="reference $r$")
+            elif panel == "error":
+                ax.axhline(0.0, color="k", lw=0.6)
+            ax.set_ylabel(ylabel)
+            ax.legend(loc="best")
+        axes[-1, 0].set_xlabel("time $t$ [s]")
+        if t_max is not None:
+            axes[-1, 0].set_xlim(left=min(float(r.t[0]) for r in results), right=t_max)
+        if title:
+            fig.suptitle(title)
+        return _save(fig, path)
+
+
+def write_response_csv(results, labels, path) -> Path:
+    """Write the runs side by side: ``t_s, r_m`` then ``<label>_xi1_m, <label>_e1_m,
+    <label>_u_A`` for each run. All runs must share the time grid."""
+    results, labels = _check_labels(results, labels)
+    t = np.asarray(results[0].t)
+    for k, res in enumerate(results[1:], start=1):
+        if res.t.shape != t.shape or not np.array_equal(res.t, t):
+            raise ValueError(
+                f"results must share one time grid: results[{k}] ({labels[k]!r}) has "
+                f"{res.t.size} samples on [{res.t[0]:g}, {res.t[-1]:g}] s, results[0] has "
+                f"{t.size} on [{t[0]:g}, {t[-1]:g}] s"
+            )
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"labels must be unique to name CSV columns, got {labels}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = ["t_s", "r_m"]
+    cols = [t, results[0].r]
+    for res, label in zip(results, labels, strict=True):
+        header += [f"{label}_xi1_m", f"{label}_e1_m", f"{label}_u_A"]
+        cols += [res.x[:, 0], res.e1, res.u]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for row in np.column_stack(cols):
+            w.writerow([f"{v:.12g}" for v in row])
+    return path
+
+
+def plot_control_zoom(
+    results,
+    labels,
+    path,
+    *,
+    windows: Sequence[tuple[float, float]] = ((0, 0.02), (0, 20)),
+    title: str = "",
+) -> Path:
+    """Control input u [A] in several time windows side by side (by default the first 20 ms,
+    where the paper's controller spikes to a few amperes, and the whole run).
+    Windows shorter than 1 s are drawn in milliseconds."""
+    results, labels = _check_labels(results, labels)
+    windows = [tuple(map(float, w)) for w in windows]
+    for i, (a, b) in enumerate(windows):
+        if not a < b:
+            raise ValueError(f"windows[{i}] must satisfy start < end, got ({a:g}, {b:g})")
+    with _style():
+        fig, axes = _figure((3.3 * len(windows) + 0.4, 2.8), 1, len(windows))
+        for ax, (a, b) in zip(axes[0], windows, strict=True):
+            ms = b - a < 1.0
+            scale = 1e3 if ms else 1.0
+            for k, (res, label) in enumerate(zip(results, labels, strict=True)):
+                keep = (res.t >= a) & (res.t <= b)
+                ax.plot(
+                    res.t[keep] * scale, res.u[keep], color=_COLORS[k % len(_COLORS)], label=label
+                )
+            ax.set_xlim(a * scale, min(b, max(float(r.t[-1]) for r in results)) * scale)
+            ax.set_xlabel("time $t$ [ms]" if ms else "time $t$ [s]")
+            ax.set_title(f"{a * scale:g} to {b * scale:g} {'ms' if ms else 's'}")
+            ax.set_ylabel("control input $u$ [A]")
+        axes[0, 0].legend(loc="best")
+        if title:
+            fig.suptitle(title)
+        return _save(fig, path)
+
+
+# --------------------------------------------------------------------------- optimizer plots
+def plot_convergence(
+    histories: Sequence[Sequence[float]],
+    path,
+    *,
+    labels: Sequence[str] | None = None,
+    paper_value: float | None = None,
+    title: str = "",
+) -> Path:
+    """Best-so-far objective against cycle for several runs.
+
+    ``histories`` holds one 1-D array per run (the objective of each cycle, or already the
+    best so far; the running minimum is taken either way, non-finite values count as +inf).
+    The y axis is logarithmic when the finite values span more than a factor of 10. With
+    many unlabelled runs (more than 10) the lines are drawn thin and share one legend entry.
+    """
+    hists = [np.asarray(h, dtype=float).ravel() for h in histories]
+    if not hists or any(h.size == 0 for h in hists):
+        raise ValueError("histories must be a non-empty list of non-empty 1-D arrays")
+    if labels is not None and len(labels) != len(hists):
+        raise ValueError(
+            f"labels must have one entry per history: got {len(labels)} for {len(hists)}"
+        )
+    best = [np.minimum.accumulate(np.where(np.isfinite(h), h, np.inf)) for h in hists]
+    finite = np.concatenate([b[np.isfinite(b)] for b in best])
+    if paper_value is not None:
+        finite = np.append(finite, paper_value)
+    pos = finite[finite > 0]
+    log = pos.size > 0 and pos.size == finite.size and pos.max() > 10 * pos.min()
+    crowd = labels is None and len(hists) > 10
+    with _style():
+        fig, axes = _figure((6.0, 3.6))
+        ax = axes[0, 0]
+        for k, b in enumerate(best):
+            cycles = np.arange(1, b.size + 1)
+            if crowd:
+                ax.plot(
+                    cycles,
+                    b,
+                    color=_COLORS[0],
+                    lw=0.7,
+                    alpha=0.5,
+                    label=f"runs (n = {len(hists)})" if k == 0 else None,
+                )
+            else:
+                label = labels[k] if labels is not None else f"run {k + 1}"
+                ax.plot(cycles, b, color=_COLORS[k % len(_COLORS)], label=label)
+        if crowd:
+            stacked = np.full((len(best), max(b.size for b in best)), np.nan)
+            for k, b in enumerate(best):
+                stacked[k, : b.size] = b
+            with np.errstate(invalid="ignore"):
+                med = np.nanmedian(stacked, axis=0)
+            ax.plot(np.arange(1, med.size + 1), med, color="k", lw=1.6, label="median")
+        if paper_value is not None:
+            ax.axhline(paper_value, color="k", ls="--", lw=1.0, label="paper")
+        if log:
+            ax.set_yscale("log")
+        ax.set_xlabel("cycle")
+        ax.set_ylabel("best-so-far objective Obj")
+        ax.legend(loc="best")
+        if title:
+            ax.set_title(title)
+        return _save(fig, path)
+
+
+def _edges(c: np.ndarray, log: bool) -> np.ndarray:
+    """Cell edges around sorted centres: midpoints (geometric ones on a log axis)."""
+    v = np.log10(c) if log else c
+    if v.size == 1:
+        e = np.array([v[0] - 0.5, v[0] + 0.5])
+    else:
+        mid = 0.5 * (v[1:] + v[:-1])
+        e = np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+    return 10.0**e if log else e
+
+
+def plot_landscape(
+    lam,
+    gamma,
+    obj,
+    path,
+    *,
+    abc_points: Iterable[tuple[float, float]] = (),
+    paper_point: tuple[float, float] | None = None,
+    title: str = "",
+) -> Path:
+    """Heat map of the objective over the gain grid.
+
+    Parameters
+    ----------
+    lam : array_like, shape (n_lam,)
+        Gain lambda (linear x axis), increasing.
+    gamma : array_like, shape (n_gamma,)
+        Adaptation gain gamma_a > 0 (log y axis), increasing.
+    obj : array_like, shape (n_gamma, n_lam)
+        Objective per cell; non-finite cells (failed or chattering runs) are drawn grey.
+    abc_points : iterable of (lambda, gamma_a)
+        Optimizer results, drawn as white circles.
+    paper_point : (lambda, gamma_a), optional
+        The paper's optimum (see :data:`PAPER_OPTIMUM`), drawn as a red star.
+    """
+    from matplotlib.colors import LogNorm, Normalize
+    from matplotlib.patches import Patch
+
+    lam = np.asarray(lam, dtype=float).ravel()
+    gamma = np.asarray(gamma, dtype=float).ravel()
+    obj = np.asarray(obj, dtype=float)
+    if obj.shape != (gamma.size, lam.size):
+        raise ValueError(
+            f"obj must have shape (len(gamma), len(lam)) = ({gamma.size}, {lam.size}), "
+            f"got {obj.shape}"
+        )
+    if np.any(gamma <= 0):
+        raise ValueError(f"gamma must be > 0 for a log axis, got min {gamma.min():g}")
+    if np.any(np.diff(lam) <= 0) or np.any(np.diff(gamma) <= 0):
+        raise ValueError("lam and gamma must be strictly increasing")
+    bad = ~np.isfinite(obj)
+    data = np.ma.masked_array(obj, mask=bad)
+    good = obj[~bad]
+    if good.size and good.min() > 0 and good.max() > 10 * good.min():
+        norm = LogNorm(vmin=good.min(), vmax=good.max())
+    elif good.size:
+        norm = Normalize(vmin=good.min(), vmax=good.max())
+    else:
+        norm = Normalize(0.0, 1.0)
+    with _style():
+        import matplotlib as mpl
+
+        cmap = mpl.colormaps["viridis"].with_extremes(bad="0.6")
+        fig, axes = _figure((6.4, 4.4))
+        ax = axes[0, 0]
+        mesh = ax.pcolormesh(_edges(lam, False), _edges(gamma, True), data, cmap=cmap, norm=norm)
+        ax.set_yscale("log")
+        ax.grid(False)
+        fig.colorbar(mesh, ax=ax, label="Obj")
+        handles = []
+        if bad.any():
+            handles.append(
+                Patch(facecolor="0.6", edgecolor="k", lw=0.5, label="failed / chattering (inf)")
+            )
+        pts = np.asarray(list(abc_points), dtype=float).reshape(-1, 2)
+        if pts.size:
+            handles.append(
+                ax.scatter(
+                    pts[:, 0],
+                    pts[:, 1],
+                    s=28,
+                    marker="o",
+                    c="white",
+                    edgecolors="k",
+                    linewidths=0.7,
+                    zorder=3,
+                    label=f"ABC results (n = {len(pts)})",
+                )
+            )
+        if good.size:
+            i, j = np.unravel_index(np.argmin(np.where(bad, np.inf, obj)), obj.shape)
+            handles.append(
+                ax.scatter(
+                    [lam[j]],
+                    [gamma[i]],
+                    s=70,
+                    marker="x",
+                    c="cyan",
+                    linewidths=2.0,
+                    zorder=4,
+                    label=f"grid minimum ({lam[j]:.4g}, {gamma[i]:.3g})",
+                )
+            )
+        if paper_point is not None:
+            handles.append(
+                ax.scatter(
+                    [paper_point[0]],
+                    [paper_point[1]],
+                    s=160,
+                    marker="*",
+                    c="red",
+                    edgecolors="k",
+                    linewidths=0.6,
+                    zorder=5,
+                    label=f"paper ({paper_point[0]:.6g}, {paper_point[1]:.3g})",
+                )
+            )
+        ax.set_xlabel(r"gain $\lambda$ [-]")
+        ax.set_ylabel(r"adaptation gain $\gamma_a$ [-]")
+        if handles:
+            ax.legend(handles=handles, loc="best")
+        if title:
+            ax.set_title(title)
+        return _save(fig, path)
+
+
+def plot_bound(t, e_norm_sq, bound: float, path, *, title: str = "") -> Path:
+    """||e(t)||^2 on a log axis with the theorem's bound as a dashed horizontal line.
+
+    Non-positive samples (an exact zero error) cannot be drawn on a log axis and are left out.
+    """
+    t = np.asarray(t, dtype=float).ravel()
+    e2 = np.asarray(e_norm_sq, dtype=float).ravel()
+    if t.shape != e2.shape:
+        raise ValueError(f"t and e_norm_sq must have the same length, got {t.size}, {e2.size}")
+    with _style():
+        fig, axes = _figure((6.0, 3.4))
+        ax = axes[0, 0]
+        ax.semilogy(t, np.where(e2 > 0, e2, np.nan), color=_COLORS[0], label=r"$\|e(t)\|^2$")
+        ax.axhline(float(bound), color="k", ls="--", lw=1.0, label=f"theorem bound ({bound:.3g})")
+        ax.set_xlabel("time $t$ [s]")
+        ax.set_ylabel(r"$\|e(t)\|^2$")
+        ax.legend(loc="best")
+        if title:
+            ax.set_title(title)
+        return _save(fig, path)
+
+
+# --------------------------------------------------------------------------- markdown -> HTML
+_INLINE_CODE = re.compile(r"(`+)(.+?)\1")
+_BOLD = re.compile(r"\*\*(?=\S)(.+?)(?<=\S)\*\*|(?<!\w)__(?=\S)(.+?)(?<=\S)__(?!\w)")
+_ITALIC = re.compile(r"(?<![*\w])\*(?=\S)(.+?)(?<=\S)\*(?!\*)|(?<!\w)_(?=\S)(.+?)(?<=\S)_(?!\w)")
+_BULLET = re.compile(r"^\s{0,3}([-*+]|\d+[.)])\s+(.*)$")
+_HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$")
+_TABLE_SEP = re.compile(r"^\s*\|?\s*:?-{3,}:?\s*(\|\s*:?-{3,}:?\s*)*\|?\s*$")
+
+
+def _inline(text: str) -> str:
+    """Escape HTML, then render `code`, **bold** and *italic* (code spans kept verbatim)."""
+    out = []
+    pos = 0
+    for m in _INLINE_CODE.finditer(text):
+        out.append(_emphasis(html.escape(text[pos : m.start()], quote=False)))
+        out.append(f"<code>{html.escape(m.group(2).strip(), quote=False)}</code>")
+        pos = m.end()
+    out.append(_emphasis(html.escape(text[pos:], quote=False)))
+    return "".join(out)
+
+
+def _emphasis(s: str) -> str:
+    s = _BOLD.sub(lambda m: f"<strong>{m.group(1) or m.group(2)}</strong>", s)
+    return _ITALIC.sub(lambda m: f"<em>{m.group(1) or m.group(2)}</em>", s)
+
+
+def _split_row(line: str) -> list[str]:
+    line = line.strip()
+    line = line[1:] if line.startswith("|") else line
+    line = line[:-1] if line.endswith("|") and not line.endswith("\\|") else line
+    return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", line)]
+
+
+def markdown_to_html(text: str, *, min_heading: int = 3) -> str:
+    """A deliberately small markdown subset: paragraphs, ATX headings, bullet and numbered
+    lists (flat), inline code, bold, italic, fenced code blocks and pipe tables.
+
+    Everything is HTML-escaped; links and raw HTML are not supported (they stay as text).
+    Headings are demoted to at least ``<h{min_heading}>`` so a body never outranks the
+    section titles around it.
+    """
+    lines = text.replace("\r\n", "\n").split("\n")
+    out: list[str] = []
+    para: list[str] = []
+
+    def flush():
+        if para:
+            out.append(f"<p>{_inline(' '.join(s.strip() for s in para))}</p>")
+            para.clear()
+
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        stripped = line.strip()
+        if stripped.startswith("```"):
+            flush()
+            lang = stripped[3:].strip()
+            body = []
+            i += 1
+            while i < len(lines) and not lines[i].strip().startswith("```"):
+                body.append(lines[i])
+                i += 1
+            cls = f' class="language-{html.escape(lang)}"' if lang else ""
+            out.append(
+                f"<pre><code{cls}>{html.escape(chr(10).join(body), quote=False)}</code></pre>"
+            )
+            i += 1  # skip the closing fence
+            continue
+        if not stripped:
+            flush()
+            i += 1
+            continue
+        m = _HEADING.match(line)
+        if m:
+            flush()
+            level = min(6, max(min_heading, len(m.group(1))))
+            out.append(f"<h{level}>{_inline(m.group(2))}</h{level}>")
+            i += 1
+            continue
+        if "|" in stripped and i + 1 < len(lines) and _TABLE_SEP.match(lines[i + 1]):
+            flush()
+            header = _split_row(line)
+            aligns = []
+            for cell in _split_row(lines[i + 1]):
+                left, right = cell.startswith(":"), cell.endswith(":")
+                aligns.append("center" if left and right else "right" if right else "")
+            rows = []
+            i += 2
+            while i < len(lines) and "|" in lines[i] and lines[i].strip():
+                rows.append(_split_row(lines[i]))
+                i += 1
+            out.append(_html_table(header, rows, aligns=aligns))
+            continue
+        m = _BULLET.match(line)
+        if m:
+            flush()
+            tag = "ol" if m.group(1)[0].isdigit() else "ul"
+            items = []
+            while i < len(lines):
+                m = _BULLET.match(lines[i])
+                if m:
+                    items.append([m.group(2)])
+                elif lines[i].startswith((" ", "\t")) and lines[i].strip() and items:
+                    items[-1].append(lines[i].strip())  # continuation of the last item
+                else:
+                    break
+                i += 1
+            lis = "".join(f"<li>{_inline(' '.join(it))}</li>" for it in items)
+            out.append(f"<{tag}>{lis}</{tag}>")
+            continue
+        para.append(line)
+        i += 1
+    flush()
+    return "\n".join(out)
+
+
+# --------------------------------------------------------------------------- tables
+def _cell(v) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, float | np.floating):
+        return "inf" if math.isinf(v) and v > 0 else f"{v:.6g}"
+    if isinstance(v, Mapping | list | tuple):
+        return json.dumps(v, default=str)
+    return str(v)
+
+
+def _html_table(header, rows, *, caption: str = "", aligns=()) -> str:
+    def td(tag, c, k):
+        a = aligns[k] if k < len(aligns) and aligns[k] else ""
+        style = f' style="text-align:{a}"' if a else ""
+        return f"<{tag}{style}>{_inline(c)}</{tag}>"
+
+    cap = f"<caption>{_inline(caption)}</caption>" if caption else ""
+    head = "".join(td("th", c, k) for k, c in enumerate(header))
+    body = "".join(
+        "<tr>" + "".join(td("td", c, k) for k, c in enumerate(r)) + "</tr>" for r in rows
+    )
+    return f"<table>{cap}<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _md_table(header, rows) -> str:
+    def esc(c):
+        return c.replace("|", "\\|").replace("\n", " ")
+
+    lines = ["| " + " | ".join(esc(c) for c in header) + " |"]
+    lines.append("|" + "|".join("---" for _ in header) + "|")
+    lines += ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _table_cells(table: Mapping, where: str):
+    try:
+        header = [_cell(c) for c in table["header"]]
+        rows = [[_cell(c) for c in r] for r in table["rows"]]
+    except KeyError as exc:
+        raise ValueError(f"{where} must have 'header' and 'rows', missing {exc}") from None
+    for k, r in enumerate(rows):
+        if len(r) != len(header):
+            raise ValueError(
+                f"{where}['rows'][{k}] has {len(r)} cells, the header has {len(header)}"
+            )
+    return header, rows
+
+
+# --------------------------------------------------------------------------- the report
+_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml"}
+_CSS = """
+body{font-family:Georgia,'DejaVu Serif',serif;color:#222;background:#fff;max-width:980px;
+margin:2em auto;padding:0 1.5em;line-height:1.5}
+h1{border-bottom:2px solid #333;padding-bottom:.2em}h2{border-bottom:1px solid #bbb;
+margin-top:2em;padding-bottom:.1em}
+nav ol{columns:2}figure{margin:1.5em 0;text-align:center}
+figure img{max-width:100%;height:auto;border:1px solid #ddd}
+figcaption{font-size:.92em;color:#444;margin-top:.4em}
+table{border-collapse:collapse;margin:1.2em auto;font-size:.92em}
+caption{caption-side:top;font-weight:bold;padding:.3em}
+th,td{border:1px solid #bbb;padding:.25em .6em;text-align:left;vertical-align:top}
+th{background:#eee}tbody tr:nth-child(even){background:#f7f7f7}
+code{font-family:'DejaVu Sans Mono',Consolas,monospace;font-size:.9em;background:#f3f3f3;
+padding:0 .2em}pre{background:#f3f3f3;padding:.8em;overflow-x:auto}pre code{padding:0}
+table.provenance td:first-child{font-family:monospace;white-space:nowrap}
+table.provenance td{word-break:break-all}
+"""
+_SCRIPT = """window.addEventListener("load", function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var ok = imgs.filter(function (i) { return i.complete && i.naturalWidth > 0; }).length;
+  document.body.dataset.imagesOk = ok + "/" + imgs.length;
+});"""
+
+
+def _data_uri(path: Path, where: str) -> str:
+    if not path.is_file():
+        raise FileNotFoundError(f"{where}: figure file {str(path)!r} does not exist")
+    mime = _MIME.get(path.suffix.lower())
+    if mime is None:
+        raise ValueError(f"{where}: figure must be one of {sorted(_MIME)}, got {path.name!r}")
+    return f"data:{mime};base64,{base64.b64encode(path.read_bytes()).decode('ascii')}"
+
+
+def write_report(
+    out_dir, title: str, sections: Sequence[Mapping], provenance: Mapping
+) -> tuple[Path, Path]:
+    """Write ``out_dir/report.md`` and a self-contained ``out_dir/report.html``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Created if needed.
+    title : str
+        Report title.
+    sections : sequence of dict
+        ``{"title": str, "body": markdown str, "figures": [(path, caption)],
+        "tables": [{"caption": str, "header": [...], "rows": [[...]]}]}``; only ``title``
+        is required. Bodies use the subset of :func:`markdown_to_html`.
+    provenance : mapping
+        Rendered as a key / value table at the end (package version, git revision, seeds...).
+
+    Returns
+    -------
+    (md_path, html_path) : tuple of Path
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    md = [f"# {title}", ""]
+    body = [f"<h1>{_inline(title)}</h1>"]
+    toc = []
+    n_fig = n_tab = 0
+    for s_idx, sec in enumerate(sections):
+        where = f"sections[{s_idx}]"
+        if "title" not in sec:
+            raise ValueError(f"{where} must have a 'title', got keys {sorted(sec)}")
+        anchor = f"sec-{s_idx + 1}"
+        toc.append(f'<li><a href="#{anchor}">{_inline(sec["title"])}</a></li>')
+        md += [f"## {sec['title']}", ""]
+        body.append(f'<section id="{anchor}"><h2>{_inline(sec["title"])}</h2>')
+        text = sec.get("body", "") or ""
+        if text.strip():
+            md += [text.strip(), ""]
+            body.append(markdown_to_html(text))
+        for f_idx, (fig_path, caption) in enumerate(sec.get("figures", ()) or ()):
+            fig_path = Path(fig_path)
+            uri = _data_uri(fig_path, f"{where}['figures'][{f_idx}]")
+            n_fig += 1
+            rel = Path(os.path.relpath(fig_path.resolve(), out_dir.resolve())).as_posix()
+            md += [f"![{caption}]({rel})", "", f"*Figure {n_fig}: {caption}*", ""]
+            body.append(
+                f'<figure><img src="{uri}" alt="{html.escape(caption, quote=True)}">'
+                f"<figcaption><b>Figure {n_fig}.</b> {_inline(caption)}</figcaption></figure>"
+            )
+        for t_idx, table in enumerate(sec.get("tables", ()) or ()):
+            header, rows = _table_cells(table, f"{where}['tables'][{t_idx}]")
+            n_tab += 1
+            caption = str(table.get("caption", ""))
+            md += [f"**Table {n_tab}: {caption}**", "", _md_table(header, rows), ""]
+            body.append(_html_table(header, rows, caption=f"Table {n_tab}. {caption}"))
+        body.append("</section>")
+
+    prov_rows = [[str(k), _cell(v)] for k, v in provenance.items()]
+    md += ["## Provenance", "", _md_table(["key", "value"], prov_rows), ""]
+    toc.append('<li><a href="#provenance">Provenance</a></li>')
+    prov = _html_table(["key", "value"], prov_rows).replace("<table>", '<table class="provenance">')
+    body.append(f'<section id="provenance"><h2>Provenance</h2>{prov}</section>')
+    body.insert(1, f"<nav><ol>{''.join(toc)}</ol></nav>")
+
+    page = (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">'
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style>"
+        f"<script>{_SCRIPT}</script></head>\n<body>\n" + "\n".join(body) + "\n</body></html>\n"
+    )
+    md_path = out_dir / "report.md"
+    html_path = out_dir / "report.html"
+    md_path.write_text("\n".join(md), encoding="utf-8")
+    html_path.write_text(page, encoding="utf-8")
+    return md_path, html_path
