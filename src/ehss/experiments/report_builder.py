@@ -137,9 +137,9 @@ def _landscape_section(rep, land, summaries):
         finite = np.isfinite(obj)
         if finite.any():
             i, j = np.unravel_index(np.nanargmin(np.where(finite, obj, np.nan)), obj.shape)
-            span = np.nanmax(np.where(finite, obj, np.nan), axis=0) - np.nanmin(
-                np.where(finite, obj, np.nan), axis=0
-            )
+            cols = finite.any(axis=0)
+            masked = np.where(finite, obj, np.nan)[:, cols]
+            span = np.nanmax(masked, axis=0) - np.nanmin(masked, axis=0)
             body.append(
                 f"- **{variant}**: grid minimum Obj {_fmt(obj[i, j])} at lambda = "
                 f"{_fmt(lam[j])}, gamma_a = {_fmt(gam[i], 3)}; largest change of Obj along "

@@ -1,0 +1,132 @@
+"""CLI and experiment registry: every key runs at a tiny budget; errors name the thing."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from ehss.cli import main
+from ehss.experiments import REGISTRY, load_config, resolve, ultimate_bound
+from ehss.experiments.runner import Reproduction
+from ehss.simulate import SimulationResult
+
+TINY = {"all": {"t_final": 0.5, "n_runs": 2, "colony_size": 4, "max_cycles": 1,
+                "grid_lam": 2, "grid_gamma": 2, "tuning_max_steps": 3000}}  # fmt: skip
+
+
+@pytest.mark.parametrize("key", sorted(REGISTRY))
+def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
+    from ehss.experiments import reproduce
+
+    html = reproduce([key], out=tmp_path, quick=True, config=TINY)
+    assert html.exists() and html.read_text().count("<img") >= 1
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert prov["experiments"] == [key] and prov["version"]
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    assert cfg[key]["t_final"] == 0.5
+    spec = REGISTRY[key]
+    if spec.kind == "table2":
+        for variant in spec.variants:
+            s = json.loads((tmp_path / "table2" / variant / "summary.json").read_text())
+            assert len(s["runs"]) == 2
+            assert np.isfinite(s["best"]["objective"])
+            assert 9 <= s["best"]["lam"] <= 16 and 1e-10 <= s["best"]["gamma_a"] <= 1e-7
+            conv = np.loadtxt(tmp_path / "table2" / variant / "convergence.csv",
+                              delimiter=",", skiprows=1, ndmin=2)  # fmt: skip
+            assert conv.shape[1] == 3 and np.all(np.diff(conv[:, 1:], axis=0) <= 0)
+    elif spec.kind == "response":
+        data = np.loadtxt(tmp_path / key / f"{key}.csv", delimiter=",", skiprows=1)
+        assert data.shape[0] == 501 and np.isfinite(data).all()
+        for f in (tmp_path / "sims").glob("*.npz"):
+            assert SimulationResult.load(f).t[-1] == pytest.approx(0.5)
+    else:
+        grid = np.loadtxt(tmp_path / "landscape" / "paper.csv", delimiter=",", skiprows=1)
+        assert grid.shape == (4, 4)
+
+
+def test_reproduce_quick_end_to_end_and_resume(tmp_path, capsys):
+    assert main(["reproduce", "--quick", "--out", str(tmp_path)]) == 0
+    html = (tmp_path / "report.html").read_text()
+    assert "Table 2" in html and "http://" not in html and "https://" not in html
+    first = json.loads((tmp_path / "table2" / "paper" / "summary.json").read_text())
+    # Resume reloads the finished runs instead of recomputing them.
+    assert main(["reproduce", "table2", "--quick", "--resume", "--out", str(tmp_path)]) == 0
+    again = json.loads((tmp_path / "table2" / "paper" / "summary.json").read_text())
+    assert again["runs"] == first["runs"]
+    assert "reloaded" in capsys.readouterr().err
+
+
+def test_table2_runs_are_deterministic_under_the_seed(tmp_path):
+    a = Reproduction(out=tmp_path / "a", quick=True, config=TINY).table2()
+    b = Reproduction(out=tmp_path / "b", quick=True, config=TINY).table2()
+    assert [r["objective"] for r in a["paper"]["runs"]] == [r["objective"] for r in b["paper"]["runs"]]
+
+
+def test_config_errors_name_the_unknown_thing(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[table2]\nn_runz = 3\n")
+    with pytest.raises(ValueError, match="n_runz"):
+        load_config(bad)
+    bad.write_text("[tabel2]\nn_runs = 3\n")
+    with pytest.raises(ValueError, match="tabel2"):
+        load_config(bad)
+    good = tmp_path / "good.toml"
+    good.write_text("[table2]\nn_runs = 3\nlam_bounds = [10.0, 12.0]\n")
+    spec = resolve("table2", config=tomllib.loads(good.read_text()))
+    assert spec.n_runs == 3 and spec.lam_bounds == (10.0, 12.0)
+    good.write_text("[table2]\nlam_bounds = [12.0, 10.0]\n")
+    with pytest.raises(ValueError, match="lam_bounds.*low < high"):
+        resolve("table2", config=load_config(good))
+    assert main(["reproduce", "fig99", "--out", str(tmp_path)]) == 2
+
+
+def test_ultimate_bound_matches_a_direct_computation():
+    lam = 16.0
+    a4, a5, a6 = 1.5 + lam, 1 + lam**-3 + 0.5 / lam, lam**-4
+    phi = np.array([[1, lam, a4 / lam**2], [0, 1, a5 / lam**2], [0, 0, a6 / lam**2]])
+    smin = np.linalg.eigvalsh(phi @ phi.T).min()
+    assert ultimate_bound(lam, 0.1) == pytest.approx(0.01 / (lam * smin), rel=1e-6)
+
+
+def test_cli_simulate_writes_summary_csv_and_png(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["simulate", "--controller", "adaptive-backstepping", "--reference", "step:0.2",
+               "--plant", "vibrator-ground", "--set", "lam=13.5585", "--set", "gamma_a=1e-10",
+               "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] and summary["objective"] == pytest.approx(0.213126, rel=1e-4)
+    assert summary["gains"] == {"lam": 13.5585, "gamma_a": 1e-10}
+    assert summary["peak_valve_current_A"] > 0.5  # the paper variant's first-ms spike
+    assert 0.99 < summary["peak_pressure_ratio"] <= 1.0001
+    assert summary["integrator"]["steps"] > 0
+    assert (out / "timeseries.csv").exists() and (out / "response.png").stat().st_size > 10_000
+    loaded = SimulationResult.load(out)
+    assert loaded.metrics["objective"] == pytest.approx(summary["objective"])
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["simulate", "--reference", "ramp:0.2"], "sum-of-sines"),
+        (["simulate", "--set", "lambda=9"], "valid"),
+        (["simulate", "--set", "lam=abc"], "number"),
+        (["simulate", "--set", "lam=-1"], "lam"),
+    ],
+)
+def test_cli_bad_input_gives_an_error_listing_valid_choices(argv, needle, tmp_path, capsys):
+    assert main([*argv, "--out", str(tmp_path)]) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_cli_list_and_help(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for key in REGISTRY:
+        assert key in out
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "ABC-BSC" in capsys.readouterr().out
