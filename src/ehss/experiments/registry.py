@@ -44,8 +44,9 @@ class ExperimentSpec:
     # Step budget per candidate during tuning: a candidate past it (a chattering loop)
     # scores +inf instead of stalling the run.
     tuning_max_steps: int = 20000
-    # Integrator tolerance during tuning (Obj error ~5e-7 relative at 1e-6, measured).
-    tuning_rtol: float = 1e-6
+    # Integrator tolerance during tuning. 1e-6 is not enough for the paper variant near
+    # lambda = 16: Obj errors of 3e-5 and false pressure-limit failures (measured).
+    tuning_rtol: float = 1e-7
     # Landscape grid.
     grid_lam: int = 15
     grid_gamma: int = 7
