@@ -107,6 +107,25 @@ def _check_labels(results, labels, name="results"):
     return results, labels
 
 
+def _shared_legend(axes):
+    """One legend above all panels (entries de-duplicated), so no panel's data is hidden."""
+    entries = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            entries.setdefault(lab, h)
+    # Anchored to the top panel, not the figure, so constrained layout stacks it under
+    # the suptitle instead of drawing it on top.
+    axes[0].legend(
+        list(entries.values()), list(entries), loc="lower center", bbox_to_anchor=(0.5, 1.0),
+        ncols=min(len(entries), 4), frameon=False,
+    )  # fmt: skip
+
+
+def _markers(n_points: int) -> dict:
+    """Show the samples themselves where a window holds only a few of them."""
+    return {"marker": "o", "ms": 3} if n_points <= 60 else {}
+
+
 def _crop(t, t_max):
     if t_max is None:
         return np.ones(t.shape, dtype=bool)
@@ -160,7 +179,7 @@ def plot_response(
             elif panel == "error":
                 ax.axhline(0.0, color="k", lw=0.6)
             ax.set_ylabel(ylabel)
-            ax.legend(loc="best")
+        _shared_legend(axes.ravel())
         axes[-1, 0].set_xlabel("time $t$ [s]")
         if t_max is not None:
             axes[-1, 0].set_xlim(left=min(float(r.t[0]) for r in results), right=t_max)
@@ -221,14 +240,13 @@ def plot_control_zoom(
             scale = 1e3 if ms else 1.0
             for k, (res, label) in enumerate(zip(results, labels, strict=True)):
                 keep = (res.t >= a) & (res.t <= b)
-                ax.plot(
-                    res.t[keep] * scale, res.u[keep], color=_COLORS[k % len(_COLORS)], label=label
-                )
+                ax.plot(res.t[keep] * scale, res.u[keep], color=_COLORS[k % len(_COLORS)],
+                        label=label, **_markers(int(keep.sum())))  # fmt: skip
             ax.set_xlim(a * scale, min(b, max(float(r.t[-1]) for r in results)) * scale)
             ax.set_xlabel("time $t$ [ms]" if ms else "time $t$ [s]")
             ax.set_title(f"{a * scale:g} to {b * scale:g} {'ms' if ms else 's'}")
             ax.set_ylabel("control input $u$ [A]")
-        axes[0, 0].legend(loc="best")
+        _shared_legend(axes[:1, 0])
         if title:
             fig.suptitle(title)
         return _save(fig, path)
@@ -387,6 +405,7 @@ def plot_landscape(
                     edgecolors="k",
                     linewidths=0.7,
                     zorder=3,
+                    clip_on=False,
                     label=f"ABC results (n = {len(pts)})",
                 )
             )
@@ -401,6 +420,7 @@ def plot_landscape(
                     c="cyan",
                     linewidths=2.0,
                     zorder=4,
+                    clip_on=False,
                     label=f"grid minimum ({lam[j]:.4g}, {gamma[i]:.3g})",
                 )
             )
@@ -415,11 +435,12 @@ def plot_landscape(
                     edgecolors="k",
                     linewidths=0.6,
                     zorder=5,
+                    clip_on=False,
                     label=f"paper ({paper_point[0]:.6g}, {paper_point[1]:.3g})",
                 )
             )
-        ax.set_xlabel(r"gain $\lambda$ [-]")
-        ax.set_ylabel(r"adaptation gain $\gamma_a$ [-]")
+        ax.set_xlabel(r"gain $\lambda$ [1]")
+        ax.set_ylabel(r"adaptation gain $\gamma_a$ (log scale)")
         if handles:
             ax.legend(handles=handles, loc="best")
         if title:
