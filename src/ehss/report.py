@@ -246,7 +246,10 @@ def plot_control_zoom(
             ax.set_xlabel("time $t$ [ms]" if ms else "time $t$ [s]")
             ax.set_title(f"{a * scale:g} to {b * scale:g} {'ms' if ms else 's'}")
             ax.set_ylabel("control input $u$ [A]")
-        _shared_legend(axes[:1, 0])
+        # Below the panels: above them it would collide with the window titles.
+        handles, names = axes[0, 0].get_legend_handles_labels()
+        fig.legend(handles, names, loc="outside lower center", ncols=min(len(names), 4),
+                   frameon=False)  # fmt: skip
         if title:
             fig.suptitle(title)
         return _save(fig, path)
