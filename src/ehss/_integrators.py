@@ -412,6 +412,26 @@ def _norm(v, y, atol, rtol):
     return math.sqrt(s / v.shape[0])
 
 
+# Recompute the Jacobian after a step whose Newton contraction exceeded this.
+JAC_THETA = 0.1
+# Newton stops when its estimated remaining error is below this fraction of the tolerance.
+NEWTON_KAPPA = 0.01
+
+
+@nb.njit(cache=True)
+def _fd_jacobian(t, y, f0, pp, rp, cp, atol, rtol, J, yt, fp):
+    """Forward-difference Jacobian of the closed loop at (t, y), f0 = f(t, y)."""
+    n = y.shape[0]
+    sq = 1.4901161193847656e-08
+    for c in range(n):
+        yt[:] = y
+        d = sq * max(abs(y[c]), atol[c] / rtol)
+        yt[c] += d
+        closed_loop(t, yt, pp, rp, cp, fp)
+        for i in range(n):
+            J[i, c] = (fp[i] - f0[i]) / d
+
+
 @nb.njit(cache=True)
 def sdirk_run(
     x0, t_final, pp, rp, cp, rtol, atol, h_init, h_max, max_steps,
@@ -436,7 +456,6 @@ def sdirk_run(
     J = np.empty((n, n))
     E = np.empty((n, n))
     piv = np.empty(n, dtype=np.int64)
-    sq = math.sqrt(2.220446049250313e-16)
 
     t = 0.0
     u = closed_loop(t, y, pp, rp, cp, f0)
@@ -450,6 +469,8 @@ def sdirk_run(
     h = h_init
     nstep = 0
     nrej = 0
+    need_jac = True
+    fresh = False
     if not _check_state(t, y, pd, m):
         m[M_NRHS] = nrhs
         return
@@ -458,14 +479,12 @@ def sdirk_run(
             m[M_STATUS] = ST_MAXSTEPS
             m[M_TFAIL] = t
             break
-        for c in range(n):
-            yt[:] = y
-            d = sq * max(abs(y[c]), atol[c] / rtol)
-            yt[c] += d
-            closed_loop(t, yt, pp, rp, cp, fp)
-            for i in range(n):
-                J[i, c] = (fp[i] - f0[i]) / d
-        nrhs += n
+        if need_jac:
+            _fd_jacobian(t, y, f0, pp, rp, cp, atol, rtol, J, yt, fp)
+            nrhs += n
+            fresh = True
+            need_jac = False
+        theta_max = 0.0
         while True:
             h = min(h, h_max, t_end - t)
             if h < 1e-14 * max(1.0, t):
@@ -504,9 +523,11 @@ def sdirk_run(
                         break
                     if it > 0:
                         theta = dn / dn_old if dn_old > 0.0 else 0.0
+                        if theta > theta_max:
+                            theta_max = theta
                         if theta >= 0.99:
                             break
-                        if theta / (1.0 - theta) * dn <= 0.05:
+                        if theta / (1.0 - theta) * dn <= NEWTON_KAPPA:
                             ok = True
                             break
                     elif dn <= 1e-3:
@@ -520,8 +541,14 @@ def sdirk_run(
                     K[s, i] = (Y[i] - base[i]) / _SG
                 s += 1
             if not converged:
-                h *= 0.25
                 nrej += 1
+                if not fresh:
+                    # A stale Jacobian may be to blame: refresh it before shortening h.
+                    _fd_jacobian(t, y, f0, pp, rp, cp, atol, rtol, J, yt, fp)
+                    nrhs += n
+                    fresh = True
+                else:
+                    h *= 0.25
                 continue
             # Y is the new solution (stiffly accurate); filtered error estimate.
             for i in range(n):
@@ -541,6 +568,9 @@ def sdirk_run(
                 break
             h *= max(0.2, fac)
             nrej += 1
+        # Simplified Newton keeps the Jacobian while it converges fast (Hairer & Wanner IV.8).
+        need_jac = theta_max > JAC_THETA
+        fresh = False
         t_new = t + h
         u = closed_loop(t_new, Y, pp, rp, cp, f1)
         nrhs += 1
