@@ -1,0 +1,458 @@
+"""Simulation engine: PAPER-SPEC 8 numbers, integrator accuracy and order, chattering,
+tracking, failures as results, batch path, persistence.
+
+Cost is kept small: SDIRK runs take milliseconds; the few scipy Radau references take
+0.2-1 s each; sliding-mode runs use a zero-order hold, a boundary layer or a short horizon.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ehss import references as R
+from ehss.controllers import (
+    AdaptiveBackstepping,
+    BacksteppingGains,
+    SlidingMode,
+    fixed_gain_backstepping,
+)
+from ehss.controllers.backstepping import coefficients
+from ehss.objective import Objective
+from ehss.plant import EHSSParams, plant_from_name
+from ehss.simulate import (
+    STATUS_MESSAGES,
+    Integrator,
+    SimulationResult,
+    resolve_method,
+    simulate,
+    simulate_batch,
+)
+
+PLANT = plant_from_name("vibrator-ground")
+STEP = R.step(0.2)
+RADAU = Integrator(method="radau", rtol=1e-8)
+
+
+def paper(lam, gamma_a=1e-10, **kw):
+    return AdaptiveBackstepping(gains=BacksteppingGains(lam, gamma_a), **kw)
+
+
+def ce(lam, gamma_a=1e-10, **kw):
+    return paper(lam, gamma_a, variant="certainty-equivalence", **kw)
+
+
+# ---------------------------------------------------------------------------------------
+# (1) PAPER-SPEC 8
+
+
+@pytest.mark.parametrize(
+    "lam, obj, se1, su2, e1_end",
+    [
+        (9.0, 0.372109, 0.371097, 1.0121e-3, 0.010080),
+        (13.5585, 0.213126, 0.211888, 1.2377e-3, 0.006890),
+    ],
+)
+def test_spec_section_8_table(lam, obj, se1, su2, e1_end):
+    res = simulate(PLANT, paper(lam), STEP)
+    assert res.success and res.status == 0 and res.message == "ok"
+    assert res.stats["method"] == "sdirk"
+    m = res.metrics
+    assert res.objective == pytest.approx(obj, rel=1e-4)
+    assert m["sum_e1_sq"] == pytest.approx(se1, rel=1e-4)
+    assert m["sum_u_sq"] == pytest.approx(su2, rel=1e-3)
+    assert m["objective"] == pytest.approx(m["sum_e1_sq"] + m["sum_u_sq"], rel=1e-14)
+    e1 = res.e1
+    assert e1[0] == -0.2  # a step is constant from t = 0
+    assert e1[-1] == m["steady_state_e1"]
+    assert abs(e1[-1] - e1_end) < 1e-5
+    # Steady state predicted by h = 0 at equilibrium (xi2 = -d, a = 0): e1 = alpha5 d/alpha4.
+    # Measured: |e1(20) - alpha5 d/alpha4| = 1.4e-5 m at lambda = 9, 1.5e-6 m at 13.5585.
+    # It is not 0 because h is not exactly 0 at equilibrium: the valve must still supply
+    # the leakage flow, and the boundary-layer term -M^2 h/(M|h| + eps) - k_o h can only
+    # command that u with h ~ -v eps / M^2 != 0; the offset of e1 is that h over alpha4.
+    a4, a5, _ = coefficients(lam)
+    assert abs(e1[-1] - a5 * 0.1 / a4) < 2e-5
+    # the tail has settled: e1 over the last 2 s moves by much less than the offset
+    assert np.ptp(e1[-200:]) < 1e-6
+
+
+@pytest.mark.parametrize("lam, obj", [(9.0, 0.993765), (13.5585, 0.822695), (16.0, 0.774518)])
+def test_spec_certainty_equivalence_values(lam, obj):
+    res = simulate(PLANT, ce(lam), STEP)
+    assert res.success
+    assert res.objective == pytest.approx(obj, rel=1e-4)
+    # CE is smooth: peak currents of a few mA (measured 4.6 mA at 13.5585, 10.5 mA at 16),
+    # no 0.8-8.5 A spike as in the paper variant
+    assert res.metrics["max_abs_u"] < 0.02
+    assert simulate(PLANT, paper(lam), STEP).metrics["max_abs_u"] > 0.5
+
+
+def test_objective_falls_with_lambda_and_is_flat_in_gamma():
+    """PAPER-SPEC 8: Obj falls with lambda over [9, 16] and barely depends on gamma_a."""
+    g = np.array([[9.0, 1e-10], [11.0, 1e-10], [13.5585, 1e-10], [16.0, 1e-10], [16.0, 1e-7]])
+    res = simulate_batch(PLANT, paper(9.0), STEP, g)
+    assert res.success.all()
+    assert np.all(np.diff(res.objective[:4]) < 0)
+    assert abs(res.objective[4] - res.objective[3]) < 4e-5
+
+
+# ---------------------------------------------------------------------------------------
+# (2) SDIRK against scipy Radau
+
+
+@pytest.mark.parametrize(
+    "label, ctrl",
+    [
+        ("paper 9 1e-10", paper(9.0, 1e-10)),
+        pytest.param(
+            "paper 16 1e-7",
+            paper(16.0, 1e-7),
+            marks=pytest.mark.xfail(
+                strict=False,
+                reason="bug since 9e6fced (Integrator.h_max 0.05 -> 1 s): u on the 0.01 s grid "
+                "comes from cubic-Hermite states over long steps, and the paper variant's "
+                "high-gain law amplifies that error; Obj off by 1.7e-4 (rtol 1e-7) and 7.9 % "
+                "(rtol 1e-8) while e1 agrees to 5e-9 m; h_max = 0.05 gives 2.8e-7",
+            ),
+        ),
+        ("paper 13.5585 1e-9", paper(13.5585, 1e-9)),
+        ("ce 9 1e-10", ce(9.0, 1e-10)),
+        ("ce 16 1e-7", ce(16.0, 1e-7)),
+        # gamma_a = 0: the default gamma_a = 1e-8 agrees too (6e-7) but Radau needs 8 s there
+        ("bsc lam 10 non-adaptive", fixed_gain_backstepping(gamma_a=0.0)),
+        ("smc boundary layer 50", SlidingMode(boundary_layer=50.0)),
+    ],
+)
+def test_sdirk_matches_scipy_radau(label, ctrl):
+    # measured relative objective differences: 7.5e-8, 3.6e-9, 1.5e-7, 8.6e-10, 3.8e-9,
+    # 2.8e-8, 2.0e-8; max |e1| differences 1.4e-8 m or less
+    a = simulate(PLANT, ctrl, STEP)
+    b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
+    assert a.stats["method"] == "sdirk" and b.stats["method"] == "radau"
+    assert a.success and b.success
+    assert abs(a.objective - b.objective) <= 1e-6 * b.objective
+    assert np.max(np.abs(a.e1 - b.e1)) < 1e-6
+    assert a.metrics["steady_state_e1"] == pytest.approx(b.metrics["steady_state_e1"], abs=1e-7)
+
+
+def test_sampled_u_accurate_with_short_max_step():
+    """Companion of the xfail above: with h_max = 0.05 s the paper variant at (16, 1e-7)
+    agrees with Radau (measured 2.8e-7 at rtol 1e-7, 3.1e-8 at rtol 1e-8)."""
+    ctrl = paper(16.0, 1e-7)
+    b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
+    for rtol in (1e-7, 1e-8):
+        a = simulate(PLANT, ctrl, STEP, integrator=Integrator(rtol=rtol, h_max=0.05))
+        assert abs(a.objective - b.objective) <= 1e-6 * b.objective
+        assert np.max(np.abs(a.u - b.u)) < 1e-4
+
+
+def test_smc_zero_order_hold_independent_of_substeps():
+    """sign() has no Radau reference; under a ZOH the plant between samples is smooth, so
+    the RK4 substep count must not matter (measured: Obj 1.1e-7 rel, e1 2.3e-7 m)."""
+    ctrl = SlidingMode(sample_period=1e-4)
+    a = simulate(PLANT, ctrl, STEP, integrator=Integrator(zoh_substeps=1))
+    b = simulate(PLANT, ctrl, STEP, integrator=Integrator(zoh_substeps=4))
+    assert a.stats["method"] == b.stats["method"] == "zoh"
+    assert a.success and b.success
+    assert abs(a.objective - b.objective) <= 1e-6 * b.objective
+    assert np.max(np.abs(a.e1 - b.e1)) < 1e-6
+
+
+# ---------------------------------------------------------------------------------------
+# (3) Convergence
+
+
+def test_rk4_kernel_is_fourth_order():
+    """Smooth case: CE variant, gamma_a = 0 (no projection switch), 0.5 s of the step.
+
+    (With adaptation on, the projection layer of the xi3^2 component, 1e-15 wide, is
+    stiffer than any explicit step and RK4 plateaus 4e-10 m from SDIRK; at t_final = 0.5 and
+    dt <= 4e-6 the error is at round-off, hence the larger steps here.)
+    Measured errors of Obj: 2.53e-10, 1.57e-11, 9.7e-13 (ratios 16.1, 16.2).
+    """
+    ctrl = ce(13.5585, 0.0)
+    ob = Objective(t_final=0.5)
+    ref = simulate(PLANT, ctrl, STEP, objective=ob, integrator=Integrator("sdirk", rtol=1e-12))
+    errs_obj, errs_e1 = [], []
+    for dt in (2e-5, 1e-5, 5e-6):
+        r = simulate(PLANT, ctrl, STEP, objective=ob, integrator=Integrator("rk4", dt=dt))
+        assert r.stats["method"] == "rk4" and r.success
+        assert r.stats["steps"] == round(0.5 / dt)
+        errs_obj.append(abs(r.objective - ref.objective))
+        errs_e1.append(np.max(np.abs(r.e1 - ref.e1)))
+    for errs in (errs_obj, errs_e1):
+        ratios = np.array(errs[:-1]) / np.array(errs[1:])
+        assert np.all((ratios > 8) & (ratios < 32)), (errs, ratios)
+    assert errs_obj[-1] < 1e-11
+
+
+def test_sdirk_error_falls_with_rtol():
+    ctrl = ce(13.5585, 1e-10)
+    ob = Objective(t_final=0.5)
+    ref = simulate(PLANT, ctrl, R.sine(), objective=ob, integrator=Integrator(rtol=1e-12))
+    errs, steps = [], []
+    for rtol in (1e-5, 1e-7, 1e-9):
+        r = simulate(PLANT, ctrl, R.sine(), objective=ob, integrator=Integrator(rtol=rtol))
+        e = np.max(np.abs(r.x[:, :3] - ref.x[:, :3]) / np.array([0.01, 0.1, 1e6]))
+        errs.append(e)
+        steps.append(r.stats["steps"])
+        # the scaled global error stays within a modest multiple of the tolerance
+        assert e < 100 * rtol
+    assert errs[0] > 10 * errs[1] > 100 * errs[2]
+    assert steps[0] < steps[1] < steps[2]
+
+
+# ---------------------------------------------------------------------------------------
+# (4) Chattering
+
+
+def test_paper_variant_chatters_on_sinusoid_at_large_lambda():
+    """PAPER-SPEC 8: at lambda = 13.5585 on 0.05 sin t the paper variant chatters (TV ~125
+    over 20 s); at lambda = 9 it does not. Two seconds suffice (measured TV 14.4 vs 0.07)."""
+    ob = Objective(t_final=2.0)
+    hi = simulate(PLANT, paper(13.5585), R.sine(), objective=ob)
+    lo = simulate(PLANT, paper(9.0), R.sine(), objective=ob)
+    assert hi.success and lo.success
+    tv_hi, tv_lo = hi.metrics["total_variation_u"], lo.metrics["total_variation_u"]
+    assert tv_hi > 5.0
+    assert tv_hi > 50 * tv_lo
+    # the tracking itself is fine: late error small in both
+    assert np.max(np.abs(hi.e1[100:])) < 0.02
+
+
+def test_smc_chatters_under_zero_order_hold_and_boundary_layer_cures_it():
+    """Measured TV of u over 20 s: SMC ZOH 1e-4 s 3.25, same with boundary layer 50 0.017,
+    CE backstepping 0.0096."""
+    smc = simulate(PLANT, SlidingMode(sample_period=1e-4), STEP)
+    smc_bl = simulate(PLANT, SlidingMode(sample_period=1e-4, boundary_layer=50.0), STEP)
+    bsc = simulate(PLANT, ce(13.5585), STEP)
+    assert smc.success and smc_bl.success and bsc.success
+    tv = smc.metrics["total_variation_u"]
+    assert tv > 1.0
+    assert tv >= 10 * bsc.metrics["total_variation_u"]
+    assert tv >= 10 * smc_bl.metrics["total_variation_u"]
+    # chattering costs nothing in tracking: late error of the sign law stays small
+    assert smc.metrics["late_max_abs_e1"] < 0.01
+
+
+def test_continuous_smc_slides_smoothly_short_horizon():
+    """Continuous sign() law (auto -> RK4 at 1e-5) barely chatters; the ZOH one does."""
+    ob = Objective(t_final=2.0)
+    cont = simulate(PLANT, SlidingMode(), STEP, objective=ob)
+    zoh = simulate(PLANT, SlidingMode(sample_period=1e-4), STEP, objective=ob)
+    assert cont.stats["method"] == "rk4" and zoh.stats["method"] == "zoh"
+    assert cont.metrics["total_variation_u"] < 0.1  # measured 0.024
+    assert zoh.metrics["total_variation_u"] > 5 * cont.metrics["total_variation_u"]  # 0.31
+
+
+# ---------------------------------------------------------------------------------------
+# (5) Tracking
+
+REFS = {
+    "step 0.2": R.step(0.2),
+    "step 0.3": R.step(0.3),
+    "sine": R.sine(),
+    "sum of sines": R.sum_of_sines(),
+}
+# (controller, bound on max |e1| over t > 10 s [m]); measured maxima over the 4 references:
+# paper lambda 9: 0.0108; CE 13.5585: 0.0075; BSC: 0.0098; SMC ZOH: 0.0051;
+# SMC boundary layer 50 (continuous): 0.0302
+TRACKERS = {
+    "paper 9": (paper(9.0), 0.02),
+    "ce 13.5585": (ce(13.5585), 0.015),
+    "bsc": (fixed_gain_backstepping(), 0.02),
+    "smc zoh": (SlidingMode(sample_period=1e-4), 0.01),
+    "smc bl 50": (SlidingMode(boundary_layer=50.0), 0.06),
+}
+
+
+@pytest.mark.parametrize("ref_name", list(REFS))
+@pytest.mark.parametrize("ctrl_name", list(TRACKERS))
+def test_every_controller_tracks_every_reference(ctrl_name, ref_name):
+    ctrl, bound = TRACKERS[ctrl_name]
+    ref = REFS[ref_name]
+    res = simulate(PLANT, ctrl, ref)
+    assert res.success, res.message
+    late = res.metrics["late_max_abs_e1"]
+    np.testing.assert_allclose(late, np.max(np.abs(res.e1[res.t > 10.0])), rtol=1e-12)
+    assert late < bound
+    if not ref.terms:  # a step: the error really converged from e1(0) = -r
+        assert res.e1[0] == -ref.offset and late < 0.2 * ref.offset
+    np.testing.assert_allclose(res.r, ref(res.t)[0], rtol=0, atol=1e-15)
+
+
+# ---------------------------------------------------------------------------------------
+# (6) Failures are results; batch path
+
+
+@pytest.mark.parametrize(
+    "plant, ctrl, status",
+    [
+        (PLANT, paper(13.5585, k_o=1e9), 3),  # step size underflow at t ~ 6e-12 s
+        (plant_from_name("vibrator-ground", params=EHSSParams(supply_pressure=2e5)), ce(9.0), 1),
+        (PLANT, paper(13.5585, sample_period=1e-5), 1),  # PAPER-SPEC 4: diverges under ZOH
+    ],
+)
+def test_failed_run_is_a_result(plant, ctrl, status):
+    res = simulate(plant, ctrl, STEP)
+    assert res.success is False
+    assert res.status == status
+    assert res.objective == math.inf
+    assert res.message == STATUS_MESSAGES[status] and len(res.message) > 10
+    assert res.stats["failure_time_s"] is not None and res.stats["failure_time_s"] < 20.0
+    assert res.summary()["objective"] == math.inf
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="bug: fixed_run reports the planned n_steps as 'steps' even when the run fails "
+    "early (M_NSTEP is set after the loop regardless of the break)",
+)
+def test_failed_zoh_run_reports_steps_taken():
+    res = simulate(PLANT, paper(13.5585, sample_period=1e-5), STEP)
+    assert not res.success
+    t_fail = res.stats["failure_time_s"]
+    assert res.stats["steps"] <= round(t_fail / 1e-5) + 1
+
+
+def test_batch_bad_rows_and_agreement_with_single_runs():
+    g = np.array([[9.0, 1e-10], [13.5585, 1e-10], [np.nan, 1e-9], [16.0, 1e-7], [9.0, np.inf]])
+    ctrl = paper(9.0)
+    b1 = simulate_batch(PLANT, ctrl, STEP, g)
+    b2 = simulate_batch(PLANT, ctrl, STEP, g)
+    assert list(b1.success) == [True, True, False, True, False]
+    assert b1.objective[2] == math.inf and b1.objective[4] == math.inf
+    assert b1.messages()[2] == STATUS_MESSAGES[2]
+    # determinism: the same input twice gives the same output, bit for bit
+    np.testing.assert_array_equal(b1.metrics, b2.metrics)
+    np.testing.assert_array_equal(b1.objective, b2.objective)
+    # batch == single run, bit for bit
+    for i in (0, 1, 3):
+        s = simulate(PLANT, ctrl.with_gains(g[i]), STEP)
+        assert s.objective == b1.objective[i]
+        assert s.metrics["steps"] == b1.metrics[i, 10]
+    assert b1.objective[0] == pytest.approx(0.372109, rel=1e-4)
+
+
+def test_batch_failed_candidates_do_not_raise():
+    """P_s = 2 bar cannot hold the 0.2 m step (it needs xi3 ~ 2e6 Pa): every row fails."""
+    weak = plant_from_name("vibrator-ground", params=EHSSParams(supply_pressure=2e5))
+    b = simulate_batch(weak, paper(9.0), STEP, [[9.0, 1e-10], [16.0, 1e-7]])
+    assert not b.success.any() and np.all(np.isinf(b.objective))
+    np.testing.assert_array_equal(b.status, [1, 1])
+    assert b.messages() == [STATUS_MESSAGES[1]] * 2
+    assert np.all(b.metrics[:, 14] < 1.0)  # failure_time: within the first second
+
+
+def test_batch_zero_order_hold_smc_matches_single():
+    smc = SlidingMode(sample_period=1e-4)
+    b = simulate_batch(PLANT, smc, STEP, [[40.0, 50.0], [60.0, 50.0]])
+    assert b.objective[0] == simulate(PLANT, smc, STEP).objective
+    assert b.objective[1] == simulate(PLANT, smc.with_gains([60.0, 50.0]), STEP).objective
+
+
+def test_input_errors_raise():
+    with pytest.raises(ValueError, match="radau"):
+        simulate_batch(PLANT, paper(9.0), STEP, [[9.0, 1e-10]], integrator=RADAU)
+    with pytest.raises(ValueError, match=r"shape \(n, 2\)"):
+        simulate_batch(PLANT, paper(9.0), STEP, np.ones((2, 3)))
+    with pytest.raises(ValueError, match="sample_period"):
+        simulate(PLANT, SlidingMode(sample_period=3e-3), STEP)
+    with pytest.raises(ValueError, match="Integrator.dt"):
+        simulate(PLANT, ce(9.0), STEP, integrator=Integrator("rk4", dt=3e-3))
+    with pytest.raises(ValueError, match="multiple of sample_dt"):
+        simulate(PLANT, ce(9.0), STEP, objective=Objective(t_final=0.105))
+    with pytest.raises(ValueError, match="refine"):
+        simulate(PLANT, ce(9.0), STEP, refine=0)
+    with pytest.raises(ValueError, match="plant"):
+        simulate("vibrator-ground", ce(9.0), STEP)
+    with pytest.raises(ValueError, match=r"Integrator.method.*'euler'"):
+        Integrator(method="euler")
+    with pytest.raises(ValueError, match="rtol"):
+        Integrator(rtol=0.0)
+    with pytest.raises(ValueError, match="t_final"):
+        Objective(t_final=-1.0)
+
+
+def test_auto_method_selection():
+    auto = Integrator()
+    assert resolve_method(SlidingMode(), auto) == "rk4"
+    assert resolve_method(SlidingMode(boundary_layer=1.0), auto) == "sdirk"
+    assert resolve_method(SlidingMode(sample_period=1e-4), auto) == "sdirk"  # ZOH path anyway
+    assert resolve_method(paper(9.0), auto) == "sdirk"
+    assert resolve_method(paper(9.0), Integrator("rodas")) == "rodas"
+
+
+def test_rodas_agrees_on_smooth_variant_and_refine_keeps_objective():
+    ob = Objective(t_final=5.0)
+    a = simulate(PLANT, ce(13.5585), STEP, objective=ob)
+    b = simulate(PLANT, ce(13.5585), STEP, objective=ob, integrator=Integrator("rodas"))
+    assert b.stats["method"] == "rodas" and b.success
+    assert b.objective == pytest.approx(a.objective, rel=1e-5)
+    c = simulate(PLANT, ce(13.5585), STEP, objective=ob, refine=4)
+    assert c.t.size == 4 * 500 + 1 and c.t[1] == pytest.approx(0.0025)
+    np.testing.assert_allclose(c.e1[::4], a.e1, rtol=0, atol=1e-8)
+    assert c.objective == pytest.approx(a.objective, rel=1e-7)
+
+
+def test_custom_objective_weights():
+    ob = Objective(t_final=2.0, weight_error=2.0, weight_control=0.5)
+    r = simulate(PLANT, ce(9.0), STEP, objective=ob)
+    m = r.metrics
+    assert m["objective"] == pytest.approx(2 * m["sum_e1_sq"] + 0.5 * m["sum_u_sq"], rel=1e-13)
+    np.testing.assert_allclose(m["sum_e1_sq"], np.sum(r.e1[1:] ** 2), rtol=1e-12)
+    np.testing.assert_allclose(m["sum_u_sq"], np.sum(r.u[1:] ** 2), rtol=1e-12)
+    np.testing.assert_allclose(m["ise"], 0.01 * m["sum_e1_sq"], rtol=1e-12)
+    np.testing.assert_allclose(m["iae"], 0.01 * np.sum(np.abs(r.e1[1:])), rtol=1e-12)
+    assert m["max_abs_u"] >= np.max(np.abs(r.u))
+
+
+# ---------------------------------------------------------------------------------------
+# (7) Persistence
+
+
+def _same_meta(a: SimulationResult, b: SimulationResult):
+    assert a.state_labels == b.state_labels
+    assert (a.success, a.status, a.message) == (b.success, b.status, b.message)
+    for key, val in a.metrics.items():
+        if isinstance(val, float) and math.isnan(val):
+            assert math.isnan(b.metrics[key])
+        else:
+            assert b.metrics[key] == val
+    assert b.settings["integrator"]["method"] == a.settings["integrator"]["method"]
+    assert b.stats["steps"] == a.stats["steps"]
+
+
+@pytest.mark.parametrize("ctrl", [ce(9.0), SlidingMode(sample_period=1e-4)])
+def test_save_load_round_trip(tmp_path, ctrl):
+    res = simulate(PLANT, ctrl, R.sine(), objective=Objective(t_final=1.0), refine=2)
+    p = res.save(tmp_path / "sub" / "run.npz")
+    assert p.exists()
+    back = SimulationResult.load(p)
+    for name in ("t", "x", "u", "r"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
+    _same_meta(res, back)
+    assert back.objective == res.objective
+
+    d = res.save(tmp_path / "csvdir")
+    assert (d / "timeseries.csv").exists() and (d / "result.json").exists()
+    header = (d / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header == ["t_s", *res.state_labels, "u_A", "r_m", "e1_m"]
+    back = SimulationResult.load(d)
+    np.testing.assert_allclose(back.t, res.t, rtol=1e-8, atol=0)
+    for name in ("x", "u", "r"):
+        np.testing.assert_allclose(getattr(back, name), getattr(res, name), rtol=1e-11, atol=0)
+    np.testing.assert_allclose(back.e1, res.e1, rtol=0, atol=1e-12)
+    assert back.x.shape == res.x.shape
+    _same_meta(res, back)
+
+
+def test_save_load_failed_run(tmp_path):
+    res = simulate(PLANT, paper(13.5585, k_o=1e9), STEP, objective=Objective(t_final=1.0))
+    back = SimulationResult.load(res.save(tmp_path / "fail.npz"))
+    assert back.success is False and back.objective == math.inf
+    assert back.message == res.message
+    assert back.stats["failure_time_s"] == res.stats["failure_time_s"]
