@@ -130,3 +130,12 @@ def test_cli_list_and_help(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     assert "ABC-BSC" in capsys.readouterr().out
+
+
+def test_table2_serial_equals_process_pool_bit_for_bit(tmp_path):
+    serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).table2()
+    pooled = Reproduction(out=tmp_path / "p", quick=True, config=TINY, workers=2).table2()
+    for variant in serial:
+        a = [(r["objective"], r["lam"], r["gamma_a"]) for r in serial[variant]["runs"]]
+        b = [(r["objective"], r["lam"], r["gamma_a"]) for r in pooled[variant]["runs"]]
+        assert a == b

@@ -25,6 +25,7 @@ any callable
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 import time
 import uuid
@@ -117,7 +118,12 @@ class ProcessPoolMap:
 
     def _ensure(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.n_workers)
+            # forkserver, not fork: a parent that already ran numba's OpenMP-parallel
+            # kernels cannot fork safely (GNU OpenMP terminates the child).
+            ctx = multiprocessing.get_context(
+                "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+            )
+            self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx)
         return self._pool
 
     def __call__(self, func: Callable, iterable: Iterable) -> list:
