@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from ehss.controllers import AdaptiveBackstepping, BacksteppingGains
+from ehss.controllers import AdaptiveBackstepping
 from ehss.plant import plant_from_name
 from ehss.references import step
 from ehss.simulate import Integrator, simulate, simulate_batch
@@ -61,25 +61,33 @@ def main(argv=None):
     ok = b.success
     per = b.wall_time / len(G)
     steps = b.metrics[:, 10]
-    print(f"\nbatch: {len(G)} candidates in {b.wall_time:.3f} s on all cores = "
-          f"{per * 1e3:.2f} ms per candidate (call overhead {t_over * 1e3:.1f} ms); "
-          f"{int(ok.sum())} succeeded; steps median {np.median(steps):.0f}, max {steps.max():.0f}")
+    print(
+        f"\nbatch: {len(G)} candidates in {b.wall_time:.3f} s on all cores = "
+        f"{per * 1e3:.2f} ms per candidate (call overhead {t_over * 1e3:.1f} ms); "
+        f"{int(ok.sum())} succeeded; steps median {np.median(steps):.0f}, max {steps.max():.0f}"
+    )
     slow = np.argsort(b.metrics[:, 12])[-3:]
     for i in slow:
-        print(f"  costliest: lambda {G[i, 0]:.3f}, gamma_a {G[i, 1]:.2e}: "
-              f"{b.metrics[i, 10]:.0f} steps, {b.metrics[i, 12]:.0f} rhs, TV(u) {b.metrics[i, 8]:.2f}")
+        print(
+            f"  costliest: lambda {G[i, 0]:.3f}, gamma_a {G[i, 1]:.2e}: "
+            f"{b.metrics[i, 10]:.0f} steps, {b.metrics[i, 12]:.0f} rhs, TV(u) {b.metrics[i, 8]:.2f}"
+        )
     del b1
     if not args.skip_chatter:
         c = ctrl.with_gains([12.0, 1e-10])
         for rtol in (1e-6, 1e-7):
             t0 = time.perf_counter()
             res = simulate(plant, c, ref, integrator=Integrator(rtol=rtol))
-            print(f"\nchattering candidate lambda = 12, rtol {rtol:g}: Obj {res.objective:.6f} "
-                  f"(spec RK4 reference 0.25154), TV(u) {res.metrics['total_variation_u']:.1f}, "
-                  f"{res.stats['steps']} steps, {time.perf_counter() - t0:.2f} s")
+            print(
+                f"\nchattering candidate lambda = 12, rtol {rtol:g}: Obj {res.objective:.6f} "
+                f"(spec RK4 reference 0.25154), TV(u) {res.metrics['total_variation_u']:.1f}, "
+                f"{res.stats['steps']} steps, {time.perf_counter() - t0:.2f} s"
+            )
     if ratios:
-        print(f"\nspeed-up of the single-run path over scipy Radau: "
-              f"{min(ratios):.0f}x to {max(ratios):.0f}x")
+        print(
+            f"\nspeed-up of the single-run path over scipy Radau: "
+            f"{min(ratios):.0f}x to {max(ratios):.0f}x"
+        )
 
 
 if __name__ == "__main__":

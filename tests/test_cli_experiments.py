@@ -62,7 +62,9 @@ def test_reproduce_quick_end_to_end_and_resume(tmp_path, capsys):
 def test_table2_runs_are_deterministic_under_the_seed(tmp_path):
     a = Reproduction(out=tmp_path / "a", quick=True, config=TINY).table2()
     b = Reproduction(out=tmp_path / "b", quick=True, config=TINY).table2()
-    assert [r["objective"] for r in a["paper"]["runs"]] == [r["objective"] for r in b["paper"]["runs"]]
+    assert [r["objective"] for r in a["paper"]["runs"]] == [
+        r["objective"] for r in b["paper"]["runs"]
+    ]
 
 
 def test_config_errors_name_the_unknown_thing(tmp_path):

@@ -31,8 +31,8 @@ import math
 import numba as nb
 import numpy as np
 
-from .controllers import control_law
 from .controllers import backstepping as _bs
+from .controllers import control_law
 from .plant import P_PD, plant_rhs
 from .references import reference_eval
 
@@ -694,7 +694,7 @@ def batch_run(
 ):  # fmt: skip
     """Run one closed loop per row of ``gains`` (written into ``cp[slots]``), in parallel.
 
-    ``method`` 0 = SDIRK4, 1 = fixed step / ZOH, 2 = RODAS. ``out[i]`` receives the metrics of row i.
+    ``method`` 0 = SDIRK4, 1 = fixed step / ZOH, 2 = RODAS; ``out[i]`` gets the metrics of row i.
     """
     n_cand = gains.shape[0]
     for i in nb.prange(n_cand):

@@ -58,12 +58,12 @@ def _build_controller(name: str, sets: dict):
 
     sets = dict(sets)
     if name == "sliding-mode":
-        gains = SlidingModeGains(
-            omega=sets.pop("omega", 40.0), eta=sets.pop("eta", 50.0)
-        )
+        gains = SlidingModeGains(omega=sets.pop("omega", 40.0), eta=sets.pop("eta", 50.0))
         return SlidingMode(gains=gains, **sets)
     lam_default, gam_default = (13.5585, 1e-10) if name == "adaptive-backstepping" else (10.0, 1e-8)
-    gains = BacksteppingGains(lam=sets.pop("lam", lam_default), gamma_a=sets.pop("gamma_a", gam_default))
+    gains = BacksteppingGains(
+        lam=sets.pop("lam", lam_default), gamma_a=sets.pop("gamma_a", gam_default)
+    )
     if name == "backstepping":
         return fixed_gain_backstepping(gains.lam, gains.gamma_a, **sets)
     return AdaptiveBackstepping(gains=gains, **sets)
@@ -157,44 +157,83 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser(
-        "simulate", help="simulate one closed loop for 20 s and score it with the paper's Obj",
+        "simulate",
+        help="simulate one closed loop for 20 s and score it with the paper's Obj",
         description="Simulate the EHSS (MyEq4) under one controller and reference; write "
         "summary.json (gains, settings, Obj and every metric), timeseries.csv and a PNG.",
     )
-    s.add_argument("--controller", choices=CONTROLLERS, default="adaptive-backstepping",
-                   help="adaptive-backstepping (ABC-BSC law), backstepping (fixed gains, "
-                   "BSC), sliding-mode (SMC)")
-    s.add_argument("--reference", default="step:0.2",
-                   help="r(t): step:A, sine:A or sum-of-sines:A with A in m (default step:0.2)")
-    s.add_argument("--plant", choices=LOAD_MODELS, default="vibrator-ground",
-                   help="load model: nominal spring k_l + Delta k_l, or the nonlinear "
-                   "vibrator-ground load of MyEq85 (default)")
-    s.add_argument("--disturbance", type=float, default=0.1,
-                   help="constant velocity disturbance d [m/s] (default 0.1)")
-    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="controller setting, e.g. lam=13.5585, gamma_a=1e-10, "
-                   "variant=certainty-equivalence, sample_period=1e-4 (repeatable)")
+    s.add_argument(
+        "--controller",
+        choices=CONTROLLERS,
+        default="adaptive-backstepping",
+        help="adaptive-backstepping (ABC-BSC law), backstepping (fixed gains, "
+        "BSC), sliding-mode (SMC)",
+    )
+    s.add_argument(
+        "--reference",
+        default="step:0.2",
+        help="r(t): step:A, sine:A or sum-of-sines:A with A in m (default step:0.2)",
+    )
+    s.add_argument(
+        "--plant",
+        choices=LOAD_MODELS,
+        default="vibrator-ground",
+        help="load model: nominal spring k_l + Delta k_l, or the nonlinear "
+        "vibrator-ground load of MyEq85 (default)",
+    )
+    s.add_argument(
+        "--disturbance",
+        type=float,
+        default=0.1,
+        help="constant velocity disturbance d [m/s] (default 0.1)",
+    )
+    s.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="controller setting, e.g. lam=13.5585, gamma_a=1e-10, "
+        "variant=certainty-equivalence, sample_period=1e-4 (repeatable)",
+    )
     s.add_argument("--method", choices=METHODS, default="auto", help="integrator")
     s.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance")
     s.add_argument("--t-final", type=float, default=20.0, help="horizon [s] (default 20)")
-    s.add_argument("--refine", type=int, default=10,
-                   help="stored samples per 0.01 s objective sample (default 10)")
+    s.add_argument(
+        "--refine",
+        type=int,
+        default=10,
+        help="stored samples per 0.01 s objective sample (default 10)",
+    )
     s.add_argument("--out", default="out", help="output directory")
     s.set_defaults(func=_cmd_simulate)
 
     r = sub.add_parser(
-        "reproduce", help="reproduce the paper's experiments and write report.md/html",
+        "reproduce",
+        help="reproduce the paper's experiments and write report.md/html",
         description="Run Table 2 (8 ABC tuning runs per controller variant), Figs. 5-10 and "
         "the objective landscape; write figures, CSVs, report.md and report.html.",
     )
-    r.add_argument("experiments", nargs="*", default=["all"], metavar="EXPERIMENT",
-                   help=f"all (default) or any of {', '.join(REGISTRY)}")
+    r.add_argument(
+        "experiments",
+        nargs="*",
+        default=["all"],
+        metavar="EXPERIMENT",
+        help=f"all (default) or any of {', '.join(REGISTRY)}",
+    )
     r.add_argument("--quick", action="store_true", help="small budget (smoke test)")
-    r.add_argument("--workers", type=int, default=1,
-                   help="processes for candidate evaluation (default 1: one compiled, "
-                   "thread-parallel batch per ABC phase)")
-    r.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="Dask scheduler address, e.g. tcp://host:8786 (needs ehss[dask])")
+    r.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes for candidate evaluation (default 1: one compiled, "
+        "thread-parallel batch per ABC phase)",
+    )
+    r.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Dask scheduler address, e.g. tcp://host:8786 (needs ehss[dask])",
+    )
     r.add_argument("--config", default=None, metavar="FILE", help="TOML overrides per experiment")
     r.add_argument("--out", default="results", help="output directory (default results/)")
     r.add_argument("--resume", action="store_true", help="continue from saved checkpoints")

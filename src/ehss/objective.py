@@ -63,7 +63,9 @@ class Objective:
         for name, unit in (("t_final", "s"), ("sample_dt", "s")):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"Objective.{name} must be a finite number > 0 [{unit}], got {v!r}")
+                raise ValueError(
+                    f"Objective.{name} must be a finite number > 0 [{unit}], got {v!r}"
+                )
         for name in ("weight_error", "weight_control", "t_late"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):

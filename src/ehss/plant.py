@@ -119,9 +119,7 @@ class EHSSParams:
         for name in ("leakage", "return_pressure", "laminar_pressure"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(
-                    f"EHSSParams.{name} must be a finite number >= 0, got {value!r}"
-                )
+                raise ValueError(f"EHSSParams.{name} must be a finite number >= 0, got {value!r}")
         if self.pressure_difference <= 0:
             raise ValueError(
                 "EHSSParams.supply_pressure must exceed return_pressure [Pa], got "
@@ -204,9 +202,7 @@ class Disturbance:
     phase: float = 0.0  # [rad]
 
     def __post_init__(self):
-        _check_finite(
-            self, {"offset": "m/s", "amplitude": "m/s", "omega": "rad/s", "phase": "rad"}
-        )
+        _check_finite(self, {"offset": "m/s", "amplitude": "m/s", "omega": "rad/s", "phase": "rad"})
 
     @property
     def bound(self) -> float:
@@ -242,8 +238,7 @@ class Plant:
         x0 = tuple(float(v) for v in self.x0)
         if len(x0) != 3 or not all(math.isfinite(v) for v in x0):
             raise ValueError(
-                f"Plant.x0 must be 3 finite numbers (xi1 [m], xi2 [m/s], xi3 [Pa]), "
-                f"got {self.x0!r}"
+                f"Plant.x0 must be 3 finite numbers (xi1 [m], xi2 [m/s], xi3 [Pa]), got {self.x0!r}"
             )
         pd = self.params.pressure_difference
         if abs(x0[2]) >= pd:
@@ -327,9 +322,7 @@ def disturbance(t, p):
 @nb.njit(cache=True, inline="always")
 def acceleration(xi1, xi2, xi3, p):
     """Rod acceleration xi2' [m/s^2] (MyEq4, second line); the paper's f(xi)."""
-    return (
-        p[P_S] * xi3 - friction(xi2, p) * xi2 - stiffness(xi1, xi2, xi3, p) * xi1
-    ) / p[P_M]
+    return (p[P_S] * xi3 - friction(xi2, p) * xi2 - stiffness(xi1, xi2, xi3, p) * xi1) / p[P_M]
 
 
 @nb.njit(cache=True, inline="always")

@@ -6,7 +6,6 @@ import numba as nb
 
 from ..references import reference_eval
 from . import backstepping as _bs
-from . import sliding_mode as _sm
 from .backstepping import (
     AdaptiveBackstepping,
     BacksteppingGains,

@@ -92,9 +92,7 @@ class BacksteppingGains(Gains):
         if not (math.isfinite(self.lam) and self.lam > 0):
             raise ValueError(f"gains.lam must be a finite number > 0 [1], got {self.lam!r}")
         if not (math.isfinite(self.gamma_a) and self.gamma_a >= 0):
-            raise ValueError(
-                f"gains.gamma_a must be a finite number >= 0, got {self.gamma_a!r}"
-            )
+            raise ValueError(f"gains.gamma_a must be a finite number >= 0, got {self.gamma_a!r}")
 
 
 def coefficients(lam: float) -> tuple[float, float, float]:
@@ -187,9 +185,7 @@ class AdaptiveBackstepping:
             if getattr(self, fname) not in allowed:
                 raise ValueError(f"{fname} must be one of {allowed}, got {getattr(self, fname)!r}")
         if not (math.isfinite(self.projection_layer) and 0 <= self.projection_layer < 1):
-            raise ValueError(
-                f"projection_layer must be in [0, 1), got {self.projection_layer!r}"
-            )
+            raise ValueError(f"projection_layer must be in [0, 1), got {self.projection_layer!r}")
         for fname in ("k_o", "epsilon", "pressure_floor"):
             v = getattr(self, fname)
             if not (math.isfinite(v) and v > 0):
@@ -207,9 +203,7 @@ class AdaptiveBackstepping:
                     f"theta box [{i}] must satisfy theta_min < theta_max, got ({lo[i]}, {hi[i]})"
                 )
             if not lo[i] <= th0[i] <= hi[i]:
-                raise ValueError(
-                    f"theta0[{i}] must lie in [{lo[i]}, {hi[i]}], got {th0[i]}"
-                )
+                raise ValueError(f"theta0[{i}] must lie in [{lo[i]}, {hi[i]}], got {th0[i]}")
         object.__setattr__(self, "theta_min", lo)
         object.__setattr__(self, "theta_max", hi)
         object.__setattr__(self, "theta0", th0)
@@ -270,9 +264,7 @@ class AdaptiveBackstepping:
     gains_type: ClassVar[type] = BacksteppingGains
 
 
-def fixed_gain_backstepping(
-    lam: float = 10.0, gamma_a: float = 1e-8, **kw
-) -> AdaptiveBackstepping:
+def fixed_gain_backstepping(lam: float = 10.0, gamma_a: float = 1e-8, **kw) -> AdaptiveBackstepping:
     """The figures' "BSC": the same law with hand-picked, untuned gains (PAPER-SPEC 3)."""
     kw.setdefault("label", "BSC")
     return AdaptiveBackstepping(gains=BacksteppingGains(lam=lam, gamma_a=gamma_a), **kw)
@@ -308,7 +300,8 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
         + lam * e1
         + a4 * e2
         + a5 * e3
-        + a6 * ((b0 * b0 / (m * m) - 4.0 * B * S * S / (m * Vt)) * xi2 - b0 * S / (m * m) * xi3 - r3)
+        + a6
+        * ((b0 * b0 / (m * m) - 4.0 * B * S * S / (m * Vt)) * xi2 - b0 * S / (m * m) * xi3 - r3)
     )
     A1 = a6 * b0 / (m * m)
     A2 = a6 / m

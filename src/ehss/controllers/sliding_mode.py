@@ -141,7 +141,12 @@ def sliding_mode_law(t, x, cp, pp, r, r1, r2, r3):
     K = (
         cp[S_ETA]
         + om * om * dmax
-        + (cp[S_FMAX] * abs(a) + dbeta * abs(xi2) + beta_hi * dmax + 4.0 * B * S * alpha * abs(xi3) / Vt)
+        + (
+            cp[S_FMAX] * abs(a)
+            + dbeta * abs(xi2)
+            + beta_hi * dmax
+            + 4.0 * B * S * alpha * abs(xi3) / Vt
+        )
         / m
     )
     phi = cp[S_PHI]

@@ -61,7 +61,9 @@ class ExperimentSpec:
 
     def __post_init__(self):
         if self.kind not in ("table2", "response", "landscape"):
-            raise ValueError(f"ExperimentSpec.kind must be table2|response|landscape, got {self.kind!r}")
+            raise ValueError(
+                f"ExperimentSpec.kind must be table2|response|landscape, got {self.kind!r}"
+            )
         if self.n_runs < 1 or self.colony_size < 4 or self.max_cycles < 0:
             raise ValueError(
                 f"{self.key}: n_runs >= 1, colony_size >= 4, max_cycles >= 0 required, got "

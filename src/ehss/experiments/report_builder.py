@@ -27,18 +27,50 @@ COMPARE = (
 # (paper equation, what the paper says, what we do) -- PAPER-SPEC sections 1-7.
 INTERPRETATIONS = (
     ("Table 1", "gamma in s^-1", "gamma in 1/A (gamma|u| must be dimensionless)"),
-    ("MyEq85", "beta = gamma3 xi1^2 + ..., no values", "phi = [1, xi1^2, xi2^2, xi3^2], theta* = [12500, 52500, 100, 1e-10]"),
-    ("MyEq85a", "Delta f unspecified", "Delta f = 5 + 4 tanh(xi2/0.05) kg/s, |Delta f| <= 9 < F_max"),
-    ("MyEq87", "bounds F_max, F_max^3, F_max", "F1 = F_max/m^2, F2 = (2 b0 F_max + F_max^2)/m^2, F3 = S F_max/m^2"),
+    (
+        "MyEq85",
+        "beta = gamma3 xi1^2 + ..., no values",
+        "phi = [1, xi1^2, xi2^2, xi3^2], theta* = [12500, 52500, 100, 1e-10]",
+    ),
+    (
+        "MyEq85a",
+        "Delta f unspecified",
+        "Delta f = 5 + 4 tanh(xi2/0.05) kg/s, |Delta f| <= 9 < F_max",
+    ),
+    (
+        "MyEq87",
+        "bounds F_max, F_max^3, F_max",
+        "F1 = F_max/m^2, F2 = (2 b0 F_max + F_max^2)/m^2, F3 = S F_max/m^2",
+    ),
     ("MyEq99", "g without alpha6 on xi3", "alpha6 on every model term of e3' (sympy-checked)"),
-    ("MyEq110", "v = -(M) - k_o h (one direction)", "v = -M^2 h/(M|h| + eps) - k_o h, eps = 1e-4, k_o = 1"),
-    ("MyEq110", "Phi undefined", "Phi = |beta_hat w| + A3|xi3| + alpha6 F1 |xi1| beta_hi + A2 d_max delta_beta"),
-    ("MyEq2ccc", "divides by undefined alpha3", "divides by alpha6; sqrt argument floored at 0.01 P_d"),
-    ("MyEq99aaa", "drift terms, theta_d law", "theta_hat' = gamma_a Proj(h w phi); theta_d = theta_hat/m_t"),
+    (
+        "MyEq110",
+        "v = -(M) - k_o h (one direction)",
+        "v = -M^2 h/(M|h| + eps) - k_o h, eps = 1e-4, k_o = 1",
+    ),
+    (
+        "MyEq110",
+        "Phi undefined",
+        "Phi = |beta_hat w| + A3|xi3| + alpha6 F1 |xi1| beta_hi + A2 d_max delta_beta",
+    ),
+    (
+        "MyEq2ccc",
+        "divides by undefined alpha3",
+        "divides by alpha6; sqrt argument floored at 0.01 P_d",
+    ),
+    (
+        "MyEq99aaa",
+        "drift terms, theta_d law",
+        "theta_hat' = gamma_a Proj(h w phi); theta_d = theta_hat/m_t",
+    ),
     ("Table 2", "gamma bounds 1e-7 <= gamma <= 1e-10", "gamma_a in [1e-10, 1e-7]"),
     ("Theorem", "alpha1..alpha3 undefined", "(alpha1, alpha2, alpha3) = (alpha4, alpha5, alpha6)"),
     ("Sec. 5", "SMC not given", "s = e3 + 2 w e2 + w^2 e1, w = 40, eta = 50, ZOH 1e-4 s"),
-    ("(ours)", "sqrt(P_d - sign(u) xi3)", "C1 laminar transition below 1e3 Pa (Lipschitz at 0); Obj changes < 1e-6"),
+    (
+        "(ours)",
+        "sqrt(P_d - sign(u) xi3)",
+        "C1 laminar transition below 1e3 Pa (Lipschitz at 0); Obj changes < 1e-6",
+    ),
     ("(ours)", "Proj a hard switch", "outward rate fades over 1e-6 of the box range (Lipschitz)"),
 )
 
@@ -178,7 +210,9 @@ def _response_sections(rep, produced):
                     f"({res.stats['method']}, {res.stats['wall_time_s']:.2f} s)"
                 )
             else:
-                lines.append(f"- {lb}: **failed** ({res.message} at t = {res.stats['failure_time_s']} s)")
+                lines.append(
+                    f"- {lb}: **failed** ({res.message} at t = {res.stats['failure_time_s']} s)"
+                )
             if key in ("fig5", "fig7", "fig9", "fig10"):
                 comparison.append([spec.reference, lb] + [
                     _fmt(m[name], 4) if res.success else "failed" for name, _ in COMPARE
@@ -209,7 +243,9 @@ def _response_sections(rep, produced):
                     res.t, enorm, bound, folder / "ultimate_bound.png",
                     title=f"||e||^2 vs the Theorem's bound, lambda = {lam:.4g}",
                 )  # fmt: skip
-                figures.append((bpng, "Ultimate bound of the Theorem against the simulated ||e(t)||^2"))
+                figures.append(
+                    (bpng, "Ultimate bound of the Theorem against the simulated ||e(t)||^2")
+                )
                 holds = "holds" if tail <= bound else "is VIOLATED"
                 body += (
                     f"\n\n**Ultimate bound.** For lambda = {lam:.6g}: d_max^2 / (lambda "
@@ -270,6 +306,7 @@ def build_report(rep, produced: dict, provenance: dict):
     })  # fmt: skip
     prov = dict(provenance)
     prov["config"] = json.dumps({k: s.to_dict() for k, s in rep.specs.items()}, default=str)[:2000]
-    _, html = report.write_report(rep.out, "ehss: reproduction of Ayinde & El-Ferik", sections, prov)
+    _, html = report.write_report(
+        rep.out, "ehss: reproduction of Ayinde & El-Ferik", sections, prov
+    )
     return html
-

@@ -184,7 +184,11 @@ class Reproduction:
             "objective_std": float(objs.std(ddof=1)) if objs.size > 1 else 0.0,
             "objective_spread_rel": float((objs.max() - objs.min()) / objs.min()),
             "lam_mean": float(np.mean([r["lam"] for r in runs])),
-            "best": {"objective": best["objective"], "lam": best["lam"], "gamma_a": best["gamma_a"]},
+            "best": {
+                "objective": best["objective"],
+                "lam": best["lam"],
+                "gamma_a": best["gamma_a"],
+            },
             "paper": spec.paper_values,
             "wall_time_s": time.perf_counter() - t0,
         }
