@@ -127,8 +127,9 @@ def test_objective_falls_with_lambda_and_is_flat_in_gamma():
     ],
 )
 def test_sdirk_matches_scipy_radau(label, ctrl):
-    # measured relative objective differences: 7.5e-8, 3.6e-9, 1.5e-7, 8.6e-10, 3.8e-9,
-    # 2.8e-8, 2.0e-8; max |e1| differences 1.4e-8 m or less
+    # measured (at 9e6fced) relative Obj differences: 6.4e-8, [1.7e-4], 3.7e-7, 1.2e-8,
+    # 6.9e-9, 7.0e-8, 6.2e-8; max |e1| differences 1.3e-8, 5.6e-9, 1.2e-9, 1.9e-9, 2.0e-9,
+    # 6.8e-8, 6.7e-7 m (before 9e6fced: Obj 7.5e-8, 3.6e-9, 1.5e-7, ..., e1 <= 1.4e-8 m)
     a = simulate(PLANT, ctrl, STEP)
     b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
     assert a.stats["method"] == "sdirk" and b.stats["method"] == "radau"
@@ -211,7 +212,7 @@ def test_sdirk_error_falls_with_rtol():
 
 def test_paper_variant_chatters_on_sinusoid_at_large_lambda():
     """PAPER-SPEC 8: at lambda = 13.5585 on 0.05 sin t the paper variant chatters (TV ~125
-    over 20 s); at lambda = 9 it does not. Two seconds suffice (measured TV 14.4 vs 0.07)."""
+    over 20 s); at lambda = 9 it does not. Two seconds suffice (measured TV 14.3 vs 0.097)."""
     ob = Objective(t_final=2.0)
     hi = simulate(PLANT, paper(13.5585), R.sine(), objective=ob)
     lo = simulate(PLANT, paper(9.0), R.sine(), objective=ob)
