@@ -107,17 +107,9 @@ def test_objective_falls_with_lambda_and_is_flat_in_gamma():
     "label, ctrl",
     [
         ("paper 9 1e-10", paper(9.0, 1e-10)),
-        pytest.param(
-            "paper 16 1e-7",
-            paper(16.0, 1e-7),
-            marks=pytest.mark.xfail(
-                strict=False,
-                reason="bug since 9e6fced (Integrator.h_max 0.05 -> 1 s): u on the 0.01 s grid "
-                "comes from cubic-Hermite states over long steps, and the paper variant's "
-                "high-gain law amplifies that error; Obj off by 1.7e-4 (rtol 1e-7) and 7.9 % "
-                "(rtol 1e-8) while e1 agrees to 5e-9 m; h_max = 0.05 gives 2.8e-7",
-            ),
-        ),
+        # Guards h_max = 0.05 s: with h_max = 1 s, u on the 0.01 s grid came from cubic-Hermite
+        # states over long steps and the high-gain law put Obj off by 1.7e-4.
+        ("paper 16 1e-7", paper(16.0, 1e-7)),
         ("paper 13.5585 1e-9", paper(13.5585, 1e-9)),
         ("ce 9 1e-10", ce(9.0, 1e-10)),
         ("ce 16 1e-7", ce(16.0, 1e-7)),
@@ -140,7 +132,7 @@ def test_sdirk_matches_scipy_radau(label, ctrl):
 
 
 def test_sampled_u_accurate_with_short_max_step():
-    """Companion of the xfail above: with h_max = 0.05 s the paper variant at (16, 1e-7)
+    """Companion of the case above: with h_max = 0.05 s the paper variant at (16, 1e-7)
     agrees with Radau (measured 2.8e-7 at rtol 1e-7, 3.1e-8 at rtol 1e-8)."""
     ctrl = paper(16.0, 1e-7)
     b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
@@ -307,11 +299,6 @@ def test_failed_run_is_a_result(plant, ctrl, status):
     assert res.summary()["objective"] == math.inf
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: fixed_run reports the planned n_steps as 'steps' even when the run fails "
-    "early (M_NSTEP is set after the loop regardless of the break)",
-)
 def test_failed_zoh_run_reports_steps_taken():
     res = simulate(PLANT, paper(13.5585, sample_period=1e-5), STEP)
     assert not res.success

@@ -637,8 +637,10 @@ def fixed_run(
         m[M_STATUS] = ST_MAXSTEPS
         m[M_TFAIL] = 0.0
         return
+    taken = 0
     for k in range(n_steps + 1):
         t = k * dt
+        taken = k
         u = closed_loop(t, y, pp, rp, cp, zd)  # zd[3:] = held estimate rates under ZOH
         nrhs += 1
         if k % stride == 0:
@@ -683,7 +685,7 @@ def fixed_run(
             for i in range(n):
                 y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
             nrhs += 3
-    m[M_NSTEP] = n_steps
+    m[M_NSTEP] = taken
     m[M_NRHS] = nrhs
 
 

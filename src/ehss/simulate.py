@@ -90,7 +90,7 @@ class Integrator:
     dt: float = 1e-5
     zoh_substeps: int = 1
     h_init: float = 1e-6
-    h_max: float = 1.0
+    h_max: float = 0.05
     max_steps: int = 5_000_000
 
     def __post_init__(self):
