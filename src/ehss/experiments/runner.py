@@ -101,6 +101,7 @@ class Reproduction:
     progress: bool = False
     timings: dict = field(default_factory=dict)
     specs: dict = field(default_factory=dict)
+    _sims: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         self.out = Path(self.out)
@@ -235,19 +236,27 @@ class Reproduction:
         return items
 
     def simulation(self, spec: ExperimentSpec, label: str, controller) -> SimulationResult:
-        name = f"{spec.reference.replace(':', '_')}__{label.replace(' ', '_').strip('()')}"
-        path = self.out / "sims" / f"{name.replace('(', '').replace(')', '')}.npz"
-        if path.exists():
+        """Simulate (or, within one reproduction or with resume, reuse) one figure run."""
+        name = f"{spec.reference}__{label}"
+        for ch in ":() ":
+            name = name.replace(ch, "_")
+        path = self.out / "sims" / f"{name}.npz"
+        gains = list(controller.gains.to_vector())
+        if path in self._sims:
+            return self._sims[path]
+        if self.resume and path.exists():
             res = SimulationResult.load(path)
-            if res.settings.get("gains") == list(controller.gains.to_vector()):
+            if res.settings.get("gains") == gains and res.t[-1] == spec.t_final:
+                self._sims[path] = res
                 return res
         res = simulate(
             make_plant(spec), controller, parse_reference(spec.reference),
             objective=self.objective(spec), refine=10,
         )  # fmt: skip
-        res.settings["gains"] = list(controller.gains.to_vector())
+        res.settings["gains"] = gains
         res.settings["controller"] = label
         res.save(path)
+        self._sims[path] = res
         return res
 
     def responses(self, key: str) -> dict:
