@@ -42,6 +42,13 @@ def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
         assert data.shape[0] == 501 and np.isfinite(data).all()
         for f in (tmp_path / "sims").glob("*.npz"):
             assert SimulationResult.load(f).t[-1] == pytest.approx(0.5)
+    elif spec.kind == "adaptation":
+        pngs = sorted((tmp_path / "adaptation").glob("beta_hat_*.png"))
+        assert [p.name for p in pngs] == [
+            "beta_hat_certainty-equivalence.png",
+            "beta_hat_paper.png",
+        ]
+        assert "theta_hat3(20)" in html.read_text()
     else:
         grid = np.loadtxt(tmp_path / "landscape" / "paper.csv", delimiter=",", skiprows=1)
         assert grid.shape == (4, 4)

@@ -451,6 +451,27 @@ def plot_landscape(
         return _save(fig, path)
 
 
+def plot_estimates(t, series, truth, path, *, title: str = "", t_max=None) -> Path:
+    """Estimated stiffness beta_hat(t) [N/m] of several runs against the true beta(t).
+
+    ``series`` maps a label to an array over ``t``; ``truth`` is drawn dashed black.
+    """
+    t = np.asarray(t, dtype=float).ravel()
+    with _style():
+        fig, axes = _figure((6.4, 3.4))
+        ax = axes[0, 0]
+        keep = slice(None) if t_max is None else t <= t_max
+        ax.plot(t[keep], np.asarray(truth)[keep], "k--", lw=1.0, label=r"true $\beta$")
+        for i, (label, values) in enumerate(series.items()):
+            ax.plot(t[keep], np.asarray(values)[keep], color=_COLORS[i % len(_COLORS)], label=label)
+        ax.set_xlabel("time $t$ [s]")
+        ax.set_ylabel(r"stiffness $\hat\beta = \hat\theta^T\phi$ [N/m]")
+        ax.legend(loc="best", fontsize="small")
+        if title:
+            ax.set_title(title)
+        return _save(fig, path)
+
+
 def plot_bound(t, e_norm_sq, bound: float, path, *, title: str = "") -> Path:
     """||e(t)||^2 on a log axis with the theorem's bound as a dashed horizontal line.
 

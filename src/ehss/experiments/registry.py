@@ -16,11 +16,14 @@ from pathlib import Path
 __all__ = ["ExperimentSpec", "REGISTRY", "resolve", "load_config", "QUICK"]
 
 
+KINDS = ("table2", "response", "adaptation", "landscape")
+
+
 @dataclass(frozen=True)
 class ExperimentSpec:
     """One experiment of the paper (all times in s, amplitudes in m).
 
-    ``kind`` is ``"table2"``, ``"response"`` or ``"landscape"``.
+    ``kind`` is one of :data:`KINDS`.
     """
 
     key: str
@@ -60,9 +63,9 @@ class ExperimentSpec:
     expected_time_s: float = 10.0
 
     def __post_init__(self):
-        if self.kind not in ("table2", "response", "landscape"):
+        if self.kind not in KINDS:
             raise ValueError(
-                f"ExperimentSpec.kind must be table2|response|landscape, got {self.kind!r}"
+                f"ExperimentSpec.kind must be one of {KINDS}, got {self.kind!r}"
             )
         if self.n_runs < 1 or self.colony_size < 4 or self.max_cycles < 0:
             raise ValueError(
@@ -117,6 +120,12 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="fig10", kind="response", paper_ref="Fig. 10", reference="sine:0.05",
             title="Output, r = 0.05 sin t m", expected_time_s=60.0,
+        ),
+        ExperimentSpec(
+            key="adaptation", kind="adaptation", paper_ref="(PAPER-SPEC 3)",
+            title="What adaptation does: scalar gain vs normalised regressor",
+            reference="step:0.2", variants=("paper", "certainty-equivalence"),
+            expected_time_s=10.0,
         ),
         ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",

@@ -273,6 +273,48 @@ def _response_sections(rep, produced):
     return sections
 
 
+def _adaptation_section(rep, results):
+    from .runner import make_plant
+
+    spec = rep.spec("adaptation")
+    plant = make_plant(spec)
+    rows, figures = [], []
+    for variant in spec.variants:
+        series, truth, t = {}, None, None
+        for label, res in results.items():
+            if not label.startswith(variant + ",") or not res.success:
+                continue
+            x = res.x
+            phi = np.column_stack([np.ones(len(x)), x[:, 0] ** 2, x[:, 1] ** 2, x[:, 2] ** 2])
+            series[label.split(", ", 1)[1]] = np.einsum("ij,ij->i", x[:, 3:7], phi)
+            truth = phi @ np.array(plant.load.theta)
+            t = res.t
+        if series:
+            png = report.plot_estimates(
+                t, series, truth, rep.out / "adaptation" / f"beta_hat_{variant}.png",
+                title=f"Stiffness estimate, variant '{variant}'",
+            )  # fmt: skip
+            figures.append((png, f"beta_hat(t) against the true beta(t), {variant}"))
+    for label, res in results.items():
+        th = res.x[-1, 3:7] if res.success else [math.nan] * 4
+        rows.append([label, _fmt(res.objective), *[_fmt(v, 4) for v in th]])
+    header = ["run", "Obj", "theta_hat0(20)", "theta_hat1(20)", "theta_hat2(20)", "theta_hat3(20)"]
+    body = (
+        "With the paper's single scalar gain, the xi3^2 component of theta_hat "
+        "(phi_3 ~ (1e6 Pa)^2) hits its box bound within about a millisecond and the other "
+        "components barely move, so Obj is flat in gamma_a. The normalised regressor scales "
+        "component i of the rate by (range_i / range_0)^2, which makes the gain isotropic in "
+        "box-normalised coordinates. True theta = "
+        f"{list(plant.load.theta)}; theta_hat(0) = [12500, 0, 0, 0]."
+    )
+    return {
+        "title": "What adaptation does",
+        "body": body,
+        "figures": figures,
+        "tables": [{"caption": "Final estimates and Obj", "header": header, "rows": rows}],
+    }
+
+
 def build_report(rep, produced: dict, provenance: dict):
     """Write figures, tables, report.md and report.html into ``rep.out``; return html path."""
     sections = [{
@@ -297,6 +339,8 @@ def build_report(rep, produced: dict, provenance: dict):
     if "landscape" in produced:
         sections.append(_landscape_section(rep, produced["landscape"], summaries))
     sections += _response_sections(rep, produced)
+    if "adaptation" in produced:
+        sections.append(_adaptation_section(rep, produced["adaptation"]))
     sections.append({
         "title": "Interpretations of the paper (PAPER-SPEC) behind every difference",
         "body": "Each row names a gap of the paper and how this package resolves it.",

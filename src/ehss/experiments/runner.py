@@ -273,6 +273,28 @@ class Reproduction:
             )
         return results
 
+    # ------------------------------------------------------------------ adaptation
+    def adaptation(self) -> dict:
+        """The tuned law with the paper's scalar gain vs the normalised regressor."""
+        spec = self.spec("adaptation")
+        out = {}
+        for variant in spec.variants:
+            gains, _ = self.tuned_gains(variant)
+            for regressor in ("raw", "normalised"):
+                for gamma in spec.gamma_bounds:
+                    label = f"{variant}, {regressor}, gamma_a={gamma:.0e}"
+                    ctrl = AdaptiveBackstepping(
+                        gains=BacksteppingGains(gains[0], gamma), variant=variant,
+                        regressor=regressor, label=label,
+                    )  # fmt: skip
+                    out[label] = self.simulation(spec, label, ctrl)
+                    res = out[label]
+                    _log(
+                        f"adaptation: {label}: "
+                        + (f"Obj {res.objective:.6f}" if res.success else f"FAILED ({res.message})")
+                    )
+        return out
+
     # ------------------------------------------------------------------ landscape
     def landscape(self) -> dict:
         spec = self.spec("landscape")
@@ -342,6 +364,8 @@ def reproduce(
             produced[key] = rep.table2()
         elif spec.kind == "response":
             produced[key] = rep.responses(key)
+        elif spec.kind == "adaptation":
+            produced[key] = rep.adaptation()
         else:
             produced[key] = rep.landscape()
         rep.timings[key] = time.perf_counter() - t0
