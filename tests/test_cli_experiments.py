@@ -148,3 +148,18 @@ def test_table2_serial_equals_process_pool_bit_for_bit(tmp_path):
         a = [(r["objective"], r["lam"], r["gamma_a"]) for r in serial[variant]["runs"]]
         b = [(r["objective"], r["lam"], r["gamma_a"]) for r in pooled[variant]["runs"]]
         assert a == b
+
+
+def test_table2_on_a_dask_cluster_equals_serial(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).table2()
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
+        dask = Reproduction(
+            out=tmp_path / "d", quick=True, config=TINY, scheduler=cluster.scheduler_address
+        ).table2()
+    for variant in serial:
+        a = [(r["objective"], r["lam"], r["gamma_a"]) for r in serial[variant]["runs"]]
+        b = [(r["objective"], r["lam"], r["gamma_a"]) for r in dask[variant]["runs"]]
+        assert a == b
