@@ -439,7 +439,8 @@ def sdirk_run(
 ):  # fmt: skip
     """Integrate the closed loop with SDIRK4 + simplified Newton; metrics into ``m``.
 
-    Dense output on the grid is cubic Hermite between accepted steps (order 3).
+    Steps land on every output point (no interpolation): the paper variant's high-gain law
+    turns a state interpolation error of 1e-9 into a 1e-3 relative error of u^2.
     """
     n = x0.shape[0]
     pd = pp[P_PD]
@@ -464,7 +465,6 @@ def sdirk_run(
     _track_u(u, y, pd, m)
     n_out = int(round(t_final / dt_obj)) * refine
     dt_store = dt_obj / refine
-    t_end = n_out * dt_store
     j_next = 1
     h = h_init
     nstep = 0
@@ -486,7 +486,10 @@ def sdirk_run(
             need_jac = False
         theta_max = 0.0
         while True:
-            h = min(h, h_max, t_end - t)
+            # Land exactly on the next output point: u there comes from a step endpoint,
+            # not from interpolated states that the high-gain law would amplify.
+            h_free = min(h, h_max)
+            h = min(h_free, j_next * dt_store - t)
             if h < 1e-14 * max(1.0, t):
                 m[M_STATUS] = ST_UNDERFLOW
                 m[M_TFAIL] = t
@@ -504,9 +507,13 @@ def sdirk_run(
                     for j in range(s):
                         acc += _SA[s][j] * K[j, i]
                     base[i] = acc
-                # Predictor: the explicit part plus gamma * h f(y).
-                for i in range(n):
-                    Y[i] = base[i] + _SG * h * f0[i]
+                # Predictor: the explicit part plus gamma times the previous stage's slope.
+                if s == 0:
+                    for i in range(n):
+                        Y[i] = base[i] + _SG * h * f0[i]
+                else:
+                    for i in range(n):
+                        Y[i] = base[i] + _SG * K[s - 1, i]
                 ts = t + _SC[s] * h
                 dn_old = 0.0
                 ok = False
@@ -564,7 +571,7 @@ def sdirk_run(
                 continue
             fac = min(4.0, max(0.2, 0.9 * err ** (-0.25))) if err > 0.0 else 4.0
             if err <= 1.0:
-                h_new = h * fac
+                h_new = max(h * fac, h_free) if h < h_free else h * fac
                 break
             h *= max(0.2, fac)
             nrej += 1
@@ -574,18 +581,9 @@ def sdirk_run(
         t_new = t + h
         u = closed_loop(t_new, Y, pp, rp, cp, f1)
         nrhs += 1
-        while j_next <= n_out and j_next * dt_store <= t_new * (1.0 + 1e-13):
-            tj = j_next * dt_store
-            th = (tj - t) / h
-            h00 = (1.0 + 2.0 * th) * (1.0 - th) ** 2
-            h10 = th * (1.0 - th) ** 2
-            h01 = th * th * (3.0 - 2.0 * th)
-            h11 = th * th * (th - 1.0)
-            for i in range(n):
-                yt[i] = h00 * y[i] + h10 * h * f0[i] + h01 * Y[i] + h11 * h * f1[i]
-            uj = control_only(tj, yt, pp, rp, cp, fp)
-            nrhs += 1
-            _record(j_next, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+        if abs(t_new - j_next * dt_store) <= 1e-12 * max(1.0, t_new):
+            t_new = j_next * dt_store
+            _record(j_next, t_new, Y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
             j_next += 1
         t = t_new
         y[:] = Y
