@@ -2,8 +2,9 @@
 
 Integrators (``Integrator.method``):
 
-- ``"sdirk"`` (default): compiled L-stable SDIRK4 with simplified Newton on every stage,
-  error control and cubic-Hermite dense output. The Newton iteration is what copes with the
+- ``"sdirk"`` (default): compiled L-stable SDIRK4 with simplified Newton on every stage and
+  error control; steps land on every output point (the high-gain law amplifies any
+  interpolation error of the stiff states into u). The Newton iteration is what copes with the
   strongly nonlinear boundary layer of the paper variant's v and the orifice law at supply
   pressure, where a linearly implicit method crawls.
 - ``"rodas"``: compiled Rosenbrock RODAS 4(3); fast on smooth loops (the
