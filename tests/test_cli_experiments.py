@@ -42,6 +42,9 @@ def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
         assert data.shape[0] == 501 and np.isfinite(data).all()
         for f in (tmp_path / "sims").glob("*.npz"):
             assert SimulationResult.load(f).t[-1] == pytest.approx(0.5)
+    elif spec.kind == "chattering":
+        assert len(list((tmp_path / "chattering").glob("*.png"))) == 2
+        assert "sqrt(g^2 + delta^2)" in html.read_text()
     elif spec.kind == "adaptation":
         pngs = sorted((tmp_path / "adaptation").glob("beta_hat_*.png"))
         assert [p.name for p in pngs] == [

@@ -16,12 +16,13 @@ from . import __version__
 _SET_KEYS = {
     "adaptive-backstepping": ("lam", "gamma_a", "k_o", "epsilon", "d_max", "F_max",
                               "sample_period", "variant", "adaptation", "regressor",
-                              "acceleration"),
+                              "acceleration", "g_bound", "g_delta"),
     "backstepping": ("lam", "gamma_a", "k_o", "epsilon", "d_max", "F_max", "sample_period",
-                     "variant", "adaptation", "regressor", "acceleration"),
+                     "variant", "adaptation", "regressor", "acceleration", "g_bound",
+                     "g_delta"),
     "sliding-mode": ("omega", "eta", "boundary_layer", "d_max", "F_max", "sample_period"),
 }  # fmt: skip
-_STRING_KEYS = {"variant", "adaptation", "regressor", "acceleration"}
+_STRING_KEYS = {"variant", "adaptation", "regressor", "acceleration", "g_bound"}
 
 
 def _parse_sets(controller: str, items: list[str]) -> dict:

@@ -66,12 +66,14 @@ C_CODE, C_LAM, C_GAMMA, C_KO, C_EPS, C_DMAX, C_FMAX = range(7)
 C_VARIANT, C_LAW, C_ACCEL, C_PDFLOOR, C_GAMMA7 = 7, 8, 9, 10, 11
 C_THMIN, C_THMAX, C_WEIGHT = 12, 16, 20  # 4 entries each
 C_PLAYER = 24  # projection boundary layer, fraction of the box range
-N_CTRL = 25
+C_GMODE, C_GDELTA = 25, 26  # how |g| enters M: 0 abs, 1 sqrt(g^2 + delta^2), 2 dropped
+N_CTRL = 27
 
 VARIANTS = ("paper", "certainty-equivalence")
 ADAPTATION_LAWS = ("projection", "paper-literal")
 REGRESSORS = ("raw", "normalised")
 ACCELERATIONS = ("measured", "model")
+G_BOUNDS = ("abs", "smooth", "none")
 
 
 @dataclass(frozen=True)
@@ -139,6 +141,16 @@ class AdaptiveBackstepping:
         coordinates; ``raw`` is the paper's scalar gain.
     acceleration : {"measured", "model"}
         Source of ``a`` in e3: the plant's acceleration or ``(S xi3 - b0 xi2 - beta_hat xi1)/m``.
+    g_bound : {"abs", "smooth", "none"}
+        How g enters the robust gain M. ``abs`` is PAPER-SPEC's |g|. Because g contains
+        a5 e3 = (a5/a6) h + ..., M then has a slope of about a5 lambda^4 in h, and the
+        boundary layer has a Hopf bifurcation under the disturbance: the ~1-3 kHz chattering
+        on sinusoids at lambda 11-15 and on the step at lambda 12 (docs/numerics.md).
+        ``smooth`` uses sqrt(g^2 + g_delta^2) >= |g| (the domination argument still holds,
+        M grows by at most g_delta) and removes it; ``none`` drops |g| from M (paper variant
+        only; not covered by the printed proof).
+    g_delta : float
+        delta of the ``smooth`` bound [same unit as h'].
     projection_layer : float
         Width of the layer inside each box bound over which an outward adaptation rate fades
         linearly to zero, as a fraction of the box range [1]. 0 gives the hard switch of
@@ -168,6 +180,8 @@ class AdaptiveBackstepping:
     pressure_floor: float = 0.01
     gamma7: float | None = None
     projection_layer: float = 1e-6
+    g_bound: str = "abs"
+    g_delta: float = 1.0
     sample_period: float | None = None
     label: str = "ABC-BSC"
 
@@ -181,12 +195,13 @@ class AdaptiveBackstepping:
             ("adaptation", ADAPTATION_LAWS),
             ("regressor", REGRESSORS),
             ("acceleration", ACCELERATIONS),
+            ("g_bound", G_BOUNDS),
         ):
             if getattr(self, fname) not in allowed:
                 raise ValueError(f"{fname} must be one of {allowed}, got {getattr(self, fname)!r}")
         if not (math.isfinite(self.projection_layer) and 0 <= self.projection_layer < 1):
             raise ValueError(f"projection_layer must be in [0, 1), got {self.projection_layer!r}")
-        for fname in ("k_o", "epsilon", "pressure_floor"):
+        for fname in ("k_o", "epsilon", "pressure_floor", "g_delta"):
             v = getattr(self, fname)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{fname} must be a finite number > 0, got {v!r}")
@@ -249,6 +264,8 @@ class AdaptiveBackstepping:
         v[C_PDFLOOR] = self.pressure_floor
         v[C_GAMMA7] = self.gains.gamma_a if self.gamma7 is None else self.gamma7
         v[C_PLAYER] = self.projection_layer
+        v[C_GMODE] = G_BOUNDS.index(self.g_bound)
+        v[C_GDELTA] = self.g_delta
         lo, hi = np.array(self.theta_min), np.array(self.theta_max)
         v[C_THMIN : C_THMIN + 4] = lo
         v[C_THMAX : C_THMAX + 4] = hi
@@ -326,7 +343,14 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
         dcoef = abs(a4 - a6 * thd)
     else:
         dcoef = abs(a4 - A2 * beta_hat)
-    M = abs(g) + dcoef * dmax + Phi + a6 * F3 * abs(xi3) + a6 * F2 * abs(xi2)
+    gmode = cp[C_GMODE]
+    if gmode == 0.0:
+        gabs = abs(g)
+    elif gmode == 1.0:
+        gabs = math.sqrt(g * g + cp[C_GDELTA] * cp[C_GDELTA])
+    else:
+        gabs = 0.0
+    M = gabs + dcoef * dmax + Phi + a6 * F3 * abs(xi3) + a6 * F2 * abs(xi2)
 
     eps = cp[C_EPS]
     ko = cp[C_KO]
@@ -337,7 +361,7 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
         v = -M * M * h / (M * abs(h) + eps) - ko * h
         arg = pd - abs(xi3)
     else:
-        Mc = M - abs(g) - abs(bw)
+        Mc = M - gabs - abs(bw)
         v = -(g + bw) - Mc * Mc * h / (Mc * abs(h) + eps) - ko * h
         sv = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
         arg = pd - sv * xi3

@@ -16,7 +16,7 @@ from pathlib import Path
 __all__ = ["ExperimentSpec", "REGISTRY", "resolve", "load_config", "QUICK"]
 
 
-KINDS = ("table2", "response", "adaptation", "landscape")
+KINDS = ("table2", "response", "adaptation", "chattering", "landscape")
 
 
 @dataclass(frozen=True)
@@ -64,9 +64,7 @@ class ExperimentSpec:
 
     def __post_init__(self):
         if self.kind not in KINDS:
-            raise ValueError(
-                f"ExperimentSpec.kind must be one of {KINDS}, got {self.kind!r}"
-            )
+            raise ValueError(f"ExperimentSpec.kind must be one of {KINDS}, got {self.kind!r}")
         if self.n_runs < 1 or self.colony_size < 4 or self.max_cycles < 0:
             raise ValueError(
                 f"{self.key}: n_runs >= 1, colony_size >= 4, max_cycles >= 0 required, got "
@@ -126,6 +124,12 @@ REGISTRY: dict[str, ExperimentSpec] = {
             title="What adaptation does: scalar gain vs normalised regressor",
             reference="step:0.2", variants=("paper", "certainty-equivalence"),
             expected_time_s=10.0,
+        ),
+        ExperimentSpec(
+            key="chattering", kind="chattering", paper_ref="(PAPER-SPEC 8)",
+            title="The paper variant's chattering, its cause (|g| in M) and a smooth bound",
+            variants=("paper",), expected_time_s=20.0,
+            paper_values={"cases": [["sine:0.05", 13.5585], ["step:0.2", 12.0]]},
         ),
         ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",

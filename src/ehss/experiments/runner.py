@@ -18,6 +18,7 @@ reloaded.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -295,6 +296,27 @@ class Reproduction:
                     )
         return out
 
+    # ------------------------------------------------------------------ chattering
+    def chattering(self) -> dict:
+        """PAPER-SPEC 8's chattering cases with |g|, sqrt(g^2 + 1) and no g in M."""
+        spec = self.spec("chattering")
+        out = {}
+        for ref, lam in spec.paper_values["cases"]:
+            case = dataclasses.replace(spec, reference=ref)
+            for g_bound in ("abs", "smooth", "none"):
+                label = f"{ref} lambda={lam:g} M with {g_bound}"
+                ctrl = AdaptiveBackstepping(
+                    gains=BacksteppingGains(lam, 1e-10), g_bound=g_bound, label=label
+                )
+                t0 = time.perf_counter()
+                res = self.simulation(case, label, ctrl)
+                out[label] = (ref, lam, g_bound, res)
+                _log(
+                    f"chattering: {label}: TV(u) {res.metrics['total_variation_u']:.3g}, "
+                    f"sum e1^2 {res.metrics['sum_e1_sq']:.6g} ({time.perf_counter() - t0:.1f} s)"
+                )
+        return out
+
     # ------------------------------------------------------------------ landscape
     def landscape(self) -> dict:
         spec = self.spec("landscape")
@@ -366,6 +388,8 @@ def reproduce(
             produced[key] = rep.responses(key)
         elif spec.kind == "adaptation":
             produced[key] = rep.adaptation()
+        elif spec.kind == "chattering":
+            produced[key] = rep.chattering()
         else:
             produced[key] = rep.landscape()
         rep.timings[key] = time.perf_counter() - t0
