@@ -54,25 +54,28 @@ def main(argv=None):
         print(f"({lam:6.3f}, {gam:8.2e}) {t_radau:8.3f} {t_single * 1e3:9.2f} "
               f"{t_radau / t_single:7.0f} {res.stats['steps']:6d} "
               f"{res.stats['rhs_evaluations']:7d} {err:9.1e}")  # fmt: skip
-    t0 = time.perf_counter()
-    b1 = simulate_batch(plant, ctrl, ref, G, integrator=Integrator(max_steps=1))  # overhead
-    t_over = time.perf_counter() - t0
-    b = simulate_batch(plant, ctrl, ref, G)
-    ok = b.success
-    per = b.wall_time / len(G)
-    steps = b.metrics[:, 10]
-    print(
-        f"\nbatch: {len(G)} candidates in {b.wall_time:.3f} s on all cores = "
-        f"{per * 1e3:.2f} ms per candidate (call overhead {t_over * 1e3:.1f} ms); "
-        f"{int(ok.sum())} succeeded; steps median {np.median(steps):.0f}, max {steps.max():.0f}"
-    )
-    slow = np.argsort(b.metrics[:, 12])[-3:]
-    for i in slow:
+    for title, c, integ in (
+        ("default settings", ctrl, Integrator()),
+        ("tuning step budget 20 000", ctrl, Integrator(max_steps=20_000)),
+        ("g_bound='smooth' (chattering fix)", ctrl.replace(g_bound="smooth"), Integrator()),
+    ):
+        b = simulate_batch(plant, c, ref, G, integrator=integ)
+        per = b.wall_time / len(G)
+        steps = b.metrics[:, 10]
+        smooth = b.success & (b.metrics[:, 8] < 1.0e3)
         print(
-            f"  costliest: lambda {G[i, 0]:.3f}, gamma_a {G[i, 1]:.2e}: "
-            f"{b.metrics[i, 10]:.0f} steps, {b.metrics[i, 12]:.0f} rhs, TV(u) {b.metrics[i, 8]:.2f}"
+            f"\nbatch, {title}: {len(G)} candidates in {b.wall_time:.3f} s on all cores = "
+            f"{per * 1e3:.2f} ms per candidate; {int(b.success.sum())} succeeded; steps median "
+            f"{np.median(steps):.0f}, max {steps.max():.0f}"
         )
-    del b1
+        slow = np.argsort(b.metrics[:, 12])[-3:]
+        for i in slow:
+            print(
+                f"  costliest: lambda {G[i, 0]:.3f}, gamma_a {G[i, 1]:.2e}: "
+                f"{b.metrics[i, 10]:.0f} steps, {b.metrics[i, 12]:.0f} rhs, "
+                f"TV(u) {b.metrics[i, 8]:.2f}, status {b.status[i]}"
+            )
+        del smooth
     if not args.skip_chatter:
         c = ctrl.with_gains([12.0, 1e-10])
         for rtol in (1e-6, 1e-7):
