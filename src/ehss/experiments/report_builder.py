@@ -72,7 +72,11 @@ INTERPRETATIONS = (
         "C1 laminar transition below 1e3 Pa (Lipschitz at 0); Obj changes < 1e-6",
     ),
     ("(ours)", "Proj a hard switch", "outward rate fades over 1e-6 of the box range (Lipschitz)"),
-    ("(ours, option)", "|g| in M", "g_bound='smooth': sqrt(g^2 + 1) removes the chattering (default |g|)"),
+    (
+        "(ours, option)",
+        "|g| in M",
+        "g_bound='smooth': sqrt(g^2 + 1) removes the chattering (default |g|)",
+    ),
 )
 
 
