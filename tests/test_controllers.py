@@ -445,6 +445,8 @@ def test_fixed_gain_defaults():
         ({"theta_min": (1.0, 2.0)}, "theta_min"),
         ({"theta_max": (10000.0, 2e5, 1e3, 1e-9)}, "theta box"),
         ({"gains": (9.0, 1e-10)}, "gains"),
+        ({"g_bound": "sqrt"}, r"g_bound.*'sqrt'"),
+        ({"g_delta": 0.0}, "g_delta"),
     ],
 )
 def test_backstepping_bad_options_raise(kwargs, word):

@@ -216,6 +216,27 @@ def test_paper_variant_chatters_on_sinusoid_at_large_lambda():
     assert np.max(np.abs(hi.e1[100:])) < 0.02
 
 
+def test_smooth_g_bound_removes_the_chattering_and_keeps_the_tracking():
+    """docs/numerics.md: |g| in M causes the chattering (Hopf bifurcation of the boundary
+    layer). Over 2 s of 0.05 sin t at lambda = 13.5585 (measured): abs TV 14.4 with 102 571
+    steps; smooth TV 9.19 (the start-up spike up to 4.26 A and back, nothing more) with 15 266
+    steps; none TV 0.04 and no spike (peak 1.1 mA). sum e1^2 agrees to 3e-4 relative."""
+    ob = Objective(t_final=2.0)
+    runs = {
+        gb: simulate(PLANT, paper(13.5585, g_bound=gb), R.sine(), objective=ob)
+        for gb in ("abs", "smooth", "none")
+    }
+    assert all(r.success for r in runs.values())
+    m = {gb: r.metrics for gb, r in runs.items()}
+    spike = 2.0 * m["smooth"]["max_abs_u"]  # up to the peak and back down
+    assert m["smooth"]["total_variation_u"] < spike + 1.0
+    assert m["abs"]["total_variation_u"] > 2.0 * m["abs"]["max_abs_u"] + 3.0
+    assert m["smooth"]["steps"] < m["abs"]["steps"] / 4
+    assert m["none"]["total_variation_u"] < 0.1 and m["none"]["max_abs_u"] < 2e-3
+    for gb in ("smooth", "none"):
+        assert m[gb]["sum_e1_sq"] == pytest.approx(m["abs"]["sum_e1_sq"], rel=1e-3)
+
+
 def test_smc_chatters_under_zero_order_hold_and_boundary_layer_cures_it():
     """Measured TV of u over 20 s: SMC ZOH 1e-4 s 3.25, same with boundary layer 50 0.017,
     CE backstepping 0.0096."""
