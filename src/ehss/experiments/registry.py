@@ -87,54 +87,56 @@ _TABLE2_PAPER = {
     "lam": [13.5585, 13.5580, 13.5583, 13.5585, 13.5580, 13.5585, 13.5581, 13.5589],
 }
 
+# expected_time_s: wall time measured in one full `ehss reproduce` on the 2-core development
+# machine (total 429 s; Table 2 393 s), rounded up; compile time (first run only) excluded.
 REGISTRY: dict[str, ExperimentSpec] = {
     s.key: s
     for s in (
         ExperimentSpec(
             key="table2", kind="table2", paper_ref="Table 2",
             title="Minimum objective with optimal parameters, 8 independent ABC runs",
-            paper_values=_TABLE2_PAPER, expected_time_s=600.0,
+            paper_values=_TABLE2_PAPER, expected_time_s=400.0,
         ),
         ExperimentSpec(
             key="fig5", kind="response", paper_ref="Fig. 5", reference="step:0.2",
-            title="Output, r = 0.2 m: ABC-BSC vs BSC vs SMC", expected_time_s=15.0,
+            title="Output, r = 0.2 m: ABC-BSC vs BSC vs SMC", expected_time_s=5.0,
         ),
         ExperimentSpec(
             key="fig6", kind="response", paper_ref="Fig. 6", reference="step:0.2",
-            panel="control", title="Control input, r = 0.2 m", expected_time_s=15.0,
+            panel="control", title="Control input, r = 0.2 m", expected_time_s=5.0,
         ),
         ExperimentSpec(
             key="fig7", kind="response", paper_ref="Fig. 7", reference="step:0.3",
-            title="Output, r = 0.3 m: ABC-BSC vs BSC vs SMC", expected_time_s=15.0,
+            title="Output, r = 0.3 m: ABC-BSC vs BSC vs SMC", expected_time_s=5.0,
         ),
         ExperimentSpec(
             key="fig8", kind="response", paper_ref="Fig. 8", reference="step:0.3",
-            panel="control", title="Control input, r = 0.3 m", expected_time_s=15.0,
+            panel="control", title="Control input, r = 0.3 m", expected_time_s=5.0,
         ),
         ExperimentSpec(
             key="fig9", kind="response", paper_ref="Fig. 9", reference="sum-of-sines:0.05",
-            title="Output, r = 0.05 (sin t + sin 2t + sin 3t) m", expected_time_s=60.0,
+            title="Output, r = 0.05 (sin t + sin 2t + sin 3t) m", expected_time_s=20.0,
         ),
         ExperimentSpec(
             key="fig10", kind="response", paper_ref="Fig. 10", reference="sine:0.05",
-            title="Output, r = 0.05 sin t m", expected_time_s=60.0,
+            title="Output, r = 0.05 sin t m", expected_time_s=5.0,
         ),
         ExperimentSpec(
             key="adaptation", kind="adaptation", paper_ref="(PAPER-SPEC 3)",
             title="What adaptation does: scalar gain vs normalised regressor",
             reference="step:0.2", variants=("paper", "certainty-equivalence"),
-            expected_time_s=10.0,
+            expected_time_s=2.0,
         ),
         ExperimentSpec(
             key="chattering", kind="chattering", paper_ref="(PAPER-SPEC 8)",
             title="The paper variant's chattering, its cause (|g| in M) and a smooth bound",
-            variants=("paper",), expected_time_s=20.0,
+            variants=("paper",), expected_time_s=15.0,
             paper_values={"cases": [["sine:0.05", 13.5585], ["step:0.2", 12.0]]},
         ),
         ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",
             title="Obj over the (lambda, gamma_a) box", variants=("paper", "certainty-equivalence"),
-            expected_time_s=30.0,
+            expected_time_s=5.0,
         ),
     )
 }  # fmt: skip

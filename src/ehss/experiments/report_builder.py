@@ -368,6 +368,28 @@ def _chattering_section(rep, results):
     }
 
 
+# Wall-time targets of the reproduction issue (2-core machine, full budget) [s].
+TIME_TARGETS_S = {"table2": 60.0, "total": 180.0}
+
+
+def _timing_table(rep, provenance: dict) -> dict:
+    """Measured wall time per experiment [s], beside the target where one is set."""
+    rows = []
+    for key, sec in provenance["wall_time_s"].items():
+        target = TIME_TARGETS_S.get(key)
+        if target is None or rep.quick:
+            verdict = ""
+        else:
+            verdict = f"{target:.0f} s: " + (
+                "met" if sec <= target else f"missed ({sec / target:.1f}x)"
+            )
+        rows.append([key, f"{sec:.1f}", verdict])
+    caption = "Wall time on this machine" + (
+        " (resumed: only what ran this time)" if rep.resume else ""
+    )
+    return {"caption": caption, "header": ["experiment", "wall time [s]", "target"], "rows": rows}
+
+
 def build_report(rep, produced: dict, provenance: dict):
     """Write figures, tables, report.md and report.html into ``rep.out``; return html path."""
     sections = [{
@@ -384,7 +406,7 @@ def build_report(rep, produced: dict, provenance: dict):
             "as printed, saturates the load pressure and draws amperes in the first "
             "milliseconds and chatters for lambda near 12-13."
         ),
-        "figures": [], "tables": [],
+        "figures": [], "tables": [_timing_table(rep, provenance)],
     }]  # fmt: skip
     summaries = produced.get("table2")
     if summaries:
