@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from ehss import _integrators as K
 from ehss import references as R
 from ehss.controllers import (
     AdaptiveBackstepping,
@@ -26,6 +27,7 @@ from ehss.simulate import (
     STATUS_MESSAGES,
     Integrator,
     SimulationResult,
+    _prepare,
     resolve_method,
     simulate,
     simulate_batch,
@@ -108,7 +110,8 @@ def test_objective_falls_with_lambda_and_is_flat_in_gamma():
     [
         ("paper 9 1e-10", paper(9.0, 1e-10)),
         # Guards h_max = 0.05 s: with h_max = 1 s, u on the 0.01 s grid came from cubic-Hermite
-        # states over long steps and the high-gain law put Obj off by 1.7e-4.
+        # states over long steps and the high-gain law put Obj off by 1.7e-4 (before u was
+        # interpolated directly).
         ("paper 16 1e-7", paper(16.0, 1e-7)),
         ("paper 13.5585 1e-9", paper(13.5585, 1e-9)),
         ("ce 9 1e-10", ce(9.0, 1e-10)),
@@ -119,10 +122,15 @@ def test_objective_falls_with_lambda_and_is_flat_in_gamma():
     ],
 )
 def test_sdirk_matches_scipy_radau(label, ctrl):
-    # measured (at 9e6fced) relative Obj differences: 6.4e-8, [1.7e-4], 3.7e-7, 1.2e-8,
-    # 6.9e-9, 7.0e-8, 6.2e-8; max |e1| differences 1.3e-8, 5.6e-9, 1.2e-9, 1.9e-9, 2.0e-9,
-    # 6.8e-8, 6.7e-7 m (before 9e6fced: Obj 7.5e-8, 3.6e-9, 1.5e-7, ..., e1 <= 1.4e-8 m)
-    a = simulate(PLANT, ctrl, STEP)
+    # The boundary-layer SMC law has a kink where |s| meets the layer; across it the local
+    # error estimate of a Runge-Kutta method is unreliable, and at the default rtol 1e-7 e1
+    # is off by up to 2e-6 m (layer 50 and 100). It runs at rtol 3e-8 here (measured 8.4e-8
+    # m, 4.9e-7 m for layer 100); docs/numerics.md.
+    # measured (steps cross grid points, u interpolated): relative Obj differences 7.4e-8,
+    # 3.1e-8, 3.9e-9, 1.9e-8, 6.6e-8, 3.5e-8, 6.3e-8; max |e1| differences 1.5e-8, 5.7e-9,
+    # 1.2e-9, 3.3e-9, 7.8e-9, 5.8e-8, 8.4e-8 m
+    integ = Integrator(rtol=3e-8) if isinstance(ctrl, SlidingMode) else Integrator()
+    a = simulate(PLANT, ctrl, STEP, integrator=integ)
     b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
     assert a.stats["method"] == "sdirk" and b.stats["method"] == "radau"
     assert a.success and b.success
@@ -131,9 +139,24 @@ def test_sdirk_matches_scipy_radau(label, ctrl):
     assert a.metrics["steady_state_e1"] == pytest.approx(b.metrics["steady_state_e1"], abs=1e-7)
 
 
+def test_steps_cross_the_output_grid_where_u_is_smooth():
+    """Steps are not forced onto the 2000 grid points: in the quiet stretch they cross
+    them (measured 847 steps for 2000 points, certainty-equivalence at (16, 1e-7)), and the
+    stored grid u agrees with u evaluated at the stored states there."""
+    ctrl = ce(16.0, 1e-7)
+    a = simulate(PLANT, ctrl, STEP)
+    assert a.success and a.stats["steps"] < len(a.t) / 2
+    pp, rp, cp, _, _ = _prepare(PLANT, ctrl, STEP, Objective(), Integrator())
+    scratch = np.empty(a.x.shape[1])
+    late = np.arange(1000, len(a.t), 50)  # t >= 10 s: steps of h_max, points interpolated
+    u_law = [K.control_only(a.t[i], a.x[i].copy(), pp, rp, cp, scratch) for i in late]
+    assert np.allclose(a.u[late], u_law, rtol=1e-4, atol=1e-9)
+
+
 def test_sampled_u_accurate_with_short_max_step():
     """Companion of the case above: with h_max = 0.05 s the paper variant at (16, 1e-7)
-    agrees with Radau (measured 2.8e-7 at rtol 1e-7, 3.1e-8 at rtol 1e-8)."""
+    agrees with Radau (measured Obj 3.1e-8 and 2.7e-8 relative, u 4.7e-8 and 7.8e-9 A at
+    rtol 1e-7 and 1e-8)."""
     ctrl = paper(16.0, 1e-7)
     b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
     for rtol in (1e-7, 1e-8):

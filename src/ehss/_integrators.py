@@ -432,6 +432,70 @@ def _fd_jacobian(t, y, f0, pp, rp, cp, atol, rtol, J, yt, fp):
             J[i, c] = (fp[i] - f0[i]) / d
 
 
+# After an interpolation check fails, this many steps land on the grid before crossing again.
+LAND_AFTER_MISS = 8
+# Absolute part of the interpolation tolerance for u [A]: rtol * (|u| + U_SCALE).
+U_SCALE = 1e-2
+
+
+@nb.njit(cache=True)
+def _hermite(tj, t, h, y, f0, Y, f1, out):
+    """Cubic Hermite state at tj in [t, t + h] from both endpoints and their slopes."""
+    s = (tj - t) / h
+    h00 = (1.0 + 2.0 * s) * (1.0 - s) ** 2
+    h10 = s * (1.0 - s) ** 2
+    h01 = s * s * (3.0 - 2.0 * s)
+    h11 = s * s * (s - 1.0)
+    for i in range(y.shape[0]):
+        out[i] = h00 * y[i] + h10 * h * f0[i] + h01 * Y[i] + h11 * h * f1[i]
+
+
+@nb.njit(cache=True)
+def _x1_between_ok(tj, b, xb, t, h, y, f0, Y, f1, tol):
+    """Is the cubic Hermite xi1 at tj in (t, t + h) within ``tol`` [m]?
+
+    Estimate: the change at tj when the quartic through the previous endpoint (b, xb)
+    replaces the cubic, (xb - H(b)) (tj - t)^2 (tj - t - h)^2 / ((b - t)^2 (b - t - h)^2).
+    """
+    s = (b - t) / h
+    hb = (
+        (1.0 + 2.0 * s) * (1.0 - s) ** 2 * y[0]
+        + s * (1.0 - s) ** 2 * h * f0[0]
+        + s * s * (3.0 - 2.0 * s) * Y[0]
+        + s * s * (s - 1.0) * h * f1[0]
+    )
+    w = ((tj - t) * (tj - t - h)) ** 2 / ((b - t) * (b - t - h)) ** 2
+    return abs((xb - hb) * w) <= tol
+
+
+@nb.njit(cache=True)
+def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
+    """u at tj in (t, t_new) by the cubic through four step endpoints (th[0], th[1], t, t_new).
+
+    The error estimate is the difference to the quadratic through the last three; where it
+    exceeds rtol * (|u| + U_SCALE) the point is not trusted and NaN is returned.
+    """
+    a, b = th[0], th[1]
+    ua, ub = uh[0], uh[1]
+    # quadratic through (b, ub), (t, u0), (t_new, u1)
+    q = (
+        ub * (tj - t) * (tj - t_new) / ((b - t) * (b - t_new))
+        + u0 * (tj - b) * (tj - t_new) / ((t - b) * (t - t_new))
+        + u1 * (tj - b) * (tj - t) / ((t_new - b) * (t_new - t))
+    )
+    # cubic: add the Newton term through (a, ua)
+    wa = (a - b) * (a - t) * (a - t_new)
+    qa = (
+        ub * (a - t) * (a - t_new) / ((b - t) * (b - t_new))
+        + u0 * (a - b) * (a - t_new) / ((t - b) * (t - t_new))
+        + u1 * (a - b) * (a - t) / ((t_new - b) * (t_new - t))
+    )
+    c = q + (ua - qa) * (tj - b) * (tj - t) * (tj - t_new) / wa
+    if abs(c - q) > rtol * (abs(c) + U_SCALE):
+        return math.nan
+    return c
+
+
 @nb.njit(cache=True)
 def sdirk_run(
     x0, t_final, pp, rp, cp, rtol, atol, h_init, h_max, max_steps,
@@ -439,8 +503,11 @@ def sdirk_run(
 ):  # fmt: skip
     """Integrate the closed loop with SDIRK4 + simplified Newton; metrics into ``m``.
 
-    Steps land on every output point (no interpolation): the paper variant's high-gain law
-    turns a state interpolation error of 1e-9 into a 1e-3 relative error of u^2.
+    Output on the grid: a step may cross grid points when u, interpolated directly, is
+    accurate there (``_u_between``); otherwise the step is redone to land on the next
+    point. u is never re-evaluated at interpolated states: the paper variant's high-gain
+    law turns a state interpolation error of 1e-9 into a 1e-3 relative error of u^2.
+    States on the grid (e1, storage) are cubic Hermite between step endpoints.
     """
     n = x0.shape[0]
     pd = pp[P_PD]
@@ -465,12 +532,20 @@ def sdirk_run(
     _track_u(u, y, pd, m)
     n_out = int(round(t_final / dt_obj)) * refine
     dt_store = dt_obj / refine
+    t_end = n_out * dt_store
     j_next = 1
     h = h_init
     nstep = 0
     nrej = 0
     need_jac = True
     fresh = False
+    # The two step endpoints (time, u) before t, for interpolating u; u0 = u(t).
+    th = np.zeros(2)
+    uh = np.zeros(2)
+    x1_prev = 0.0  # xi1 [m] at th[1]
+    n_hist = 0
+    u0 = u
+    land = 0  # steps still forced to land on the grid after a failed interpolation check
     if not _check_state(t, y, pd, m):
         m[M_NRHS] = nrhs
         return
@@ -486,10 +561,12 @@ def sdirk_run(
             need_jac = False
         theta_max = 0.0
         while True:
-            # Land exactly on the next output point: u there comes from a step endpoint,
-            # not from interpolated states that the high-gain law would amplify.
+            # Cross grid points only with two endpoints of history for u; else land.
             h_free = min(h, h_max)
-            h = min(h_free, j_next * dt_store - t)
+            if n_hist == 2 and land == 0:
+                h = min(h_free, t_end - t)
+            else:
+                h = min(h_free, j_next * dt_store - t)
             if h < 1e-14 * max(1.0, t):
                 m[M_STATUS] = ST_UNDERFLOW
                 m[M_TFAIL] = t
@@ -581,10 +658,43 @@ def sdirk_run(
         t_new = t + h
         u = closed_loop(t_new, Y, pp, rp, cp, f1)
         nrhs += 1
-        if abs(t_new - j_next * dt_store) <= 1e-12 * max(1.0, t_new):
+        # Grid points strictly inside (t, t_new): u interpolated, checked, else redo.
+        j_last = j_next
+        while j_last <= n_out and j_last * dt_store < t_new - 1e-12 * max(1.0, t_new):
+            j_last += 1
+        if j_last > j_next:
+            ok = True
+            for j in range(j_next, j_last):
+                tj = j * dt_store
+                if not (
+                    math.isfinite(_u_between(tj, th, uh, t, u0, t_new, u, rtol))
+                    and _x1_between_ok(tj, th[1], x1_prev, t, h, y, f0, Y, f1, atol[0])
+                ):
+                    ok = False
+                    break
+            if not ok:
+                # u or xi1 not smooth enough over this step: redo it landing on the grid.
+                land = LAND_AFTER_MISS
+                h = j_next * dt_store - t
+                nrej += 1
+                continue
+            for j in range(j_next, j_last):
+                tj = j * dt_store
+                uj = _u_between(tj, th, uh, t, u0, t_new, u, rtol)
+                _hermite(tj, t, h, y, f0, Y, f1, yt)
+                _record(j, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+            j_next = j_last
+        if j_next <= n_out and abs(t_new - j_next * dt_store) <= 1e-12 * max(1.0, t_new):
             t_new = j_next * dt_store
             _record(j_next, t_new, Y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
             j_next += 1
+        th[0], th[1] = th[1], t
+        uh[0], uh[1] = uh[1], u0
+        x1_prev = y[0]
+        n_hist = min(n_hist + 1, 2)
+        if land > 0:
+            land -= 1
+        u0 = u
         t = t_new
         y[:] = Y
         f0[:] = f1
