@@ -36,7 +36,9 @@ def main(argv=None):
     rng = np.random.default_rng(0)
     G = np.column_stack([rng.uniform(9, 16, args.candidates),
                          10 ** rng.uniform(-10, -7, args.candidates)])  # fmt: skip
-    G[0], G[1] = (9.0, 1e-10), (16.0, 1e-7)
+    # Radau references at fixed points (both corners, the paper's optimum): at some random
+    # points (e.g. lambda 9.29, gamma_a 4.3e-8) Radau takes minutes on the start-up.
+    G[0], G[1], G[2] = (9.0, 1e-10), (16.0, 1e-7), (13.5585, 1e-10)
     print(f"variant={args.variant}, step 0.2 m, vibrator-ground, 20 s")
     print(f"{'point':>22} {'radau s':>8} {'single ms':>9} {'ratio':>7} {'steps':>6} "
           f"{'rhs':>7} {'rel. err':>9}")  # fmt: skip

@@ -3,10 +3,11 @@
 Integrators (``Integrator.method``):
 
 - ``"sdirk"`` (default): compiled L-stable SDIRK4 with simplified Newton on every stage and
-  error control; steps land on every output point (the high-gain law amplifies any
-  interpolation error of the stiff states into u). The Newton iteration is what copes with the
-  strongly nonlinear boundary layer of the paper variant's v and the orifice law at supply
-  pressure, where a linearly implicit method crawls.
+  error control; steps cross output points where u, interpolated directly from step
+  endpoints, passes an error check, and land on them elsewhere (u is never re-evaluated at
+  interpolated states: the high-gain law would amplify their error). The Newton iteration
+  is what copes with the strongly nonlinear boundary layer of the paper variant's v and the
+  orifice law at supply pressure, where a linearly implicit method crawls.
 - ``"rodas"``: compiled Rosenbrock RODAS 4(3); fast on smooth loops (the
   certainty-equivalence variant), very slow on the paper variant (kept for comparison).
 - ``"rk4"``: compiled classical RK4 at the fixed step ``dt``, the law re-evaluated in every

@@ -88,14 +88,14 @@ _TABLE2_PAPER = {
 }
 
 # expected_time_s: wall time measured in one full `ehss reproduce` on the 2-core development
-# machine (total 429 s; Table 2 393 s), rounded up; compile time (first run only) excluded.
+# machine (total 331 s; Table 2 294 s), rounded up; compile time (first run only) excluded.
 REGISTRY: dict[str, ExperimentSpec] = {
     s.key: s
     for s in (
         ExperimentSpec(
             key="table2", kind="table2", paper_ref="Table 2",
             title="Minimum objective with optimal parameters, 8 independent ABC runs",
-            paper_values=_TABLE2_PAPER, expected_time_s=400.0,
+            paper_values=_TABLE2_PAPER, expected_time_s=300.0,
         ),
         ExperimentSpec(
             key="fig5", kind="response", paper_ref="Fig. 5", reference="step:0.2",
