@@ -242,10 +242,10 @@ def test_paper_variant_chatters_on_sinusoid_at_large_lambda():
 def test_chattering_run_agrees_with_converged_references():
     """Where the loop chatters (0.05 sin t, lambda = 13.5585, chattering from ~1.5 s) the
     reference for sum e1^2 is fixed-step RK4 at 1e-7 s (converged: 5e-8 and 2.5e-8 s agree to
-    3e-8) and for TV(u) SDIRK at rtol 1e-10 (TV 14.449, 14.307, 14.276, 14.258 at rtol 1e-7 ..
+    3e-8) and for TV(u) SDIRK at rtol 1e-10 (TV 14.473, 14.286, 14.260, 14.251 at rtol 1e-7 ..
     1e-10). Fixed-step TV is no reference: it grows as dt falls (39.9, 53.8, 75.8 at 1e-7,
     5e-8, 2.5e-8 s), the per-step jitter of a high-gain law summed over 2e7+ steps.
-    Measured: sum e1^2 1.3e-6 relative, TV 1.3%."""
+    Measured: sum e1^2 1.7e-6 relative, TV 1.6%."""
     ob = Objective(t_final=2.0)
     ctrl = paper(13.5585)
     a = simulate(PLANT, ctrl, R.sine(), objective=ob)
@@ -264,8 +264,8 @@ def test_chattering_run_agrees_with_converged_references():
 
 def test_smooth_g_bound_removes_the_chattering_and_keeps_the_tracking():
     """docs/numerics.md: |g| in M causes the chattering (Hopf bifurcation of the boundary
-    layer). Over 2 s of 0.05 sin t at lambda = 13.5585 (measured): abs TV 14.4 with 102 571
-    steps; smooth TV 9.19 (the start-up spike up to 4.26 A and back, nothing more) with 15 266
+    layer). Over 2 s of 0.05 sin t at lambda = 13.5585 (measured): abs TV 14.5 with 102 871
+    steps; smooth TV 9.19 (the start-up spike up to 4.26 A and back, nothing more) with 13 650
     steps; none TV 0.04 and no spike (peak 1.1 mA). sum e1^2 agrees to 3e-4 relative."""
     ob = Objective(t_final=2.0)
     runs = {
