@@ -439,13 +439,20 @@ U_SCALE = 1e-2
 
 
 @nb.njit(cache=True)
+def _hermite_weights(s):
+    """Cubic Hermite basis at s = (tj - t) / h: weights of y, h f0, Y, h f1."""
+    return (
+        (1.0 + 2.0 * s) * (1.0 - s) ** 2,
+        s * (1.0 - s) ** 2,
+        s * s * (3.0 - 2.0 * s),
+        s * s * (s - 1.0),
+    )
+
+
+@nb.njit(cache=True)
 def _hermite(tj, t, h, y, f0, Y, f1, out):
     """Cubic Hermite state at tj in [t, t + h] from both endpoints and their slopes."""
-    s = (tj - t) / h
-    h00 = (1.0 + 2.0 * s) * (1.0 - s) ** 2
-    h10 = s * (1.0 - s) ** 2
-    h01 = s * s * (3.0 - 2.0 * s)
-    h11 = s * s * (s - 1.0)
+    h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
     for i in range(y.shape[0]):
         out[i] = h00 * y[i] + h10 * h * f0[i] + h01 * Y[i] + h11 * h * f1[i]
 
@@ -457,15 +464,20 @@ def _x1_between_ok(tj, b, xb, t, h, y, f0, Y, f1, tol):
     Estimate: the change at tj when the quartic through the previous endpoint (b, xb)
     replaces the cubic, (xb - H(b)) (tj - t)^2 (tj - t - h)^2 / ((b - t)^2 (b - t - h)^2).
     """
-    s = (b - t) / h
-    hb = (
-        (1.0 + 2.0 * s) * (1.0 - s) ** 2 * y[0]
-        + s * (1.0 - s) ** 2 * h * f0[0]
-        + s * s * (3.0 - 2.0 * s) * Y[0]
-        + s * s * (s - 1.0) * h * f1[0]
-    )
+    h00, h10, h01, h11 = _hermite_weights((b - t) / h)
+    hb = h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
     w = ((tj - t) * (tj - t - h)) ** 2 / ((b - t) * (b - t - h)) ** 2
     return abs((xb - hb) * w) <= tol
+
+
+@nb.njit(cache=True)
+def _quadratic(x, b, ub, t, u0, t_new, u1):
+    """Lagrange quadratic through (b, ub), (t, u0), (t_new, u1), evaluated at x."""
+    return (
+        ub * (x - t) * (x - t_new) / ((b - t) * (b - t_new))
+        + u0 * (x - b) * (x - t_new) / ((t - b) * (t - t_new))
+        + u1 * (x - b) * (x - t) / ((t_new - b) * (t_new - t))
+    )
 
 
 @nb.njit(cache=True)
@@ -476,21 +488,10 @@ def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
     exceeds rtol * (|u| + U_SCALE) the point is not trusted and NaN is returned.
     """
     a, b = th[0], th[1]
-    ua, ub = uh[0], uh[1]
-    # quadratic through (b, ub), (t, u0), (t_new, u1)
-    q = (
-        ub * (tj - t) * (tj - t_new) / ((b - t) * (b - t_new))
-        + u0 * (tj - b) * (tj - t_new) / ((t - b) * (t - t_new))
-        + u1 * (tj - b) * (tj - t) / ((t_new - b) * (t_new - t))
-    )
-    # cubic: add the Newton term through (a, ua)
-    wa = (a - b) * (a - t) * (a - t_new)
-    qa = (
-        ub * (a - t) * (a - t_new) / ((b - t) * (b - t_new))
-        + u0 * (a - b) * (a - t_new) / ((t - b) * (t - t_new))
-        + u1 * (a - b) * (a - t) / ((t_new - b) * (t_new - t))
-    )
-    c = q + (ua - qa) * (tj - b) * (tj - t) * (tj - t_new) / wa
+    q = _quadratic(tj, b, uh[1], t, u0, t_new, u1)
+    # cubic: the Newton term through (a, uh[0]) added to the quadratic
+    qa = _quadratic(a, b, uh[1], t, u0, t_new, u1)
+    c = q + (uh[0] - qa) * (tj - b) * (tj - t) * (tj - t_new) / ((a - b) * (a - t) * (a - t_new))
     if abs(c - q) > rtol * (abs(c) + U_SCALE):
         return math.nan
     return c
