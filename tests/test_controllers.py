@@ -21,11 +21,11 @@ from ehss.controllers import (
     BacksteppingGains,
     SlidingMode,
     SlidingModeGains,
-    control_law,
     controller_from_name,
     fixed_gain_backstepping,
 )
 from ehss.controllers.backstepping import coefficients
+from ehss.kernels import control_only
 from ehss.plant import Disturbance, EHSSParams, LoadModel, Plant, acceleration, plant_from_name
 
 # ---------------------------------------------------------------------------------------
@@ -169,11 +169,13 @@ def _random_states(rng, n, ctrl, pd):
 
 
 def _u(t, x, ctrl, plant, ref):
-    zdot = np.zeros(ctrl.n_states)
-    uu = control_law(
-        t, np.asarray(x, float), ctrl.to_vector(), plant.to_vector(), ref.to_vector(), zdot
+    """u and z' of the compiled law at (t, x), the plant measured exactly."""
+    scratch = np.zeros(3 + ctrl.n_states)
+    x = np.asarray(x, float)
+    uu = control_only(
+        t, x, plant.to_vector(), ref.to_vector(), ctrl.to_vector(), ctrl.design_vector(), scratch
     )
-    return uu, zdot
+    return uu, scratch[3:]
 
 
 @pytest.mark.parametrize("variant", ["paper", "certainty-equivalence"])
@@ -327,11 +329,12 @@ def _smc_s(t, x, plant, ref, omega):
 @pytest.mark.parametrize("phi", [0.0, 50.0])
 def test_smc_reaching_law_when_the_model_matches(phi):
     """Nominal plant, Delta k_l = 0, no friction perturbation, no leakage, d = 0: the SMC
-    model is exact, so along the closed loop s' = -K sgn(s) (or -K sat(s/phi))."""
+    model is exact (its design model is this plant's), so along the closed loop
+    s' = -K sgn(s) (or -K sat(s/phi))."""
     params = EHSSParams(spring_uncertainty=0.0, leakage=0.0)
     plant = plant_from_name("nominal", params=params, disturbance=Disturbance.zero())
     assert plant.load.theta == (12500.0, 0.0, 0.0, 0.0)
-    ctrl = SlidingMode(boundary_layer=phi)
+    ctrl = SlidingMode(boundary_layer=phi, design=params)
     om, eta = ctrl.gains.omega, ctrl.gains.eta
     ref = R.sum_of_sines()
     pd = params.pressure_difference
@@ -369,7 +372,7 @@ def test_smc_model_error_shows_up_with_the_true_spring():
     """With Delta k_l = 2500 N/m the reaching law is off by the unmodelled -Delta k_l xi2/m."""
     params = EHSSParams(leakage=0.0)
     plant = plant_from_name("nominal", params=params, disturbance=Disturbance.zero())
-    ctrl = SlidingMode(boundary_layer=50.0)
+    ctrl = SlidingMode(boundary_layer=50.0, design=params)
     ref = R.step(0.2)
     x = np.array([0.1, 0.4, 1e6])
     uu, _ = _u(0.0, x, ctrl, plant, ref)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from ehss import _integrators as K
+from ehss import kernels as K
 from ehss import references as R
 from ehss.controllers import (
     AdaptiveBackstepping,
@@ -146,10 +146,10 @@ def test_steps_cross_the_output_grid_where_u_is_smooth():
     ctrl = ce(16.0, 1e-7)
     a = simulate(PLANT, ctrl, STEP)
     assert a.success and a.stats["steps"] < len(a.t) / 2
-    pp, rp, cp, _, _ = _prepare(PLANT, ctrl, STEP, Objective(), Integrator())
+    pp, rp, cp, dp, _, _ = _prepare(PLANT, ctrl, STEP, Objective(), Integrator())
     scratch = np.empty(a.x.shape[1])
     late = np.arange(1000, len(a.t), 50)  # t >= 10 s: steps of h_max, points interpolated
-    u_law = [K.control_only(a.t[i], a.x[i].copy(), pp, rp, cp, scratch) for i in late]
+    u_law = [K.control_only(a.t[i], a.x[i].copy(), pp, rp, cp, dp, scratch) for i in late]
     assert np.allclose(a.u[late], u_law, rtol=1e-4, atol=1e-9)
 
 

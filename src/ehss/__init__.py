@@ -6,3 +6,7 @@ resolved by ``shared/spec/PAPER-SPEC.md``. All quantities are SI.
 """
 
 __version__ = "0.1.0"
+
+from ._numba_cache import ensure_consistent as _ensure_cache
+
+_ensure_cache()

@@ -13,20 +13,40 @@ from pathlib import Path
 
 from . import __version__
 
-_SET_KEYS = {
-    "adaptive-backstepping": ("lam", "gamma_a", "k_o", "epsilon", "d_max", "F_max",
-                              "sample_period", "variant", "adaptation", "regressor",
-                              "acceleration", "g_bound", "g_delta"),
-    "backstepping": ("lam", "gamma_a", "k_o", "epsilon", "d_max", "F_max", "sample_period",
-                     "variant", "adaptation", "regressor", "acceleration", "g_bound",
-                     "g_delta"),
-    "sliding-mode": ("omega", "eta", "boundary_layer", "d_max", "F_max", "sample_period"),
-}  # fmt: skip
-_STRING_KEYS = {"variant", "adaptation", "regressor", "acceleration", "g_bound"}
+
+def _parse_value(cls, key: str, value: str):
+    """A ``--set`` value as the type of the controller field (or gain) it sets."""
+    import dataclasses
+
+    kind = "float"
+    if key not in cls.gains_type.NAMES:
+        ftype = {f.name: str(f.type) for f in dataclasses.fields(cls)}[key]
+        if ftype == "str":
+            return value
+        if ftype == "bool":
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(f"--set {key}: expected true or false, got {value!r}")
+            return value.lower() in ("true", "1")
+        if ftype.startswith("tuple"):
+            raise ValueError(f"--set {key}: a tuple setting is set in a problem file, not --set")
+        if "None" in ftype and value.lower() == "none":
+            return None
+        kind = "int" if ftype.startswith("int") else "float"
+    try:
+        number = int(value) if kind == "int" else float(value)
+    except ValueError:
+        raise ValueError(f"--set {key}: expected a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ValueError(f"--set {key}: expected a finite number, got {value!r}")
+    return number
 
 
 def _parse_sets(controller: str, items: list[str]) -> dict:
-    valid = _SET_KEYS[controller]
+    """``KEY=VALUE`` items as settings of the registered controller ``controller``."""
+    from .controllers import REGISTRY
+
+    cls = REGISTRY[controller]
+    valid = cls.setting_names()
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -36,38 +56,14 @@ def _parse_sets(controller: str, items: list[str]) -> dict:
             raise ValueError(
                 f"--set: unknown key {key!r} for controller {controller!r}; valid: {list(valid)}"
             )
-        if key in _STRING_KEYS:
-            out[key] = value
-            continue
-        try:
-            out[key] = float(value)
-        except ValueError:
-            raise ValueError(f"--set {key}: expected a number, got {value!r}") from None
-        if not math.isfinite(out[key]):
-            raise ValueError(f"--set {key}: expected a finite number, got {value!r}")
+        out[key] = _parse_value(cls, key, value)
     return out
 
 
 def _build_controller(name: str, sets: dict):
-    from .controllers import (
-        AdaptiveBackstepping,
-        BacksteppingGains,
-        SlidingMode,
-        SlidingModeGains,
-        fixed_gain_backstepping,
-    )
+    from .controllers import controller_from_name
 
-    sets = dict(sets)
-    if name == "sliding-mode":
-        gains = SlidingModeGains(omega=sets.pop("omega", 40.0), eta=sets.pop("eta", 50.0))
-        return SlidingMode(gains=gains, **sets)
-    lam_default, gam_default = (13.5585, 1e-10) if name == "adaptive-backstepping" else (10.0, 1e-8)
-    gains = BacksteppingGains(
-        lam=sets.pop("lam", lam_default), gamma_a=sets.pop("gamma_a", gam_default)
-    )
-    if name == "backstepping":
-        return fixed_gain_backstepping(gains.lam, gains.gamma_a, **sets)
-    return AdaptiveBackstepping(gains=gains, **sets)
+    return controller_from_name(name, **sets)
 
 
 def _cmd_simulate(args) -> int:
@@ -89,12 +85,10 @@ def _cmd_simulate(args) -> int:
     res.save(out)
     summary = {
         "controller": args.controller,
-        "gains": dict(zip(controller.gains_type.NAMES, controller.gains.to_vector().tolist(),
-                          strict=True)),
+        "gains": controller.gains.as_dict(),
         "settings": {
             "plant": args.plant, "reference": args.reference, "disturbance": args.disturbance,
-            "controller": {k: (v if not hasattr(v, "__dataclass_fields__") else str(v))
-                           for k, v in vars(controller).items() if k != "gains"},
+            "controller": controller.settings(),
             **res.settings,
         },
         "success": res.success,
@@ -143,7 +137,7 @@ def _cmd_list(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .controllers import CONTROLLERS
+    from .controllers import REGISTRY as CONTROLLERS
     from .experiments import REGISTRY
     from .plant import LOAD_MODELS
     from .simulate import METHODS
@@ -165,10 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--controller",
-        choices=CONTROLLERS,
+        choices=list(CONTROLLERS),
         default="adaptive-backstepping",
-        help="adaptive-backstepping (ABC-BSC law), backstepping (fixed gains, "
-        "BSC), sliding-mode (SMC)",
+        help="; ".join(f"{n}: {c.title}" for n, c in CONTROLLERS.items()),
     )
     s.add_argument(
         "--reference",
@@ -193,8 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="controller setting, e.g. lam=13.5585, gamma_a=1e-10, "
-        "variant=certainty-equivalence, sample_period=1e-4 (repeatable)",
+        help="controller setting (repeatable), e.g. lam=13.5585, variant=certainty-equivalence, "
+        "sample_period=1e-4; keys per controller: "
+        + "; ".join(f"{n}: {', '.join(c.setting_names())}" for n, c in CONTROLLERS.items()),
     )
     s.add_argument("--method", choices=METHODS, default="auto", help="integrator")
     s.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance")

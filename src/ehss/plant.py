@@ -48,6 +48,10 @@ __all__ = [
     "PAPER",
     "plant_from_name",
     "LOAD_MODELS",
+    "Variation",
+    "Sensors",
+    "STATE_LABELS",
+    "N_PLANT_STATES",
 ]
 
 # Layout of the flat parameter vector the compiled kernels read (see Plant.to_vector).
@@ -56,7 +60,19 @@ P_THETA = 9  # 4 entries: true beta = theta^T phi
 P_FC, P_FA, P_FV = 13, 14, 15  # friction perturbation Delta f = c + a tanh(xi2 / v)
 P_D0, P_DAMP, P_DW, P_DPH = 16, 17, 18, 19  # d(t) = d0 + amp sin(w t + ph)
 P_PLAM = 20  # laminar-transition pressure of the orifice law [Pa]; 0 = pure sqrt
-N_PLANT = 21
+P_UMAX = 21  # valve current limit [A]; inf = none
+P_MAMP, P_MW, P_MPH = 22, 23, 24  # m_t(t) = m_t (1 + amp sin(w t + ph))
+P_PSDROP, P_PST0, P_PSDUR, P_PSDRIFT = 25, 26, 27, 28  # supply-pressure dip and drift
+P_DSTEP, P_DSTEPT = 29, 30  # d(t) += step for t >= step_time
+P_DNOISE, P_DNHOLD, P_DNSEED = 31, 32, 33  # d(t) += bounded piecewise-constant noise
+P_SNX, P_SNV, P_SNP, P_SNA = 34, 35, 36, 37  # sensor noise std of xi1, xi2, xi3, acceleration
+P_SQX, P_SDELAY, P_SSEED = 38, 39, 40  # position quantum [m], one-sample delay, noise seed
+N_PLANT = 41
+
+# The plant's states, named once: (xi1 [m], xi2 [m/s], xi3 [Pa]); controller states follow.
+STATE_LABELS = ("xi1", "xi2", "xi3")
+N_PLANT_STATES = len(STATE_LABELS)
+X_POS, X_VEL, X_PRESS = range(N_PLANT_STATES)
 
 
 def _check_positive(obj, names: dict[str, str]) -> None:
@@ -191,23 +207,39 @@ LOAD_MODELS = ("nominal", "vibrator-ground")
 
 @dataclass(frozen=True)
 class Disturbance:
-    """Bounded velocity disturbance d(t) = offset + amplitude sin(omega t + phase) [m/s].
+    """Bounded velocity disturbance d(t) [m/s] (MyEq4, first line)::
 
-    The paper's case is the constant ``d = 0.1`` m/s (the default).
+        d(t) = offset + amplitude sin(omega t + phase)
+               + step (t >= step_time) + noise_amplitude n_k,   k = floor(t / noise_hold)
+
+    ``n_k`` is uniform in [-1, 1], drawn per hold interval from ``noise_seed`` by a
+    counter-based generator (the same seed gives the same d(t) in every run and process).
+    The paper's case is the constant ``d = 0.1`` m/s (the default); every other term is 0.
     """
 
     offset: float = 0.1  # [m/s]
     amplitude: float = 0.0  # [m/s]
     omega: float = 0.0  # [rad/s]
     phase: float = 0.0  # [rad]
+    step: float = 0.0  # [m/s], added from step_time on
+    step_time: float = 0.0  # [s]
+    noise_amplitude: float = 0.0  # [m/s], bound of the piecewise-constant noise
+    noise_hold: float = 0.1  # [s], interval over which one noise value is held
+    noise_seed: int = 0
 
     def __post_init__(self):
-        _check_finite(self, {"offset": "m/s", "amplitude": "m/s", "omega": "rad/s", "phase": "rad"})
+        _check_finite(
+            self,
+            {"offset": "m/s", "amplitude": "m/s", "omega": "rad/s", "phase": "rad",
+             "step": "m/s", "step_time": "s", "noise_amplitude": "m/s"},
+        )  # fmt: skip
+        _check_positive(self, {"noise_hold": "s"})
+        _check_seed(self, "noise_seed")
 
     @property
     def bound(self) -> float:
         """sup |d(t)| [m/s]."""
-        return abs(self.offset) + abs(self.amplitude)
+        return abs(self.offset) + abs(self.amplitude) + abs(self.step) + abs(self.noise_amplitude)
 
     @classmethod
     def zero(cls) -> Disturbance:
@@ -216,6 +248,89 @@ class Disturbance:
     @classmethod
     def sinusoidal(cls, amplitude: float = 0.1, omega: float = 1.0) -> Disturbance:
         return cls(offset=0.0, amplitude=amplitude, omega=omega)
+
+
+def _check_seed(obj, name: str) -> None:
+    value = getattr(obj, name)
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or not 0 <= value < 2**52:
+        raise ValueError(
+            f"{type(obj).__name__}.{name} must be an integer in [0, 2^52), got {value!r}"
+        )
+
+
+@dataclass(frozen=True)
+class Variation:
+    """Slowly time-varying plant parameters (the paper's Section V claim; all 0 = constant).
+
+    ``m_t(t) = mass (1 + mass_amplitude sin(mass_omega t + mass_phase))`` and
+    ``P_s(t) = supply_pressure - supply_drop sin^2(pi (t - drop_start) / drop_duration)`` on
+    [drop_start, drop_start + drop_duration] (a smooth dip), ``- supply_drift t``.
+    The controller's design model never sees these.
+    """
+
+    mass_amplitude: float = 0.0  # [1], relative
+    mass_omega: float = 0.0  # [rad/s]
+    mass_phase: float = 0.0  # [rad]
+    supply_drop: float = 0.0  # [Pa], depth of the dip
+    drop_start: float = 0.0  # [s]
+    drop_duration: float = 1.0  # [s]
+    supply_drift: float = 0.0  # [Pa/s]
+
+    def __post_init__(self):
+        _check_finite(
+            self,
+            {"mass_amplitude": "1", "mass_omega": "rad/s", "mass_phase": "rad",
+             "supply_drop": "Pa", "drop_start": "s", "supply_drift": "Pa/s"},
+        )  # fmt: skip
+        _check_positive(self, {"drop_duration": "s"})
+        if not abs(self.mass_amplitude) < 1:
+            raise ValueError(
+                f"Variation.mass_amplitude must be in (-1, 1) [1] (m_t stays > 0), "
+                f"got {self.mass_amplitude!r}"
+            )
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """What the digital controller measures: noise, quantisation, computation delay.
+
+    Acts only under a sample period (the controller's ``sample_period``): at sample k the
+    law sees ``xi_i + std_i n_ik`` (n_ik standard normal from ``seed``, counter-based, so
+    reproducible in every process), the position rounded to ``position_resolution``, and
+    with ``delay`` the current computed at sample k is applied from sample k + 1.
+    All zero (the default) is the paper's perfect measurement.
+    """
+
+    position_noise: float = 0.0  # std [m]
+    velocity_noise: float = 0.0  # std [m/s]
+    pressure_noise: float = 0.0  # std [Pa]
+    acceleration_noise: float = 0.0  # std [m/s^2]
+    position_resolution: float = 0.0  # encoder quantum [m]; 0 = none
+    delay: bool = False  # one-sample computation delay
+    seed: int = 0
+
+    def __post_init__(self):
+        for name, unit in (
+            ("position_noise", "m"), ("velocity_noise", "m/s"), ("pressure_noise", "Pa"),
+            ("acceleration_noise", "m/s^2"), ("position_resolution", "m"),
+        ):  # fmt: skip
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (
+                isinstance(v, int | float) and math.isfinite(v) and v >= 0
+            ):
+                raise ValueError(f"Sensors.{name} must be a finite number >= 0 [{unit}], got {v!r}")
+        if not isinstance(self.delay, bool):
+            raise ValueError(f"Sensors.delay must be true or false, got {self.delay!r}")
+        _check_seed(self, "seed")
+
+    @property
+    def ideal(self) -> bool:
+        """True when the controller sees the exact states at once."""
+        return (
+            self.position_noise == self.velocity_noise == self.pressure_noise == 0.0
+            and self.acceleration_noise == self.position_resolution == 0.0
+            and not self.delay
+        )
 
 
 def _zero3() -> tuple[float, float, float]:
@@ -227,12 +342,19 @@ class Plant:
     """An EHSS: physical constants, load model, disturbance and initial state.
 
     ``x0`` is (xi1 [m], xi2 [m/s], xi3 [Pa]) at t = 0; |xi3| must be below P_d.
+    ``current_limit`` [A] saturates the valve current the controller commands (None: no
+    limit, as in the paper); ``variation`` makes m_t and P_s vary in time; ``sensors`` is
+    what a digital controller measures. These are the true plant: a controller's law reads
+    only its own design model (``controller.design``) and the measured signals.
     """
 
     params: EHSSParams = PAPER
     load: LoadModel = field(default_factory=LoadModel)
     disturbance: Disturbance = field(default_factory=Disturbance)
     x0: tuple[float, float, float] = field(default_factory=_zero3)
+    current_limit: float | None = None  # [A]
+    variation: Variation = field(default_factory=Variation)
+    sensors: Sensors = field(default_factory=Sensors)
 
     def __post_init__(self):
         x0 = tuple(float(v) for v in self.x0)
@@ -247,6 +369,18 @@ class Plant:
                 f"got {x0[2]!r}"
             )
         object.__setattr__(self, "x0", x0)
+        lim = self.current_limit
+        if lim is not None and (
+            isinstance(lim, bool) or not isinstance(lim, int | float) or not lim > 0
+        ):
+            raise ValueError(
+                f"Plant.current_limit must be None (no limit) or a number > 0 [A], got {lim!r}"
+            )
+        if self.params.supply_pressure - self.variation.supply_drop <= self.params.return_pressure:
+            raise ValueError(
+                "Variation.supply_drop must keep P_s above P_r [Pa], got drop "
+                f"{self.variation.supply_drop!r} with P_s={self.params.supply_pressure!r}"
+            )
 
     def replace(self, **changes) -> Plant:
         return dataclasses.replace(self, **changes)
@@ -272,12 +406,24 @@ class Plant:
         v[P_FC], v[P_FA], v[P_FV] = ld.friction_offset, ld.friction_amplitude, ld.friction_velocity
         v[P_D0], v[P_DAMP], v[P_DW], v[P_DPH] = d.offset, d.amplitude, d.omega, d.phase
         v[P_PLAM] = p.laminar_pressure
+        v[P_UMAX] = math.inf if self.current_limit is None else float(self.current_limit)
+        va = self.variation
+        v[P_MAMP], v[P_MW], v[P_MPH] = va.mass_amplitude, va.mass_omega, va.mass_phase
+        v[P_PSDROP], v[P_PST0] = va.supply_drop, va.drop_start
+        v[P_PSDUR], v[P_PSDRIFT] = va.drop_duration, va.supply_drift
+        v[P_DSTEP], v[P_DSTEPT] = d.step, d.step_time
+        v[P_DNOISE], v[P_DNHOLD], v[P_DNSEED] = d.noise_amplitude, d.noise_hold, d.noise_seed
+        se = self.sensors
+        v[P_SNX], v[P_SNV] = se.position_noise, se.velocity_noise
+        v[P_SNP], v[P_SNA] = se.pressure_noise, se.acceleration_noise
+        v[P_SQX], v[P_SDELAY], v[P_SSEED] = se.position_resolution, float(se.delay), se.seed
         return v
 
     def rhs(self, t: float, x, u: float) -> np.ndarray:
         """xi' at time t [s], state x, valve current u [A] (MyEq4)."""
-        out = np.empty(3)
-        plant_rhs(float(t), np.asarray(x, dtype=float), float(u), self.to_vector(), out)
+        out = np.empty(N_PLANT_STATES)
+        p = self.to_vector()
+        plant_rhs(float(t), np.asarray(x, dtype=float), saturate_current(float(u), p), p, out)
         return out
 
 
@@ -313,16 +459,73 @@ def friction(xi2, p):
     return p[P_B0] + p[P_FC] + p[P_FA] * math.tanh(xi2 / p[P_FV])
 
 
+@nb.njit(cache=True)
+def hash_uniform(seed, k, channel):
+    """Counter-based uniform in [0, 1) from (seed, k, channel): splitmix64 finaliser."""
+    z = np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)
+    z ^= np.uint64(k) * np.uint64(0xBF58476D1CE4E5B9)
+    z ^= np.uint64(channel) * np.uint64(0x94D049BB133111EB)
+    z ^= z >> np.uint64(30)
+    z *= np.uint64(0xBF58476D1CE4E5B9)
+    z ^= z >> np.uint64(27)
+    z *= np.uint64(0x94D049BB133111EB)
+    z ^= z >> np.uint64(31)
+    return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@nb.njit(cache=True)
+def hash_normal(seed, k, channel):
+    """Standard normal from (seed, k, channel) by Box-Muller on two counter-based uniforms."""
+    u1 = hash_uniform(seed, k, 2 * channel)
+    u2 = hash_uniform(seed, k, 2 * channel + 1)
+    return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
+
+
 @nb.njit(cache=True, inline="always")
 def disturbance(t, p):
-    """d(t) [m/s]."""
-    return p[P_D0] + p[P_DAMP] * math.sin(p[P_DW] * t + p[P_DPH])
+    """d(t) [m/s] (see :class:`Disturbance`); every extra term is exactly 0 by default."""
+    d = p[P_D0] + p[P_DAMP] * math.sin(p[P_DW] * t + p[P_DPH])
+    if p[P_DSTEP] != 0.0 and t >= p[P_DSTEPT]:
+        d += p[P_DSTEP]
+    if p[P_DNOISE] != 0.0:
+        k = int(math.floor(t / p[P_DNHOLD]))
+        d += p[P_DNOISE] * (2.0 * hash_uniform(int(p[P_DNSEED]), k, 7) - 1.0)
+    return d
+
+
+@nb.njit(cache=True, inline="always")
+def mass_at(t, p):
+    """m_t(t) [kg] (:class:`Variation`); exactly p[P_M] when the amplitude is 0."""
+    if p[P_MAMP] == 0.0:
+        return p[P_M]
+    return p[P_M] * (1.0 + p[P_MAMP] * math.sin(p[P_MW] * t + p[P_MPH]))
+
+
+@nb.njit(cache=True, inline="always")
+def pressure_difference_at(t, p):
+    """P_d(t) = P_s(t) - P_r [Pa] (:class:`Variation`); exactly p[P_PD] when constant."""
+    pd = p[P_PD]
+    if p[P_PSDRIFT] != 0.0:
+        pd -= p[P_PSDRIFT] * t
+    if p[P_PSDROP] != 0.0:
+        s = (t - p[P_PST0]) / p[P_PSDUR]
+        if 0.0 <= s <= 1.0:
+            w = math.sin(math.pi * s)
+            pd -= p[P_PSDROP] * w * w
+    return pd
 
 
 @nb.njit(cache=True, inline="always")
 def acceleration(xi1, xi2, xi3, p):
-    """Rod acceleration xi2' [m/s^2] (MyEq4, second line); the paper's f(xi)."""
+    """Rod acceleration xi2' [m/s^2] at the constant mass p[P_M] (MyEq4); the paper's f(xi)."""
     return (p[P_S] * xi3 - friction(xi2, p) * xi2 - stiffness(xi1, xi2, xi3, p) * xi1) / p[P_M]
+
+
+@nb.njit(cache=True, inline="always")
+def acceleration_at(t, xi1, xi2, xi3, p):
+    """Rod acceleration xi2' [m/s^2] of the true plant at time t (mass m_t(t))."""
+    force = p[P_S] * xi3 - friction(xi2, p) * xi2 - stiffness(xi1, xi2, xi3, p) * xi1
+    return force / mass_at(t, p)
 
 
 @nb.njit(cache=True, inline="always")
@@ -336,18 +539,33 @@ def orifice_root(dp, p_lam):
 
 
 @nb.njit(cache=True, inline="always")
-def pressure_rate(xi2, xi3, u, p):
-    """Load-pressure rate xi3' [Pa/s] (MyEq4, third line), sqrt argument clamped at 0."""
+def pressure_rate(xi2, xi3, u, p, pd):
+    """Load-pressure rate xi3' [Pa/s] (MyEq4, third line) at supply difference ``pd`` [Pa];
+    the sqrt argument is clamped at 0."""
     s = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
-    flow = p[P_K] * u * orifice_root(p[P_PD] - s * xi3, p[P_PLAM])
+    flow = p[P_K] * u * orifice_root(pd - s * xi3, p[P_PLAM])
     leak = p[P_ALPHA] * xi3 / (1.0 + p[P_GAMMA] * abs(u))
     return 4.0 * p[P_B] / p[P_VT] * (flow - leak - p[P_S] * xi2)
 
 
+@nb.njit(cache=True, inline="always")
+def saturate_current(u, p):
+    """The valve current the plant receives [A]: u clipped to +-p[P_UMAX] (inf = none)."""
+    umax = p[P_UMAX]
+    if u > umax:
+        return umax
+    if u < -umax:
+        return -umax
+    return u
+
+
 @nb.njit(cache=True)
 def plant_rhs(t, x, u, p, out):
-    """Write xi' (MyEq4) into ``out[0:3]``; x[0:3] = (xi1 [m], xi2 [m/s], xi3 [Pa])."""
-    xi1, xi2, xi3 = x[0], x[1], x[2]
-    out[0] = xi2 + disturbance(t, p)
-    out[1] = acceleration(xi1, xi2, xi3, p)
-    out[2] = pressure_rate(xi2, xi3, u, p)
+    """Write xi' (MyEq4) into ``out[0:3]``; x[0:3] = (xi1 [m], xi2 [m/s], xi3 [Pa]).
+
+    ``u`` [A] is the current reaching the valve (already limited by the caller).
+    """
+    xi1, xi2, xi3 = x[X_POS], x[X_VEL], x[X_PRESS]
+    out[X_POS] = xi2 + disturbance(t, p)
+    out[X_VEL] = acceleration_at(t, xi1, xi2, xi3, p)
+    out[X_PRESS] = pressure_rate(xi2, xi3, u, p, pressure_difference_at(t, p))

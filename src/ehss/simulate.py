@@ -34,9 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _integrators as _k
+from . import kernels as _k
+from .kernels.status import MESSAGES, Status
 from .objective import METRICS, Objective
-from .plant import Plant
+from .plant import N_PLANT_STATES, P_PD, STATE_LABELS, Plant
 
 __all__ = [
     "Integrator",
@@ -50,14 +51,7 @@ __all__ = [
 
 METHODS = ("auto", "sdirk", "rodas", "rk4", "radau")
 
-STATUS_MESSAGES = {
-    _k.ST_OK: "ok",
-    _k.ST_PRESSURE: "load pressure |xi3| reached the supply/return difference P_d",
-    _k.ST_NONFINITE: "state became non-finite (NaN or inf): the loop diverged",
-    _k.ST_UNDERFLOW: "step size underflow: the integrator could not proceed",
-    _k.ST_MAXSTEPS: "step budget (Integrator.max_steps) exhausted",
-    5: "scipy solver failed",
-}
+STATUS_MESSAGES = {int(k): v for k, v in MESSAGES.items()}
 
 
 @dataclass(frozen=True)
@@ -116,18 +110,16 @@ def resolve_method(controller, integrator: Integrator) -> str:
     """The method ``auto`` stands for, for this controller."""
     if integrator.method != "auto":
         return integrator.method
-    if getattr(controller, "boundary_layer", None) == 0.0 and controller.sample_period is None:
+    if controller.discontinuous and controller.sample_period is None:
         return "rk4"
     return "sdirk"
 
 
 def default_atol(controller, integrator: Integrator) -> np.ndarray:
-    """Absolute tolerance per state: rtol times a typical magnitude."""
-    scale = list(integrator.atol_scale)
-    if controller.n_states:
-        rng = np.array(controller.theta_max) - np.array(controller.theta_min)
-        scale += list(rng) * (controller.n_states // 4)
-    return integrator.rtol * np.array(scale, dtype=float)
+    """Absolute tolerance per state: rtol times a typical magnitude (the controller states'
+    magnitudes come from ``controller.state_scale()``)."""
+    scale = np.concatenate([integrator.atol_scale, controller.state_scale()])
+    return integrator.rtol * scale.astype(float)
 
 
 def _metrics_dict(m: np.ndarray) -> dict:
@@ -166,7 +158,8 @@ class SimulationResult:
 
     @property
     def estimates(self) -> np.ndarray:
-        return self.x[:, 3:]
+        """The controller's internal states (columns after the plant's)."""
+        return self.x[:, N_PLANT_STATES:]
 
     def summary(self) -> dict:
         return {
@@ -223,25 +216,65 @@ class SimulationResult:
 
 @dataclass
 class BatchResult:
-    """Scores of many candidates: ``objective`` (+inf where failed), ``metrics`` rows."""
+    """Scores of many runs: one row per (gain vector, plant), row-major over gains.
+
+    ``objective`` is +inf where a run failed, except for runs abandoned at their cap
+    (``abandoned``), where it is the partial objective: a lower bound of the full one.
+    ``metrics`` has columns named by :data:`ehss.objective.METRICS`. With ``grid=True``,
+    ``t_grid`` [s], ``x_grid`` (position [m]) and ``u_grid`` (applied current [A]) hold the
+    runs on the objective grid; samples after a failure are NaN.
+    """
 
     gains: np.ndarray
     objective: np.ndarray
-    metrics: np.ndarray  # (n, N_METRICS), columns named by objective.METRICS
+    metrics: np.ndarray  # (n, N_METRICS)
     success: np.ndarray
     status: np.ndarray
     wall_time: float
+    n_gains: int = 0
+    n_plants: int = 1
+    t_grid: np.ndarray | None = None
+    x_grid: np.ndarray | None = None
+    u_grid: np.ndarray | None = None
+
+    @property
+    def abandoned(self) -> np.ndarray:
+        return self.status == int(Status.ABANDONED)
 
     def messages(self) -> list[str]:
         return [STATUS_MESSAGES.get(int(s), "unknown") for s in self.status]
 
+    def by_plant(self, values) -> np.ndarray:
+        """``values`` (one per row) as an (n_gains, n_plants) array."""
+        return np.asarray(values).reshape(self.n_gains, self.n_plants)
+
 
 def _prepare(plant, controller, reference, objective, integrator):
+    from .controllers import Controller
+    from .references import parse_reference
+
     if not isinstance(plant, Plant):
         raise ValueError(f"plant must be an ehss.plant.Plant, got {type(plant).__name__}")
+    if not isinstance(controller, Controller):
+        raise ValueError(
+            f"controller must be a registered ehss controller, got {type(controller).__name__}"
+        )
+    if isinstance(reference, str):
+        reference = parse_reference(reference)
+    if not hasattr(reference, "to_vector"):
+        raise ValueError(
+            "reference must be an ehss.references reference (or its CLI spelling such as "
+            f"'step:0.2'), got {type(reference).__name__}"
+        )
+    if not plant.sensors.ideal and controller.sample_period is None:
+        raise ValueError(
+            "Plant.sensors adds noise, quantisation or delay, which needs a digital controller: "
+            f"set the controller's sample_period [s], got None for {controller.name!r}"
+        )
     pp = plant.to_vector()
     rp = reference.to_vector()
     cp = controller.to_vector()
+    dp = controller.design_vector()
     x0 = np.concatenate([np.array(plant.x0), controller.initial_state(plant)])
     atol = default_atol(controller, integrator)
     n_obj = int(round(objective.t_final / objective.sample_dt))
@@ -250,7 +283,7 @@ def _prepare(plant, controller, reference, objective, integrator):
             f"Objective.t_final ({objective.t_final} s) must be a multiple of sample_dt "
             f"({objective.sample_dt} s)"
         )
-    return pp, rp, cp, x0, atol
+    return pp, rp, cp, dp, x0, atol
 
 
 def _fixed_step(controller, integrator: Integrator, objective: Objective, refine: int):
@@ -304,7 +337,11 @@ def simulate(
     refine = int(refine)
     if refine < 1:
         raise ValueError(f"refine must be an integer >= 1, got {refine!r}")
-    pp, rp, cp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
+    pp, rp, cp, dp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
+    if isinstance(reference, str):
+        from .references import parse_reference
+
+        reference = parse_reference(reference)
     n_out = int(round(objective.t_final / objective.sample_dt)) * refine
     t = np.arange(n_out + 1) * (objective.sample_dt / refine)
     X = np.zeros((n_out + 1, x0.size))
@@ -315,26 +352,27 @@ def simulate(
     if fixed is not None:
         dt, hold = fixed
         _k.fixed_run(
-            x0, objective.t_final, pp, rp, cp, dt, hold, int(integrator.zoh_substeps),
+            x0, objective.t_final, pp, rp, cp, dp, dt, hold, int(integrator.zoh_substeps),
             int(integrator.max_steps), objective.sample_dt, refine, objective.t_late,
-            objective.weight_error, objective.weight_control, True, X, U, m,
+            objective.weight_error, objective.weight_control, math.inf, True, X, U, m,
         )  # fmt: skip
         method = "zoh" if hold else "rk4"
     elif resolve_method(controller, integrator) == "radau":
-        _radau(x0, objective, pp, rp, cp, integrator, atol, refine, X, U, m)
+        _radau(x0, objective, pp, rp, cp, dp, integrator, atol, refine, X, U, m)
         method = "radau"
     else:
         method = resolve_method(controller, integrator)
         kernel = _k.sdirk_run if method == "sdirk" else _k.rodas_run
         kernel(
-            x0, objective.t_final, pp, rp, cp, integrator.rtol, atol, integrator.h_init,
+            x0, objective.t_final, pp, rp, cp, dp, integrator.rtol, atol, integrator.h_init,
             integrator.h_max, int(integrator.max_steps), objective.sample_dt, refine,
-            objective.t_late, objective.weight_error, objective.weight_control, True, X, U, m,
+            objective.t_late, objective.weight_error, objective.weight_control, math.inf, True,
+            X, U, m,
         )  # fmt: skip
     wall = time.perf_counter() - t0
     status = int(m[_k.M_STATUS])
     r = reference(t)[0]
-    labels = ("xi1", "xi2", "xi3", *controller.state_labels())
+    labels = (*STATE_LABELS, *controller.state_labels())
     stats = {
         "method": method,
         "steps": int(m[_k.M_NSTEP]),
@@ -351,12 +389,12 @@ def simulate(
     }
     return SimulationResult(
         t=t, x=X, u=U, r=r, state_labels=labels, metrics=_metrics_dict(m),
-        success=status == _k.ST_OK, status=status, message=STATUS_MESSAGES[status],
+        success=status == int(Status.OK), status=status, message=STATUS_MESSAGES[status],
         stats=stats, settings=settings,
     )  # fmt: skip
 
 
-def _radau(x0, objective, pp, rp, cp, integrator, atol, refine, X, U, m):
+def _radau(x0, objective, pp, rp, cp, dp, integrator, atol, refine, X, U, m):
     """scipy Radau on the compiled right-hand side; fills X, U, m like the kernels."""
     from scipy.integrate import solve_ivp
 
@@ -365,7 +403,7 @@ def _radau(x0, objective, pp, rp, cp, integrator, atol, refine, X, U, m):
 
     def rhs(t, x):
         out = np.empty(n)
-        _k.closed_loop(t, x, pp, rp, cp, out)
+        _k.closed_loop(t, x, pp, rp, cp, dp, out)
         return out
 
     t_grid = np.arange(X.shape[0]) * (objective.sample_dt / refine)
@@ -375,17 +413,17 @@ def _radau(x0, objective, pp, rp, cp, integrator, atol, refine, X, U, m):
     )  # fmt: skip
     _k._init_metrics(m)
     if sol.status != 0 or sol.y.shape[1] != t_grid.size:
-        m[_k.M_STATUS] = 5
+        m[_k.M_STATUS] = int(Status.SOLVER)
         m[_k.M_NRHS] = sol.nfev
         return
-    pd = pp[8]
+    pd = pp[P_PD]
     for j, tj in enumerate(t_grid):
         y = sol.y[:, j].copy()
-        u = _k.control_only(tj, y, pp, rp, cp, scratch)
+        u = _k.control_only(tj, y, pp, rp, cp, dp, scratch)
         _k._record(j, tj, y, u, rp, objective.sample_dt, refine, objective.t_late,
                    objective.weight_error, objective.weight_control, True, X, U, m)  # fmt: skip
         _k._track_u(u, y, pd, m)
-        if not _k._check_state(tj, y, pd, m):
+        if not _k._check_state(tj, y, u, pd, math.inf, m):
             break
     m[_k.M_NSTEP] = sol.t.size
     m[_k.M_NRHS] = sol.nfev
@@ -397,14 +435,37 @@ def simulate_batch(
     reference,
     gains,
     *,
+    plants=None,
     objective: Objective | None = None,
     integrator: Integrator | None = None,
+    caps=None,
+    grid: bool = False,
 ) -> BatchResult:
-    """Score many gain vectors in one compiled, thread-parallel call.
+    """Score many gain vectors, on one plant or on each of many, in one compiled call.
 
-    ``gains`` has shape (n, D) in ``controller.gains_type.NAMES`` order (for the
-    backstepping controllers: lambda, gamma_a). Candidates that fail score +inf; nothing
-    raises for a candidate. The ``"radau"`` method is not available here.
+    Parameters
+    ----------
+    plant : Plant
+        The plant (ignored when ``plants`` is given).
+    controller
+        A registered controller; its gains are replaced row by row, its design model and
+        every other setting stay as they are (a scenario never changes the controller).
+    reference
+        r(t) (or its CLI spelling, e.g. ``"step:0.2"``).
+    gains : array (n, D)
+        Gain vectors in ``controller.gains_type.NAMES`` order.
+    plants : list of Plant, optional
+        Scenarios: every gain row runs on every plant; rows are gains x plants, row-major
+        (``BatchResult.by_plant`` reshapes).
+    caps : array (n_rows,), optional
+        Objective cap per row: a run stops once its partial Obj reaches its cap and reports
+        that partial value (a lower bound; status ``ABANDONED``). Default: no cap.
+    grid : bool
+        Also return position and applied current on the objective grid (for envelopes);
+        no per-step state is kept.
+
+    Candidates that fail score +inf; nothing raises for a candidate. The ``"radau"``
+    method is not available here.
     """
     objective = objective or Objective()
     integrator = integrator or Integrator()
@@ -416,31 +477,69 @@ def simulate_batch(
         )
     if integrator.method == "radau":
         raise ValueError("simulate_batch supports methods 'sdirk', 'rodas', 'rk4', not 'radau'")
-    pp, rp, cp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
+    plants = [plant] if plants is None else list(plants)
+    if not plants:
+        raise ValueError("plants must hold at least one Plant, got an empty list")
+    prepared = [_prepare(p, controller, reference, objective, integrator) for p in plants]
+    _, rp, cp, dp, _, atol = prepared[0]
+    n_g, n_p = gains.shape[0], len(plants)
+    n_rows = n_g * n_p
+    PP = np.tile(np.stack([q[0] for q in prepared]), (n_g, 1))
+    X0 = np.tile(np.stack([q[4] for q in prepared]), (n_g, 1))
+    CP = np.tile(cp, (n_rows, 1))
+    CP[:, list(controller.gain_slots)] = np.repeat(gains, n_p, axis=0)
+    DP = np.tile(dp, (n_rows, 1))
+    if caps is None:
+        caps = np.full(n_rows, math.inf)
+    else:
+        caps = np.asarray(caps, dtype=float).ravel()
+        if caps.shape != (n_rows,) or np.isnan(caps).any():
+            raise ValueError(
+                f"caps must be {n_rows} numbers (one per row, inf for none), got shape {caps.shape}"
+            )
     fixed = _fixed_step(controller, integrator, objective, 1)
-    method, dt, hold = (0, 1.0, False) if fixed is None else (1, fixed[0], fixed[1])
-    if fixed is None and resolve_method(controller, integrator) == "rodas":
-        method = 2
-    slots = np.array(controller.gain_slots, dtype=np.int64)
-    out = np.zeros((gains.shape[0], _k.N_METRICS))
-    bad = ~np.isfinite(gains).all(axis=1)
+    if fixed is None:
+        method, dt, hold = _k.METHOD_SDIRK, 1.0, False
+        if resolve_method(controller, integrator) == "rodas":
+            method = _k.METHOD_RODAS
+    else:
+        method, (dt, hold) = _k.METHOD_FIXED, fixed
+    n_grid = objective.n_samples + 1 if grid else 1
+    out = np.zeros((n_rows, _k.N_METRICS))
+    XG = np.full((n_rows, n_grid), np.nan)
+    UG = np.full((n_rows, n_grid), np.nan)
+    bad = ~np.isfinite(np.repeat(gains, n_p, axis=0)).all(axis=1)
     run = np.where(~bad)[0]
     t0 = time.perf_counter()
     if run.size:
         sub = np.empty((run.size, _k.N_METRICS))
+        xg = np.full((run.size, n_grid), np.nan)
+        ug = np.full((run.size, n_grid), np.nan)
         _k.batch_run(
-            np.ascontiguousarray(gains[run]), slots, x0, objective.t_final, pp, rp, cp, method,
-            integrator.rtol, atol, integrator.h_init, integrator.h_max,
-            int(integrator.max_steps), dt, hold, int(integrator.zoh_substeps),
-            objective.sample_dt, 1, objective.t_late, objective.weight_error,
-            objective.weight_control, sub,
+            np.ascontiguousarray(X0[run]), objective.t_final, np.ascontiguousarray(PP[run]), rp,
+            np.ascontiguousarray(CP[run]), np.ascontiguousarray(DP[run]),
+            np.ascontiguousarray(caps[run]), method, integrator.rtol, atol, integrator.h_init,
+            integrator.h_max, int(integrator.max_steps), dt, hold, int(integrator.zoh_substeps),
+            objective.sample_dt, objective.t_late, objective.weight_error,
+            objective.weight_control, bool(grid), xg, ug, sub,
         )  # fmt: skip
         out[run] = sub
-    out[bad, _k.M_STATUS] = _k.ST_NONFINITE
+        XG[run], UG[run] = xg, ug
+    out[bad, _k.M_STATUS] = int(Status.NONFINITE)
     wall = time.perf_counter() - t0
     status = out[:, _k.M_STATUS].astype(int)
-    success = status == _k.ST_OK
-    obj = np.where(success, out[:, _k.M_OBJ], np.inf)
+    success = status == int(Status.OK)
+    abandoned = status == int(Status.ABANDONED)
+    obj = np.where(success | abandoned, out[:, _k.M_OBJ], np.inf)
+    t_grid = np.arange(n_grid) * objective.sample_dt if grid else None
+    if grid:
+        # nothing made up after a failure: samples past the failure time are NaN
+        tfail = np.where(success, np.inf, np.nan_to_num(out[:, _k.M_TFAIL], nan=0.0))
+        after = t_grid[None, :] > tfail[:, None]
+        XG[after] = np.nan
+        UG[after] = np.nan
     return BatchResult(
-        gains=gains, objective=obj, metrics=out, success=success, status=status, wall_time=wall
-    )
+        gains=gains, objective=obj, metrics=out, success=success, status=status, wall_time=wall,
+        n_gains=n_g, n_plants=n_p, t_grid=t_grid, x_grid=XG if grid else None,
+        u_grid=UG if grid else None,
+    )  # fmt: skip

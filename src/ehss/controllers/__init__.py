@@ -1,51 +1,39 @@
-"""Controllers: adaptive and fixed-gain backstepping, sliding mode (one protocol, see base)."""
+"""Controllers: one protocol (:mod:`.base`), one registry (:mod:`.registry`).
+
+Registered kinds (``ehss simulate --controller NAME``): see :data:`REGISTRY`.
+"""
 
 from __future__ import annotations
 
-import numba as nb
-
-from ..references import reference_eval
-from . import backstepping as _bs
 from .backstepping import (
     AdaptiveBackstepping,
     BacksteppingGains,
-    backstepping_law,
+    FixedGainBackstepping,
     fixed_gain_backstepping,
 )
-from .base import Gains
-from .sliding_mode import SlidingMode, SlidingModeGains, sliding_mode_law
+from .base import Controller, Gains
+from .registry import REGISTRY, control_law, controller_from_name, register
+from .sliding_mode import SlidingMode, SlidingModeGains
 
 __all__ = [
     "AdaptiveBackstepping",
     "BacksteppingGains",
+    "FixedGainBackstepping",
     "fixed_gain_backstepping",
     "SlidingMode",
     "SlidingModeGains",
+    "Controller",
     "Gains",
-    "control_law",
+    "REGISTRY",
     "CONTROLLERS",
+    "control_law",
     "controller_from_name",
+    "register",
 ]
 
-CONTROLLERS = ("adaptive-backstepping", "backstepping", "sliding-mode")
 
-
-def controller_from_name(name: str, **kw):
-    """Build a controller from its CLI name with its documented defaults."""
-    if name == "adaptive-backstepping":
-        return AdaptiveBackstepping(**kw)
-    if name == "backstepping":
-        return fixed_gain_backstepping(**kw)
-    if name == "sliding-mode":
-        return SlidingMode(**kw)
-    raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
-
-
-@nb.njit(cache=True)
-def control_law(t, x, cp, pp, rp, zdot):
-    """u [A] of the controller whose flat vector is ``cp``; internal rates into ``zdot``."""
-    r, r1, r2, r3 = reference_eval(t, rp)
-    code = int(cp[0])
-    if code == _bs.CODE:
-        return backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot)
-    return sliding_mode_law(t, x, cp, pp, r, r1, r2, r3)
+def __getattr__(name):
+    # The names of the registered kinds, read at call time (a run-time register() shows up).
+    if name == "CONTROLLERS":
+        return tuple(REGISTRY)
+    raise AttributeError(name)

@@ -26,7 +26,6 @@ lambda = 10, gamma_a = 1e-8 by default; gamma_a = 0 freezes the estimates.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -34,23 +33,13 @@ from typing import ClassVar
 import numba as nb
 import numpy as np
 
-from ..plant import (
-    P_ALPHA,
-    P_B,
-    P_B0,
-    P_K,
-    P_M,
-    P_PD,
-    P_S,
-    P_VT,
-    acceleration,
-    regressor,
-)
-from .base import Gains, check_sample_period
+from ..plant import P_ALPHA, P_B, P_B0, P_K, P_M, P_PD, P_S, P_VT, PAPER, EHSSParams, regressor
+from .base import Controller, Gains, check_design, check_sample_period
 
 __all__ = [
     "BacksteppingGains",
     "AdaptiveBackstepping",
+    "FixedGainBackstepping",
     "fixed_gain_backstepping",
     "VARIANTS",
     "ADAPTATION_LAWS",
@@ -58,8 +47,6 @@ __all__ = [
     "ACCELERATIONS",
     "coefficients",
 ]
-
-CODE = 0  # controller kind code in the flat vector
 
 # Layout of the flat controller vector.
 C_CODE, C_LAM, C_GAMMA, C_KO, C_EPS, C_DMAX, C_FMAX = range(7)
@@ -89,12 +76,10 @@ class BacksteppingGains(Gains):
     NAMES: ClassVar[tuple[str, ...]] = ("lam", "gamma_a")
     BOUNDS: ClassVar[tuple[tuple[float, float], ...]] = ((9.0, 16.0), (1e-10, 1e-7))
     SCALES: ClassVar[tuple[str, ...]] = ("linear", "log")
+    UNITS: ClassVar[tuple[str, ...]] = ("1", "see AdaptiveBackstepping")
 
     def __post_init__(self):
-        if not (math.isfinite(self.lam) and self.lam > 0):
-            raise ValueError(f"gains.lam must be a finite number > 0 [1], got {self.lam!r}")
-        if not (math.isfinite(self.gamma_a) and self.gamma_a >= 0):
-            raise ValueError(f"gains.gamma_a must be a finite number >= 0, got {self.gamma_a!r}")
+        self._check_positive(allow_zero=("gamma_a",))
 
 
 def coefficients(lam: float) -> tuple[float, float, float]:
@@ -110,7 +95,7 @@ def _four(name, value):
 
 
 @dataclass(frozen=True)
-class AdaptiveBackstepping:
+class AdaptiveBackstepping(Controller):
     """Adaptive backstepping controller with projection-based adaptation of theta.
 
     Parameters
@@ -161,6 +146,9 @@ class AdaptiveBackstepping:
         Gain of the paper-literal theta_d law; None means gamma_a.
     sample_period : float or None
         Zero-order-hold period [s]; None runs the law continuously.
+    design : EHSSParams
+        The plant constants the law assumes (m_t, b0, S, B, V_t, k, alpha, P_d); Table 1 by
+        default. The simulated plant's true constants never reach the law.
     label : str
         Name in figures and tables.
     """
@@ -183,9 +171,11 @@ class AdaptiveBackstepping:
     g_bound: str = "abs"
     g_delta: float = 1.0
     sample_period: float | None = None
+    design: EHSSParams = PAPER
     label: str = "ABC-BSC"
 
     name: ClassVar[str] = "adaptive-backstepping"
+    title: ClassVar[str] = "adaptive backstepping (the paper's ABC-BSC law)"
 
     def __post_init__(self):
         if not isinstance(self.gains, BacksteppingGains):
@@ -225,6 +215,7 @@ class AdaptiveBackstepping:
         if self.pressure_floor >= 1:
             raise ValueError(f"pressure_floor must be in (0, 1), got {self.pressure_floor!r}")
         check_sample_period(self.sample_period)
+        check_design(self.design)
 
     @property
     def n_states(self) -> int:
@@ -232,10 +223,11 @@ class AdaptiveBackstepping:
         return 8 if self.adaptation == "paper-literal" else 4
 
     def initial_state(self, plant) -> np.ndarray:
-        """theta_hat(0) (and theta_d_hat(0) = theta_hat(0) / m_t for the literal laws)."""
+        """theta_hat(0) (and theta_d_hat(0) = theta_hat(0) / m_t of the design model for the
+        literal laws)."""
         th0 = np.array(self.theta0)
         if self.adaptation == "paper-literal":
-            return np.concatenate([th0, th0 / plant.params.mass])
+            return np.concatenate([th0, th0 / self.design.mass])
         return th0
 
     def state_labels(self) -> tuple[str, ...]:
@@ -244,17 +236,13 @@ class AdaptiveBackstepping:
             return base + tuple(f"theta_d_hat{i}" for i in range(4))
         return base
 
-    def with_gains(self, gains) -> AdaptiveBackstepping:
-        if not isinstance(gains, BacksteppingGains):
-            gains = BacksteppingGains.from_vector(gains)
-        return dataclasses.replace(self, gains=gains)
+    def state_scale(self) -> np.ndarray:
+        """The projection box range of each estimate (theta_d_hat: the same)."""
+        rng = np.array(self.theta_max) - np.array(self.theta_min)
+        return np.tile(rng, self.n_states // 4)
 
-    def replace(self, **changes) -> AdaptiveBackstepping:
-        return dataclasses.replace(self, **changes)
-
-    def to_vector(self) -> np.ndarray:
+    def _vector(self) -> np.ndarray:
         v = np.zeros(N_CTRL)
-        v[C_CODE] = CODE
         v[C_LAM] = self.gains.lam
         v[C_GAMMA] = self.gains.gamma_a
         v[C_KO], v[C_EPS], v[C_DMAX], v[C_FMAX] = self.k_o, self.epsilon, self.d_max, self.F_max
@@ -281,26 +269,44 @@ class AdaptiveBackstepping:
     gains_type: ClassVar[type] = BacksteppingGains
 
 
-def fixed_gain_backstepping(lam: float = 10.0, gamma_a: float = 1e-8, **kw) -> AdaptiveBackstepping:
-    """The figures' "BSC": the same law with hand-picked, untuned gains (PAPER-SPEC 3)."""
-    kw.setdefault("label", "BSC")
-    return AdaptiveBackstepping(gains=BacksteppingGains(lam=lam, gamma_a=gamma_a), **kw)
+def _bsc_gains() -> BacksteppingGains:
+    return BacksteppingGains(lam=10.0, gamma_a=1e-8)
 
 
-@nb.njit(cache=True)
-def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
+@dataclass(frozen=True)
+class FixedGainBackstepping(AdaptiveBackstepping):
+    """The figures' "BSC": the same law with hand-picked, untuned gains (PAPER-SPEC 3):
+    lambda = 10, gamma_a = 1e-8 by default; gamma_a = 0 freezes the estimates."""
+
+    gains: BacksteppingGains = field(default_factory=_bsc_gains)
+    label: str = "BSC"
+
+    name: ClassVar[str] = "backstepping"
+    title: ClassVar[str] = "the same law with fixed hand-picked gains (the figures' BSC)"
+
+
+def fixed_gain_backstepping(
+    lam: float = 10.0, gamma_a: float = 1e-8, **kw
+) -> FixedGainBackstepping:
+    """The figures' "BSC" with gains (lam, gamma_a) and any other setting."""
+    return FixedGainBackstepping(gains=BacksteppingGains(lam=lam, gamma_a=gamma_a), **kw)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
     """Valve current u [A] (MyEq2ccc) and estimate rates written to ``zdot``.
 
-    x = (xi1, xi2, xi3, theta_hat[4] [, theta_d_hat[4]]).
+    (y1, y2, y3, acc) = measured (xi1, xi2, xi3, a); z = (theta_hat[4] [, theta_d_hat[4]]);
+    every model constant comes from the design vector ``dp``.
     """
-    xi1, xi2, xi3 = x[0], x[1], x[2]
+    xi1, xi2, xi3 = y1, y2, y3
     lam = cp[C_LAM]
-    m, b0, S, B, Vt = pp[P_M], pp[P_B0], pp[P_S], pp[P_B], pp[P_VT]
+    m, b0, S, B, Vt = dp[P_M], dp[P_B0], dp[P_S], dp[P_B], dp[P_VT]
     f0, f1, f2, f3 = regressor(xi1, xi2, xi3)
-    beta_hat = x[3] * f0 + x[4] * f1 + x[5] * f2 + x[6] * f3
+    beta_hat = z[0] * f0 + z[1] * f1 + z[2] * f2 + z[3] * f3
 
     if cp[C_ACCEL] == 0.0:
-        a = acceleration(xi1, xi2, xi3, pp)
+        a = acc
     else:
         a = (S * xi3 - b0 * xi2 - beta_hat * xi1) / m
     e1 = xi1 - r
@@ -322,7 +328,7 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
     )
     A1 = a6 * b0 / (m * m)
     A2 = a6 / m
-    A3 = 4.0 * B * S * pp[P_ALPHA] * a6 / (m * Vt)
+    A3 = 4.0 * B * S * dp[P_ALPHA] * a6 / (m * Vt)
     w = A1 * xi1 - A2 * xi2
 
     lo0, lo1, lo2, lo3 = cp[C_THMIN], cp[C_THMIN + 1], cp[C_THMIN + 2], cp[C_THMIN + 3]
@@ -339,7 +345,7 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
     Phi = abs(bw) + A3 * abs(xi3) + a6 * F1 * abs(xi1) * beta_hi + A2 * dmax * dbeta
     literal = cp[C_LAW] == 1.0
     if literal:
-        thd = x[7] * f0 + x[8] * f1 + x[9] * f2 + x[10] * f3
+        thd = z[4] * f0 + z[5] * f1 + z[6] * f2 + z[7] * f3
         dcoef = abs(a4 - a6 * thd)
     else:
         dcoef = abs(a4 - A2 * beta_hat)
@@ -354,7 +360,7 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
 
     eps = cp[C_EPS]
     ko = cp[C_KO]
-    pd = pp[P_PD]
+    pd = dp[P_PD]
     floor = cp[C_PDFLOOR] * pd
     if cp[C_VARIANT] == 0.0:
         # MyEq110 with sign(h) restored as a smooth boundary layer.
@@ -366,7 +372,7 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
         sv = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
         arg = pd - sv * xi3
     # MyEq2ccc, divided by alpha6 (the coefficient of u in alpha6 e3'), not the undefined alpha3.
-    u = m * Vt * v / (4.0 * a6 * S * B * pp[P_K] * math.sqrt(max(arg, floor)))
+    u = m * Vt * v / (4.0 * a6 * S * B * dp[P_K] * math.sqrt(max(arg, floor)))
 
     gam = cp[C_GAMMA]
     hw = h * w
@@ -390,7 +396,7 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
         for i in range(4):
             fi = f0 if i == 0 else (f1 if i == 1 else (f2 if i == 2 else f3))
             rate = gam * cp[C_WEIGHT + i] * hw * fi
-            th = x[3 + i]
+            th = z[i]
             lo = cp[C_THMIN + i]
             hi = cp[C_THMAX + i]
             if rate > 0.0:
@@ -404,3 +410,16 @@ def backstepping_law(t, x, cp, pp, r, r1, r2, r3, zdot):
                 rate *= gap / width
             zdot[i] = rate
     return u
+
+
+@nb.njit(cache=True)
+def project(z, cp):
+    """Zero-order-hold analogue of Proj: keep theta_hat in its box (projection law only)."""
+    if cp[C_LAW] == 0.0:
+        for i in range(4):
+            lo = cp[C_THMIN + i]
+            hi = cp[C_THMAX + i]
+            if z[i] < lo:
+                z[i] = lo
+            elif z[i] > hi:
+                z[i] = hi

@@ -1,35 +1,54 @@
-"""The small protocol every controller follows, and the gain-vector type ABC sees.
+"""The protocol every controller follows, and the gain-vector type ABC sees.
 
-A controller is a frozen dataclass with
+A controller is a frozen dataclass deriving from :class:`Controller` with
 
-- ``name`` (CLI name), ``label`` (figure legend), ``sample_period`` (None or a ZOH period [s]);
-- ``n_states`` and ``initial_state(plant)``: its internal states (adaptive estimates), which
-  the simulator integrates together with the plant;
-- ``to_vector()``: the flat float64 vector its compiled law reads (first entry: kind code);
-- ``gains`` (a :class:`Gains`), ``gain_slots`` (where each gain sits in that vector) and
-  ``with_gains(vector)``, so an optimizer only ever sees a vector.
+- ``name`` (registered CLI name), ``label`` (figure legend), ``sample_period`` (None or a
+  zero-order-hold period [s]) and ``design`` (the :class:`~ehss.plant.EHSSParams` its law
+  assumes; Table 1 by default, never the simulated plant's true constants);
+- ``gains`` (a :class:`Gains`), ``gains_type`` and ``gain_slots`` (where each gain sits in
+  the flat vector), so an optimizer only ever sees a vector (:meth:`Controller.with_gains`);
+- ``n_states``, ``initial_state(plant)``, ``state_labels()`` and ``state_scale()``: its
+  internal states (estimates, integrators), integrated together with the plant;
+- ``_vector()``: the flat float64 vector its compiled law reads; entry 0 (the kind code) is
+  filled in by :meth:`Controller.to_vector` from the registry;
+- a module-level compiled ``law`` with the one signature of every law::
 
-The compiled law of every kind is reached through :func:`ehss.controllers.control_law`.
+      u = law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot)
+
+  ``y1..y3`` [m, m/s, Pa] and ``acc`` [m/s^2] are the *measured* position, velocity, load
+  pressure and acceleration (the true plant's, with sensor noise under a sample period),
+  ``z`` the controller states, ``cp`` its vector, ``dp`` its design-model vector (layout of
+  :meth:`ehss.plant.Plant.to_vector`), ``r..r3`` the reference and its derivatives; the
+  rates of ``z`` go into ``zdot``; and optionally ``project(z, cp)`` that keeps ``z`` in its
+  admissible set after a zero-order-hold update.
+
+Adding a controller is one new module plus one line in :mod:`ehss.controllers.registry`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import astuple, dataclass
 from typing import ClassVar
 
 import numpy as np
 
-__all__ = ["Gains", "check_sample_period"]
+__all__ = ["Gains", "Controller", "check_sample_period", "check_design"]
 
 
 @dataclass(frozen=True)
 class Gains:
-    """Base of the tunable-gain dataclasses: NAMES, BOUNDS, SCALES and vector conversion."""
+    """Base of the tunable-gain dataclasses: NAMES, BOUNDS, SCALES and vector conversion.
+
+    ``BOUNDS`` are the documented default search box of each gain, ``SCALES`` "linear" or
+    "log" (how an optimizer should search it), ``UNITS`` the SI unit of each gain.
+    """
 
     NAMES: ClassVar[tuple[str, ...]] = ()
     BOUNDS: ClassVar[tuple[tuple[float, float], ...]] = ()
     SCALES: ClassVar[tuple[str, ...]] = ()
+    UNITS: ClassVar[tuple[str, ...]] = ()
 
     def to_vector(self) -> np.ndarray:
         return np.array(astuple(self), dtype=float)
@@ -48,11 +67,125 @@ class Gains:
     def bounds(cls) -> list[tuple[float, float]]:
         return [tuple(b) for b in cls.BOUNDS]
 
+    def as_dict(self) -> dict:
+        return dict(zip(self.NAMES, (float(v) for v in self.to_vector()), strict=True))
+
+    def _check_positive(self, allow_zero: tuple[str, ...] = ()) -> None:
+        for name, unit in zip(self.NAMES, self.UNITS or ("",) * len(self.NAMES), strict=True):
+            v = getattr(self, name)
+            ok = math.isfinite(v) and (v >= 0 if name in allow_zero else v > 0)
+            if not ok:
+                bound = ">= 0" if name in allow_zero else "> 0"
+                raise ValueError(
+                    f"gains.{name} must be a finite number {bound} [{unit}], got {v!r}"
+                )
+
+
+class Controller:
+    """Methods shared by every controller dataclass (see the module docstring)."""
+
+    name: ClassVar[str] = ""
+    title: ClassVar[str] = ""  # one line for --help and the report
+    gains_type: ClassVar[type] = Gains
+    gain_slots: ClassVar[tuple[int, ...]] = ()
+    #: True if the continuous law switches discontinuously (no error-controlled method can
+    #: step across it; ``Integrator(method="auto")`` then uses fixed-step RK4).
+    discontinuous: ClassVar[bool] = False
+
+    @property
+    def n_states(self) -> int:
+        return 0
+
+    def initial_state(self, plant) -> np.ndarray:
+        return np.zeros(0)
+
+    def state_labels(self) -> tuple[str, ...]:
+        return ()
+
+    def state_scale(self) -> np.ndarray:
+        """Typical magnitude of each internal state (absolute tolerance = rtol * scale)."""
+        return np.ones(self.n_states)
+
+    def with_gains(self, gains):
+        """A copy with new gains (a ``gains_type`` or a vector in ``gains_type.NAMES`` order)."""
+        if not isinstance(gains, self.gains_type):
+            gains = self.gains_type.from_vector(gains)
+        return dataclasses.replace(self, gains=gains)
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_settings(cls, **settings):
+        """Build from flat settings: gain names (``gains_type.NAMES``) go into the gains,
+        every other key is a field; ``design`` may be a dict of EHSSParams fields."""
+        from ..plant import EHSSParams
+
+        fields = {f.name for f in dataclasses.fields(cls)} - {"gains"}
+        gain_names = cls.gains_type.NAMES
+        unknown = sorted(set(settings) - fields - set(gain_names))
+        if unknown:
+            raise ValueError(
+                f"controller {cls.name!r}: unknown setting(s) {unknown}; valid: "
+                f"{sorted(gain_names) + sorted(fields)}"
+            )
+        gains = {k: settings.pop(k) for k in list(settings) if k in gain_names}
+        base = cls().gains
+        settings = dict(settings)
+        if isinstance(settings.get("design"), dict):
+            settings["design"] = EHSSParams(**settings["design"])
+        return cls(gains=dataclasses.replace(base, **gains), **settings)
+
+    @classmethod
+    def setting_names(cls) -> tuple[str, ...]:
+        """Every key :meth:`from_settings` accepts: the gains, then the other fields."""
+        fields = [f.name for f in dataclasses.fields(cls) if f.name not in ("gains", "design")]
+        return tuple(cls.gains_type.NAMES) + tuple(fields)
+
+    def _vector(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def to_vector(self) -> np.ndarray:
+        """The flat vector of the compiled law; entry 0 is the registry's kind code."""
+        from .registry import code_of
+
+        v = self._vector()
+        v[0] = code_of(type(self))
+        return v
+
+    def design_vector(self) -> np.ndarray:
+        """The design model as a plant vector (only the EHSSParams slots are read)."""
+        from ..plant import Plant
+
+        return Plant(params=self.design).to_vector()
+
+    def settings(self) -> dict:
+        """Every field but the gains, as plain values (for summaries and problem files)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            if f.name == "gains":
+                continue
+            v = getattr(self, f.name)
+            out[f.name] = dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v
+        return out
+
 
 def check_sample_period(value) -> None:
     if value is None:
         return
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+    if isinstance(value, bool) or not (
+        isinstance(value, int | float) and math.isfinite(value) and value > 0
+    ):
         raise ValueError(
             f"sample_period must be None (continuous) or a finite period > 0 [s], got {value!r}"
+        )
+
+
+def check_design(value) -> None:
+    from ..plant import EHSSParams
+
+    if not isinstance(value, EHSSParams):
+        raise ValueError(
+            f"design must be an ehss.plant.EHSSParams (the model the law assumes), "
+            f"got {type(value).__name__}"
         )

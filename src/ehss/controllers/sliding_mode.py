@@ -24,7 +24,6 @@ boundary_layer  phi of sat(s/phi); 0 = pure sign             m/s^2
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -32,12 +31,11 @@ from typing import ClassVar
 import numba as nb
 import numpy as np
 
-from ..plant import P_ALPHA, P_B, P_B0, P_K, P_M, P_PD, P_S, P_VT, acceleration, regressor
-from .base import Gains, check_sample_period
+from ..plant import P_ALPHA, P_B, P_B0, P_K, P_M, P_PD, P_S, P_VT, PAPER, EHSSParams, regressor
+from .base import Controller, Gains, check_design, check_sample_period
 
 __all__ = ["SlidingModeGains", "SlidingMode"]
 
-CODE = 1
 S_CODE, S_OMEGA, S_ETA, S_PHI, S_DMAX, S_FMAX, S_BETA0, S_PDFLOOR = range(8)
 S_THMIN, S_THMAX = 8, 12
 N_SMC = 16
@@ -53,17 +51,18 @@ class SlidingModeGains(Gains):
     NAMES: ClassVar[tuple[str, ...]] = ("omega", "eta")
     BOUNDS: ClassVar[tuple[tuple[float, float], ...]] = ((5.0, 200.0), (1.0, 1e3))
     SCALES: ClassVar[tuple[str, ...]] = ("linear", "log")
+    UNITS: ClassVar[tuple[str, ...]] = ("rad/s", "m/s^3")
 
     def __post_init__(self):
-        for name in self.NAMES:
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"gains.{name} must be a finite number > 0, got {v!r}")
+        self._check_positive()
 
 
 @dataclass(frozen=True)
-class SlidingMode:
-    """Sliding-mode controller with optional boundary layer and zero-order hold."""
+class SlidingMode(Controller):
+    """Sliding-mode controller with optional boundary layer and zero-order hold.
+
+    ``design`` is the EHSSParams its nominal model F0, G assumes (Table 1 by default).
+    """
 
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
     boundary_layer: float = 0.0  # phi [m/s^2]; 0 = sign(s)
@@ -74,10 +73,11 @@ class SlidingMode:
     theta_max: tuple[float, float, float, float] = (20000.0, 2e5, 1e3, 1e-9)
     pressure_floor: float = 0.01
     sample_period: float | None = None
+    design: EHSSParams = PAPER
     label: str = "SMC"
 
     name: ClassVar[str] = "sliding-mode"
-    n_states: ClassVar[int] = 0
+    title: ClassVar[str] = "conventional sliding-mode control (the figures' SMC)"
     gain_slots: ClassVar[tuple[int, ...]] = (S_OMEGA, S_ETA)
     gains_type: ClassVar[type] = SlidingModeGains
 
@@ -91,24 +91,15 @@ class SlidingMode:
         if not (0 < self.pressure_floor < 1):
             raise ValueError(f"pressure_floor must be in (0, 1), got {self.pressure_floor!r}")
         check_sample_period(self.sample_period)
+        check_design(self.design)
 
-    def initial_state(self, plant) -> np.ndarray:
-        return np.zeros(0)
+    @property
+    def discontinuous(self) -> bool:
+        """Pure sign switching (no boundary layer)."""
+        return self.boundary_layer == 0.0
 
-    def state_labels(self) -> tuple[str, ...]:
-        return ()
-
-    def with_gains(self, gains) -> SlidingMode:
-        if not isinstance(gains, SlidingModeGains):
-            gains = SlidingModeGains.from_vector(gains)
-        return dataclasses.replace(self, gains=gains)
-
-    def replace(self, **changes) -> SlidingMode:
-        return dataclasses.replace(self, **changes)
-
-    def to_vector(self) -> np.ndarray:
+    def _vector(self) -> np.ndarray:
         v = np.zeros(N_SMC)
-        v[S_CODE] = CODE
         v[S_OMEGA], v[S_ETA] = self.gains.omega, self.gains.eta
         v[S_PHI], v[S_DMAX], v[S_FMAX] = self.boundary_layer, self.d_max, self.F_max
         v[S_BETA0], v[S_PDFLOOR] = self.beta0, self.pressure_floor
@@ -117,13 +108,13 @@ class SlidingMode:
         return v
 
 
-@nb.njit(cache=True)
-def sliding_mode_law(t, x, cp, pp, r, r1, r2, r3):
-    """Valve current u [A] of the sliding-mode law."""
-    xi1, xi2, xi3 = x[0], x[1], x[2]
-    m, b0, S, B, Vt, alpha = pp[P_M], pp[P_B0], pp[P_S], pp[P_B], pp[P_VT], pp[P_ALPHA]
+@nb.njit(cache=True, error_model="numpy")
+def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
+    """Valve current u [A] of the sliding-mode law (measured y, acc; design model dp)."""
+    xi1, xi2, xi3 = y1, y2, y3
+    m, b0, S, B, Vt, alpha = dp[P_M], dp[P_B0], dp[P_S], dp[P_B], dp[P_VT], dp[P_ALPHA]
     om = cp[S_OMEGA]
-    a = acceleration(xi1, xi2, xi3, pp)
+    a = acc
     e1 = xi1 - r
     e2 = xi2 - r1
     e3 = a - r2
@@ -156,6 +147,6 @@ def sliding_mode_law(t, x, cp, pp, r, r1, r2, r3):
         sw = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
     num = -F0 + r3 - 2.0 * om * e3 - om * om * e2 - K * sw
     sn = 1.0 if num > 0.0 else (-1.0 if num < 0.0 else 0.0)
-    pd = pp[P_PD]
-    G = 4.0 * B * S * pp[P_K] * math.sqrt(max(pd - sn * xi3, cp[S_PDFLOOR] * pd)) / (m * Vt)
+    pd = dp[P_PD]
+    G = 4.0 * B * S * dp[P_K] * math.sqrt(max(pd - sn * xi3, cp[S_PDFLOOR] * pd)) / (m * Vt)
     return num / G

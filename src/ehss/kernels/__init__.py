@@ -1,0 +1,56 @@
+"""Compiled integrators of the closed loop (private; the public entry is :mod:`ehss.simulate`).
+
+One module per method, sharing :mod:`.common` (closed loop, measured signals, output grid,
+objective and metrics on the fly, failure checks), :mod:`.linalg` and :mod:`.status`:
+
+- :mod:`.sdirk` -- SDIRK4 with simplified Newton (default);
+- :mod:`.rodas` -- Rosenbrock RODAS 4(3);
+- :mod:`.fixed` -- RK4 at a fixed step, and the zero-order-hold digital controller;
+- :mod:`.batch` -- many rows (gains x scenarios) in one thread-parallel call.
+
+Non-smooth terms (|h|, sign(u), the projection) are left to the step-size control: a step
+that straddles a kink has a large error estimate and is rejected and shortened.
+"""
+
+from __future__ import annotations
+
+from .batch import METHOD_FIXED, METHOD_RODAS, METHOD_SDIRK, batch_run
+from .common import (
+    M_IAE,
+    M_ISE,
+    M_LATE,
+    M_NREJ,
+    M_NRHS,
+    M_NSTEP,
+    M_OBJ,
+    M_PMAX,
+    M_SE1,
+    M_SS,
+    M_STATUS,
+    M_SU2,
+    M_TFAIL,
+    M_TV,
+    M_UMAX,
+    M_UPREV,
+    N_METRICS,
+    PRESSURE_MARGIN,
+    _check_state,
+    _init_metrics,
+    _record,
+    _track_u,
+    closed_loop,
+    control_only,
+)
+from .fixed import fixed_run
+from .rodas import rodas_run
+from .sdirk import sdirk_run
+from .status import MESSAGES, Status
+
+__all__ = [
+    "batch_run", "sdirk_run", "rodas_run", "fixed_run", "closed_loop", "control_only",
+    "Status", "MESSAGES", "N_METRICS", "PRESSURE_MARGIN",
+    "METHOD_SDIRK", "METHOD_FIXED", "METHOD_RODAS",
+    "M_OBJ", "M_SE1", "M_SU2", "M_ISE", "M_IAE", "M_LATE", "M_SS", "M_UMAX", "M_TV", "M_PMAX",
+    "M_NSTEP", "M_NREJ", "M_NRHS", "M_STATUS", "M_TFAIL", "M_UPREV",
+    "_check_state", "_init_metrics", "_record", "_track_u",
+]  # fmt: skip

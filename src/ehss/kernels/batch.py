@@ -1,0 +1,54 @@
+"""Many closed loops in one compiled, thread-parallel call: one row per (gains, scenario)."""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from .common import N_METRICS
+from .fixed import fixed_run
+from .rodas import rodas_run
+from .sdirk import sdirk_run
+
+METHOD_SDIRK, METHOD_FIXED, METHOD_RODAS = 0, 1, 2
+
+
+@nb.njit(cache=True, parallel=True)
+def batch_run(
+    X0, t_final, PP, rp, CP, DP, caps, method, rtol, atol, h_init, h_max, max_steps,
+    dt, hold, nsub, dt_obj, t_late, g1, g2, grid, XG, UG, out,
+):  # fmt: skip
+    """Run row i with initial state X0[i], plant PP[i], controller CP[i], design DP[i].
+
+    ``method``: METHOD_SDIRK, METHOD_FIXED (RK4 or ZOH) or METHOD_RODAS. ``caps[i]`` is the
+    objective cap of row i (inf: none). ``out[i]`` gets the metrics; with ``grid`` the
+    position [m] and applied current [A] on the objective grid go into XG[i], UG[i]
+    (rows of a failed run hold what was reached, the rest is left as passed in).
+    """
+    n_rows = X0.shape[0]
+    n = X0.shape[1]
+    for i in nb.prange(n_rows):
+        ns = XG.shape[1] if grid else 1
+        X = np.empty((ns, n))
+        U = np.empty(ns)
+        m = np.empty(N_METRICS)
+        if method == METHOD_SDIRK:
+            sdirk_run(
+                X0[i], t_final, PP[i], rp, CP[i], DP[i], rtol, atol, h_init, h_max, max_steps,
+                dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
+            )  # fmt: skip
+        elif method == METHOD_RODAS:
+            rodas_run(
+                X0[i], t_final, PP[i], rp, CP[i], DP[i], rtol, atol, h_init, h_max, max_steps,
+                dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
+            )  # fmt: skip
+        else:
+            fixed_run(
+                X0[i], t_final, PP[i], rp, CP[i], DP[i], dt, hold, nsub, max_steps,
+                dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
+            )  # fmt: skip
+        out[i, :] = m
+        if grid:
+            for j in range(ns):
+                XG[i, j] = X[j, 0]
+                UG[i, j] = U[j]

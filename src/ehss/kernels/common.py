@@ -1,0 +1,154 @@
+"""What every integration method shares: the closed loop, the measured signals, the output
+grid bookkeeping (objective and metrics accumulated on the fly) and the failure checks."""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ..controllers.registry import control_law
+from ..plant import (
+    N_PLANT_STATES,
+    P_SDELAY,
+    P_SNA,
+    P_SNP,
+    P_SNV,
+    P_SNX,
+    P_SQX,
+    P_SSEED,
+    acceleration_at,
+    hash_normal,
+    plant_rhs,
+    saturate_current,
+)
+from ..references import reference_eval
+from .status import ST_ABANDONED, ST_NONFINITE, ST_PRESSURE
+
+NP = N_PLANT_STATES  # controller states start at x[NP]
+
+# Metric slots (see objective.METRICS for names and units).
+M_OBJ, M_SE1, M_SU2, M_ISE, M_IAE, M_LATE, M_SS, M_UMAX, M_TV, M_PMAX = range(10)
+M_NSTEP, M_NREJ, M_NRHS, M_STATUS, M_TFAIL, M_UPREV = range(10, 16)
+N_METRICS = 16
+
+# |xi3| may exceed P_d by this fraction before a run counts as failed: the clamped orifice
+# law stops the valve flow at P_d, so a smaller excess is integration error, not physics.
+PRESSURE_MARGIN = 1e-4
+
+
+@nb.njit(cache=True)
+def closed_loop(t, x, pp, rp, cp, dp, out):
+    """Write x' of plant + controller states into ``out``; return the applied u [A].
+
+    The continuous law measures the true states and acceleration exactly; the plant gets
+    the commanded current limited to its ``current_limit``.
+    """
+    r, r1, r2, r3 = reference_eval(t, rp)
+    acc = acceleration_at(t, x[0], x[1], x[2], pp)
+    u = control_law(t, x[0], x[1], x[2], acc, x[NP:], cp, dp, r, r1, r2, r3, out[NP:])
+    u = saturate_current(u, pp)
+    plant_rhs(t, x, u, pp, out)
+    return u
+
+
+@nb.njit(cache=True)
+def control_only(t, x, pp, rp, cp, dp, scratch):
+    """The applied u [A] at (t, x) without the plant's rates (scratch receives z')."""
+    r, r1, r2, r3 = reference_eval(t, rp)
+    acc = acceleration_at(t, x[0], x[1], x[2], pp)
+    u = control_law(t, x[0], x[1], x[2], acc, x[NP:], cp, dp, r, r1, r2, r3, scratch[NP:])
+    return saturate_current(u, pp)
+
+
+@nb.njit(cache=True)
+def sampled_control(k, t, x, pp, rp, cp, dp, zdot, held):
+    """The digital controller at sample k: measure (noise, quantisation), compute, apply.
+
+    ``held[0]`` carries the current computed one sample earlier (computation delay); the
+    rates of the controller states (from the measured signals) go into ``zdot[NP:]``.
+    Every sensor term is skipped when 0, so the ideal sensor is the exact continuous law.
+    """
+    y1, y2, y3 = x[0], x[1], x[2]
+    acc = acceleration_at(t, y1, y2, y3, pp)
+    seed = int(pp[P_SSEED])
+    if pp[P_SNX] != 0.0:
+        y1 += pp[P_SNX] * hash_normal(seed, k, 0)
+    if pp[P_SNV] != 0.0:
+        y2 += pp[P_SNV] * hash_normal(seed, k, 1)
+    if pp[P_SNP] != 0.0:
+        y3 += pp[P_SNP] * hash_normal(seed, k, 2)
+    if pp[P_SNA] != 0.0:
+        acc += pp[P_SNA] * hash_normal(seed, k, 3)
+    if pp[P_SQX] != 0.0:
+        y1 = pp[P_SQX] * math.floor(y1 / pp[P_SQX] + 0.5)
+    r, r1, r2, r3 = reference_eval(t, rp)
+    u = control_law(t, y1, y2, y3, acc, x[NP:], cp, dp, r, r1, r2, r3, zdot[NP:])
+    u = saturate_current(u, pp)
+    if pp[P_SDELAY] != 0.0:
+        u, held[0] = held[0], u
+    return u
+
+
+@nb.njit(cache=True)
+def _init_metrics(m):
+    m[:] = 0.0
+    m[M_TFAIL] = np.nan
+    m[M_UPREV] = np.nan
+
+
+@nb.njit(cache=True)
+def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m):
+    """Sample point j (time t) of the output grid: objective, metrics, storage."""
+    if store:
+        X[j, :] = y
+        U[j] = u
+    if j > 0 and j % refine == 0:
+        r = reference_eval(t, rp)[0]
+        e1 = y[0] - r
+        m[M_SE1] += e1 * e1
+        m[M_SU2] += u * u
+        m[M_OBJ] += g1 * e1 * e1 + g2 * u * u
+        m[M_ISE] += e1 * e1 * dt_obj
+        m[M_IAE] += abs(e1) * dt_obj
+        if t > t_late and abs(e1) > m[M_LATE]:
+            m[M_LATE] = abs(e1)
+        m[M_SS] = e1
+
+
+@nb.njit(cache=True)
+def _track_u(u, y, pd, m):
+    """Per accepted step: peak current, total variation of u, peak |xi3| / P_d."""
+    if abs(u) > m[M_UMAX]:
+        m[M_UMAX] = abs(u)
+    if not math.isnan(m[M_UPREV]):
+        m[M_TV] += abs(u - m[M_UPREV])
+    m[M_UPREV] = u
+    p = abs(y[2]) / pd
+    if p > m[M_PMAX]:
+        m[M_PMAX] = p
+
+
+@nb.njit(cache=True)
+def _check_state(t, y, u, pd, cap, m):
+    """Flag a run that ends here: non-finite state or u, |xi3| >= P_d (PAPER-SPEC 1, 5), or
+    the partial objective at or above ``cap`` (abandoned: the value is a lower bound)."""
+    if not math.isfinite(u):
+        m[M_STATUS] = ST_NONFINITE
+        m[M_TFAIL] = t
+        return False
+    for i in range(y.shape[0]):
+        if not math.isfinite(y[i]):
+            m[M_STATUS] = ST_NONFINITE
+            m[M_TFAIL] = t
+            return False
+    if abs(y[2]) >= pd * (1.0 + PRESSURE_MARGIN):
+        m[M_STATUS] = ST_PRESSURE
+        m[M_TFAIL] = t
+        return False
+    if m[M_OBJ] >= cap:
+        m[M_STATUS] = ST_ABANDONED
+        m[M_TFAIL] = t
+        return False
+    return True

@@ -1,0 +1,66 @@
+"""Small dense linear algebra for the implicit methods (n <= 11): LU, solve, error norm."""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+
+
+@nb.njit(cache=True)
+def _lu(a, piv):
+    """In-place LU with partial pivoting of a small dense matrix; False if singular."""
+    n = a.shape[0]
+    for k in range(n):
+        p = k
+        big = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > big:
+                big = abs(a[i, k])
+                p = i
+        if big == 0.0 or not math.isfinite(big):
+            return False
+        piv[k] = p
+        if p != k:
+            for j in range(n):
+                tmp = a[k, j]
+                a[k, j] = a[p, j]
+                a[p, j] = tmp
+        inv = 1.0 / a[k, k]
+        for i in range(k + 1, n):
+            a[i, k] *= inv
+            f = a[i, k]
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    a[i, j] -= f * a[k, j]
+    return True
+
+
+@nb.njit(cache=True)
+def _solve(a, piv, b):
+    """Solve in place with the factors of :func:`_lu`."""
+    n = a.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            tmp = b[k]
+            b[k] = b[p]
+            b[p] = tmp
+    for i in range(n):
+        s = b[i]
+        for j in range(i):
+            s -= a[i, j] * b[j]
+        b[i] = s
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, n):
+            s -= a[i, j] * b[j]
+        b[i] = s / a[i, i]
+
+
+@nb.njit(cache=True)
+def _norm(v, y, atol, rtol):
+    s = 0.0
+    for i in range(v.shape[0]):
+        s += (v[i] / (atol[i] + rtol * abs(y[i]))) ** 2
+    return math.sqrt(s / v.shape[0])

@@ -1,0 +1,344 @@
+"""SDIRK4 (Hairer & Wanner IV.6, Table 6.5: L-stable, stiffly accurate, order 4(3)) with
+simplified Newton iterations on each stage and a filtered error estimate; the default.
+Newton, unlike a Rosenbrock linearisation, copes with the paper variant's boundary layer
+M^2 h / (M |h| + eps), whose curvature is extreme, and with the orifice law pinned at
+supply pressure. Steps cross output points where u, interpolated directly from step
+endpoints, passes an error check, and land on them elsewhere.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ..plant import P_PD
+from .common import (
+    M_NREJ,
+    M_NRHS,
+    M_NSTEP,
+    M_STATUS,
+    M_TFAIL,
+    _check_state,
+    _init_metrics,
+    _record,
+    _track_u,
+    closed_loop,
+)
+from .linalg import _lu, _norm, _solve
+from .status import ST_MAXSTEPS, ST_UNDERFLOW
+
+# SDIRK4 (Hairer & Wanner, Solving ODEs II, Table IV.6.5): L-stable, stiffly accurate,
+# order 4 with an embedded order-3 solution; every stage is solved by simplified Newton.
+_SG = 0.25
+_SA = (
+    (0.25, 0.0, 0.0, 0.0, 0.0),
+    (0.5, 0.25, 0.0, 0.0, 0.0),
+    (17.0 / 50.0, -1.0 / 25.0, 0.25, 0.0, 0.0),
+    (371.0 / 1360.0, -137.0 / 2720.0, 15.0 / 544.0, 0.25, 0.0),
+    (25.0 / 24.0, -49.0 / 48.0, 125.0 / 16.0, -85.0 / 12.0, 0.25),
+)
+_SC = (0.25, 0.75, 11.0 / 20.0, 0.5, 1.0)
+_SE = (  # b - b_hat
+    25.0 / 24.0 - 59.0 / 48.0,
+    -49.0 / 48.0 + 17.0 / 96.0,
+    125.0 / 16.0 - 225.0 / 32.0,
+    -85.0 / 12.0 + 85.0 / 12.0,
+    0.25,
+)
+
+
+# Recompute the Jacobian after a step whose Newton contraction exceeded this.
+JAC_THETA = 0.1
+# Newton stops when its estimated remaining error is below this fraction of the tolerance.
+NEWTON_KAPPA = 0.01
+
+
+@nb.njit(cache=True)
+def _fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
+    """Forward-difference Jacobian of the closed loop at (t, y), f0 = f(t, y)."""
+    n = y.shape[0]
+    sq = 1.4901161193847656e-08
+    for c in range(n):
+        yt[:] = y
+        d = sq * max(abs(y[c]), atol[c] / rtol)
+        yt[c] += d
+        closed_loop(t, yt, pp, rp, cp, dp, fp)
+        for i in range(n):
+            J[i, c] = (fp[i] - f0[i]) / d
+
+
+# After an interpolation check fails, this many steps land on the grid before crossing again.
+LAND_AFTER_MISS = 8
+# Absolute part of the interpolation tolerance for u [A]: rtol * (|u| + U_SCALE).
+U_SCALE = 1e-2
+
+
+@nb.njit(cache=True)
+def _hermite_weights(s):
+    """Cubic Hermite basis at s = (tj - t) / h: weights of y, h f0, Y, h f1."""
+    return (
+        (1.0 + 2.0 * s) * (1.0 - s) ** 2,
+        s * (1.0 - s) ** 2,
+        s * s * (3.0 - 2.0 * s),
+        s * s * (s - 1.0),
+    )
+
+
+@nb.njit(cache=True)
+def _hermite(tj, t, h, y, f0, Y, f1, out):
+    """Cubic Hermite state at tj in [t, t + h] from both endpoints and their slopes."""
+    h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
+    for i in range(y.shape[0]):
+        out[i] = h00 * y[i] + h10 * h * f0[i] + h01 * Y[i] + h11 * h * f1[i]
+
+
+@nb.njit(cache=True)
+def _x1_between_ok(tj, b, xb, t, h, y, f0, Y, f1, tol):
+    """Is the cubic Hermite xi1 at tj in (t, t + h) within ``tol`` [m]?
+
+    Estimate: the change at tj when the quartic through the previous endpoint (b, xb)
+    replaces the cubic, (xb - H(b)) (tj - t)^2 (tj - t - h)^2 / ((b - t)^2 (b - t - h)^2).
+    """
+    h00, h10, h01, h11 = _hermite_weights((b - t) / h)
+    hb = h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
+    w = ((tj - t) * (tj - t - h)) ** 2 / ((b - t) * (b - t - h)) ** 2
+    return abs((xb - hb) * w) <= tol
+
+
+@nb.njit(cache=True)
+def _quadratic(x, b, ub, t, u0, t_new, u1):
+    """Lagrange quadratic through (b, ub), (t, u0), (t_new, u1), evaluated at x."""
+    return (
+        ub * (x - t) * (x - t_new) / ((b - t) * (b - t_new))
+        + u0 * (x - b) * (x - t_new) / ((t - b) * (t - t_new))
+        + u1 * (x - b) * (x - t) / ((t_new - b) * (t_new - t))
+    )
+
+
+@nb.njit(cache=True)
+def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
+    """u at tj in (t, t_new) by the cubic through four step endpoints (th[0], th[1], t, t_new).
+
+    The error estimate is the difference to the quadratic through the last three; where it
+    exceeds rtol * (|u| + U_SCALE) the point is not trusted and NaN is returned.
+    """
+    a, b = th[0], th[1]
+    q = _quadratic(tj, b, uh[1], t, u0, t_new, u1)
+    # cubic: the Newton term through (a, uh[0]) added to the quadratic
+    qa = _quadratic(a, b, uh[1], t, u0, t_new, u1)
+    c = q + (uh[0] - qa) * (tj - b) * (tj - t) * (tj - t_new) / ((a - b) * (a - t) * (a - t_new))
+    if abs(c - q) > rtol * (abs(c) + U_SCALE):
+        return math.nan
+    return c
+
+
+@nb.njit(cache=True)
+def sdirk_run(
+    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps,
+    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
+):  # fmt: skip
+    """Integrate the closed loop with SDIRK4 + simplified Newton; metrics into ``m``.
+
+    Output on the grid: a step may cross grid points when u, interpolated directly, is
+    accurate there (``_u_between``); otherwise the step is redone to land on the next
+    point. u is never re-evaluated at interpolated states: the paper variant's high-gain
+    law turns a state interpolation error of 1e-9 into a 1e-3 relative error of u^2.
+    States on the grid (e1, storage) are cubic Hermite between step endpoints.
+    """
+    n = x0.shape[0]
+    pd = pp[P_PD]
+    _init_metrics(m)
+    y = x0.copy()
+    f0 = np.empty(n)
+    f1 = np.empty(n)
+    fp = np.empty(n)
+    yt = np.empty(n)
+    Y = np.empty(n)
+    base = np.empty(n)
+    dY = np.empty(n)
+    K = np.empty((5, n))
+    J = np.empty((n, n))
+    E = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+
+    t = 0.0
+    u = closed_loop(t, y, pp, rp, cp, dp, f0)
+    nrhs = 1
+    _record(0, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+    _track_u(u, y, pd, m)
+    n_out = int(round(t_final / dt_obj)) * refine
+    dt_store = dt_obj / refine
+    t_end = n_out * dt_store
+    j_next = 1
+    h = h_init
+    nstep = 0
+    nrej = 0
+    need_jac = True
+    fresh = False
+    # The two step endpoints (time, u) before t, for interpolating u; u0 = u(t).
+    th = np.zeros(2)
+    uh = np.zeros(2)
+    x1_prev = 0.0  # xi1 [m] at th[1]
+    n_hist = 0
+    u0 = u
+    land = 0  # steps still forced to land on the grid after a failed interpolation check
+    if not _check_state(t, y, u, pd, cap, m):
+        m[M_NRHS] = nrhs
+        return
+    while j_next <= n_out:
+        if nstep >= max_steps:
+            m[M_STATUS] = ST_MAXSTEPS
+            m[M_TFAIL] = t
+            break
+        if need_jac:
+            _fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+            nrhs += n
+            fresh = True
+            need_jac = False
+        theta_max = 0.0
+        while True:
+            # Cross grid points only with two endpoints of history for u; else land.
+            h_free = min(h, h_max)
+            if n_hist == 2 and land == 0:
+                h = min(h_free, t_end - t)
+            else:
+                h = min(h_free, j_next * dt_store - t)
+            if h < 1e-14 * max(1.0, t):
+                m[M_STATUS] = ST_UNDERFLOW
+                m[M_TFAIL] = t
+                m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
+                return
+            for i in range(n):
+                for c in range(n):
+                    E[i, c] = -h * _SG * J[i, c]
+                E[i, i] += 1.0
+            converged = _lu(E, piv)
+            s = 0
+            while converged and s < 5:
+                for i in range(n):
+                    acc = y[i]
+                    for j in range(s):
+                        acc += _SA[s][j] * K[j, i]
+                    base[i] = acc
+                # Predictor: the explicit part plus gamma times the previous stage's slope.
+                if s == 0:
+                    for i in range(n):
+                        Y[i] = base[i] + _SG * h * f0[i]
+                else:
+                    for i in range(n):
+                        Y[i] = base[i] + _SG * K[s - 1, i]
+                ts = t + _SC[s] * h
+                dn_old = 0.0
+                ok = False
+                for it in range(10):
+                    closed_loop(ts, Y, pp, rp, cp, dp, fp)
+                    nrhs += 1
+                    for i in range(n):
+                        dY[i] = base[i] + h * _SG * fp[i] - Y[i]
+                    _solve(E, piv, dY)
+                    for i in range(n):
+                        Y[i] += dY[i]
+                    dn = _norm(dY, Y, atol, rtol)
+                    if not math.isfinite(dn):
+                        break
+                    if it > 0:
+                        theta = dn / dn_old if dn_old > 0.0 else 0.0
+                        if theta > theta_max:
+                            theta_max = theta
+                        if theta >= 0.99:
+                            break
+                        if theta / (1.0 - theta) * dn <= NEWTON_KAPPA:
+                            ok = True
+                            break
+                    elif dn <= 1e-3:
+                        ok = True
+                        break
+                    dn_old = dn
+                if not ok:
+                    converged = False
+                    break
+                for i in range(n):
+                    K[s, i] = (Y[i] - base[i]) / _SG
+                s += 1
+            if not converged:
+                nrej += 1
+                if not fresh:
+                    # A stale Jacobian may be to blame: refresh it before shortening h.
+                    _fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+                    nrhs += n
+                    fresh = True
+                else:
+                    h *= 0.25
+                continue
+            # Y is the new solution (stiffly accurate); filtered error estimate.
+            for i in range(n):
+                acc = 0.0
+                for j in range(5):
+                    acc += _SE[j] * K[j, i]
+                dY[i] = acc
+            _solve(E, piv, dY)
+            err = _norm(dY, Y, atol, rtol)
+            if not math.isfinite(err):
+                h *= 0.25
+                nrej += 1
+                continue
+            fac = min(4.0, max(0.2, 0.9 * err ** (-0.25))) if err > 0.0 else 4.0
+            if err <= 1.0:
+                h_new = max(h * fac, h_free) if h < h_free else h * fac
+                break
+            h *= max(0.2, fac)
+            nrej += 1
+        # Simplified Newton keeps the Jacobian while it converges fast (Hairer & Wanner IV.8).
+        need_jac = theta_max > JAC_THETA
+        fresh = False
+        t_new = t + h
+        u = closed_loop(t_new, Y, pp, rp, cp, dp, f1)
+        nrhs += 1
+        # Grid points strictly inside (t, t_new): u interpolated, checked, else redo.
+        j_last = j_next
+        while j_last <= n_out and j_last * dt_store < t_new - 1e-12 * max(1.0, t_new):
+            j_last += 1
+        if j_last > j_next:
+            ok = True
+            for j in range(j_next, j_last):
+                tj = j * dt_store
+                if not (
+                    math.isfinite(_u_between(tj, th, uh, t, u0, t_new, u, rtol))
+                    and _x1_between_ok(tj, th[1], x1_prev, t, h, y, f0, Y, f1, atol[0])
+                ):
+                    ok = False
+                    break
+            if not ok:
+                # u or xi1 not smooth enough over this step: redo it landing on the grid.
+                land = LAND_AFTER_MISS
+                h = j_next * dt_store - t
+                nrej += 1
+                continue
+            for j in range(j_next, j_last):
+                tj = j * dt_store
+                uj = _u_between(tj, th, uh, t, u0, t_new, u, rtol)
+                _hermite(tj, t, h, y, f0, Y, f1, yt)
+                _record(j, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+            j_next = j_last
+        if j_next <= n_out and abs(t_new - j_next * dt_store) <= 1e-12 * max(1.0, t_new):
+            t_new = j_next * dt_store
+            _record(j_next, t_new, Y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+            j_next += 1
+        th[0], th[1] = th[1], t
+        uh[0], uh[1] = uh[1], u0
+        x1_prev = y[0]
+        n_hist = min(n_hist + 1, 2)
+        if land > 0:
+            land -= 1
+        u0 = u
+        t = t_new
+        y[:] = Y
+        f0[:] = f1
+        nstep += 1
+        _track_u(u, y, pd, m)
+        if not _check_state(t, y, u, pd, cap, m):
+            break
+        h = h_new
+    m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
