@@ -18,6 +18,7 @@ here (the kernels are compiled against the listed laws); a new law is a new line
 from __future__ import annotations
 
 import importlib
+import math  # noqa: F401  (used by the generated dispatch)
 
 import numba as nb
 
