@@ -28,6 +28,7 @@ _ENTRIES = (
     "backstepping:AdaptiveBackstepping",
     "backstepping:FixedGainBackstepping",
     "sliding_mode:SlidingMode",
+    "pid:PID",
 )
 
 REGISTRY: dict[str, type] = {}
