@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _integrators as _k
+from .io import OutputSet, atomic_path, dumps_strict
 from .objective import METRICS, Objective
 from .plant import Plant
 
@@ -169,28 +170,49 @@ class SimulationResult:
         return self.x[:, 3:]
 
     def summary(self) -> dict:
+        """JSON-ready scores; a failed run's metrics cover only [0, failure_time_s].
+
+        For a failed run ``objective`` (and the partial sum ``metrics["objective"]``) and
+        ``metrics["steady_state_e1"]`` (there is no t_final) are None, and
+        ``metrics_partial`` is True.
+        """
+        metrics = dict(self.metrics)
+        if not self.success:
+            metrics["objective"] = None
+            metrics["steady_state_e1"] = None
         return {
             "success": self.success,
             "status": self.status,
             "message": self.message,
-            "objective": self.objective,
-            "metrics": self.metrics,
+            "objective": self.objective,  # +inf when failed: null in the JSON files
+            "metrics_partial": not self.success,
+            "failure_time_s": self.stats.get("failure_time_s"),
+            "metrics": metrics,
             "stats": self.stats,
             "settings": self.settings,
         }
 
     def save(self, path) -> Path:
-        """Write ``.npz`` (one file) or, for a directory, ``timeseries.csv`` + ``result.json``."""
+        """Write ``.npz`` (one file) or, for a directory, ``timeseries.csv`` + ``result.json``.
+
+        Files are written to temporaries in the same folder and renamed into place
+        (``result.json`` last), so an interrupted save leaves the old files.
+        """
         path = Path(path)
-        meta = dict(self.summary(), state_labels=list(self.state_labels))
         if path.suffix == ".npz":
-            path.parent.mkdir(parents=True, exist_ok=True)
-            np.savez(
-                path, t=self.t, x=self.x, u=self.u, r=self.r, meta=json.dumps(meta, default=str)
-            )
+            with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+                np.savez(fh, t=self.t, x=self.x, u=self.u, r=self.r, meta=self._meta_json())
             return path
-        path.mkdir(parents=True, exist_ok=True)
-        with open(path / "timeseries.csv", "w", newline="") as fh:
+        with OutputSet(path, last="result.json") as files:
+            self.write_files(files)
+        return path
+
+    def _meta_json(self) -> str:
+        return dumps_strict(dict(self.summary(), state_labels=list(self.state_labels)))
+
+    def write_files(self, files: OutputSet) -> None:
+        """Stage ``timeseries.csv`` and ``result.json`` into ``files`` (an OutputSet)."""
+        with open(files.path("timeseries.csv"), "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["t_s", *self.state_labels, "u_A", "r_m", "e1_m"])
             e1 = self.e1
@@ -199,8 +221,7 @@ class SimulationResult:
                     [f"{self.t[i]:.9g}", *(f"{v:.12g}" for v in self.x[i]),
                      f"{self.u[i]:.12g}", f"{self.r[i]:.12g}", f"{e1[i]:.12g}"]
                 )  # fmt: skip
-        (path / "result.json").write_text(json.dumps(meta, indent=2, default=str))
-        return path
+        files.path("result.json").write_text(self._meta_json() + "\n")
 
     @classmethod
     def load(cls, path) -> SimulationResult:
@@ -214,9 +235,10 @@ class SimulationResult:
             data = np.loadtxt(path / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
             ns = len(meta["state_labels"])
             t, x, u, r = data[:, 0], data[:, 1 : 1 + ns], data[:, 1 + ns], data[:, 2 + ns]
+        metrics = {k: (math.nan if v is None else v) for k, v in meta["metrics"].items()}
         return cls(
             t=t, x=x, u=u, r=r, state_labels=tuple(meta["state_labels"]),
-            metrics=meta["metrics"], success=meta["success"], status=meta["status"],
+            metrics=metrics, success=meta["success"], status=meta["status"],
             message=meta["message"], stats=meta["stats"], settings=meta["settings"],
         )  # fmt: skip
 
@@ -251,6 +273,49 @@ def _prepare(plant, controller, reference, objective, integrator):
             f"({objective.sample_dt} s)"
         )
     return pp, rp, cp, x0, atol
+
+
+# Largest stored time series of one run [bytes]; above it simulate refuses up front.
+MAX_OUTPUT_BYTES = 1 << 30
+
+
+def _as_reference(reference):
+    """A SineSum, or the CLI spelling ("step:0.2", "sine:0.05", ...) parsed into one."""
+    from .references import SineSum, parse_reference
+
+    if isinstance(reference, str):
+        return parse_reference(reference)
+    if not isinstance(reference, SineSum):
+        raise ValueError(
+            "reference must be an ehss.references.SineSum (e.g. references.step(0.2)) or a "
+            f"string such as 'step:0.2', got {type(reference).__name__} {reference!r}"
+        )
+    return reference
+
+
+def _check_output_size(n_samples: int, n_states: int, objective: Objective, refine: int):
+    size = n_samples * (n_states + 2) * 8  # X, U and r, float64
+    if size > MAX_OUTPUT_BYTES:
+        raise ValueError(
+            f"the stored time series would take {size / 2**30:.3g} GiB ({n_samples} samples x "
+            f"{n_states + 2} columns x 8 bytes; limit {MAX_OUTPUT_BYTES / 2**30:g} GiB) for "
+            f"t_final = {objective.t_final:g} s at refine = {refine}; lower refine (--refine) "
+            "or the horizon (--t-final)"
+        )
+
+
+def _until_failure(t, X, U, t_fail):
+    """Cut the series of a failed run after its last recorded sample (t <= failure time).
+
+    Samples past the failure were never computed; they are dropped, not padded.
+    """
+    keep = t.size
+    if math.isfinite(t_fail):
+        keep = int(np.searchsorted(t, t_fail * (1 + 1e-12) + 1e-15, side="right"))
+    # Trailing samples the integrator never wrote (still NaN) carry no information either.
+    written = ~(np.isnan(X[:keep]).all(axis=1) & np.isnan(U[:keep]))
+    keep = int(np.flatnonzero(written)[-1]) + 1 if written.any() else 0
+    return t[:keep], X[:keep], U[:keep]
 
 
 def _fixed_step(controller, integrator: Integrator, objective: Objective, refine: int):
@@ -301,14 +366,17 @@ def simulate(
     """
     objective = objective or Objective()
     integrator = integrator or Integrator()
+    reference = _as_reference(reference)
     refine = int(refine)
     if refine < 1:
         raise ValueError(f"refine must be an integer >= 1, got {refine!r}")
     pp, rp, cp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
     n_out = int(round(objective.t_final / objective.sample_dt)) * refine
+    _check_output_size(n_out + 1, x0.size, objective, refine)
     t = np.arange(n_out + 1) * (objective.sample_dt / refine)
-    X = np.zeros((n_out + 1, x0.size))
-    U = np.zeros(n_out + 1)
+    # NaN, not zeros: a sample the integrator never reached must not look like data.
+    X = np.full((n_out + 1, x0.size), np.nan)
+    U = np.full(n_out + 1, np.nan)
     m = np.zeros(_k.N_METRICS)
     fixed = _fixed_step(controller, integrator, objective, refine)
     t0 = time.perf_counter()
@@ -333,6 +401,8 @@ def simulate(
         )  # fmt: skip
     wall = time.perf_counter() - t0
     status = int(m[_k.M_STATUS])
+    if status != _k.ST_OK:
+        t, X, U = _until_failure(t, X, U, m[_k.M_TFAIL])
     r = reference(t)[0]
     labels = ("xi1", "xi2", "xi3", *controller.state_labels())
     stats = {
@@ -357,8 +427,12 @@ def simulate(
 
 
 def _radau(x0, objective, pp, rp, cp, integrator, atol, refine, X, U, m):
-    """scipy Radau on the compiled right-hand side; fills X, U, m like the kernels."""
-    from scipy.integrate import solve_ivp
+    """scipy Radau on the compiled right-hand side; fills X, U, m like the kernels.
+
+    Stepped one step at a time so that ``Integrator.max_steps`` bounds it like the compiled
+    methods (status 4), and a non-finite or over-pressure state stops it at once.
+    """
+    from scipy.integrate import Radau
 
     n = x0.size
     scratch = np.empty(n)
@@ -369,26 +443,44 @@ def _radau(x0, objective, pp, rp, cp, integrator, atol, refine, X, U, m):
         return out
 
     t_grid = np.arange(X.shape[0]) * (objective.sample_dt / refine)
-    sol = solve_ivp(
-        rhs, (0.0, objective.t_final), x0, method="Radau", rtol=integrator.rtol,
-        atol=atol, t_eval=t_grid, dense_output=False,
-    )  # fmt: skip
-    _k._init_metrics(m)
-    if sol.status != 0 or sol.y.shape[1] != t_grid.size:
-        m[_k.M_STATUS] = 5
-        m[_k.M_NRHS] = sol.nfev
-        return
     pd = pp[8]
-    for j, tj in enumerate(t_grid):
-        y = sol.y[:, j].copy()
-        u = _k.control_only(tj, y, pp, rp, cp, scratch)
-        _k._record(j, tj, y, u, rp, objective.sample_dt, refine, objective.t_late,
+    _k._init_metrics(m)
+
+    def record(j, y):
+        u = _k.control_only(t_grid[j], y, pp, rp, cp, scratch)
+        _k._record(j, t_grid[j], y, u, rp, objective.sample_dt, refine, objective.t_late,
                    objective.weight_error, objective.weight_control, True, X, U, m)  # fmt: skip
         _k._track_u(u, y, pd, m)
-        if not _k._check_state(tj, y, pd, m):
+        return _k._check_state(t_grid[j], y, pd, m)
+
+    solver = Radau(rhs, 0.0, x0, objective.t_final, rtol=integrator.rtol, atol=atol)
+    j = 0
+    ok = record(0, x0.copy())
+    nstep = 0
+    while ok and j + 1 < t_grid.size:
+        if nstep >= int(integrator.max_steps):
+            m[_k.M_STATUS] = _k.ST_MAXSTEPS
+            m[_k.M_TFAIL] = solver.t
             break
-    m[_k.M_NSTEP] = sol.t.size
-    m[_k.M_NRHS] = sol.nfev
+        solver.step()
+        nstep += 1
+        if solver.status == "failed":
+            m[_k.M_STATUS] = 5
+            m[_k.M_TFAIL] = solver.t
+            m[_k.M_NSTEP] = nstep
+            break
+        if not np.isfinite(solver.y).all() or abs(solver.y[2]) >= pd * (1 + _k.PRESSURE_MARGIN):
+            _k._check_state(solver.t, solver.y, pd, m)
+            break
+        dense = solver.dense_output()
+        done = solver.status == "finished"
+        while j + 1 < t_grid.size and (done or t_grid[j + 1] <= solver.t * (1 + 1e-14)):
+            j += 1
+            if not record(j, np.asarray(dense(t_grid[j]), dtype=float)):
+                ok = False
+                break
+    m[_k.M_NSTEP] = nstep
+    m[_k.M_NRHS] = solver.nfev
 
 
 def simulate_batch(
@@ -408,6 +500,7 @@ def simulate_batch(
     """
     objective = objective or Objective()
     integrator = integrator or Integrator()
+    reference = _as_reference(reference)
     gains = np.atleast_2d(np.asarray(gains, dtype=float))
     names = controller.gains_type.NAMES
     if gains.ndim != 2 or gains.shape[1] != len(names):

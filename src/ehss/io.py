@@ -1,0 +1,135 @@
+"""Strict, atomic output files: one place for how the package writes to disk.
+
+Every JSON file the package writes goes through :func:`write_json_atomic`: non-finite numbers
+become ``null`` (strict JSON, ``allow_nan=False``), numpy scalars and arrays become Python
+values, and the file is written to a unique temporary file in the same folder and renamed
+into place, so a reader (or a crash, Ctrl-C or a full disk) never sees half a file.
+:class:`OutputSet` does the same for a group of files that belong together (a simulation
+folder): all are written to temporaries first and renamed only when every one succeeded,
+the summary last.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["to_jsonable", "dumps_strict", "write_json_atomic", "atomic_path", "OutputSet"]
+
+
+def to_jsonable(obj):
+    """``obj`` as plain JSON types: non-finite floats -> None, numpy -> Python, tuples -> lists.
+
+    Anything else that JSON cannot hold (a dataclass, a path) becomes its ``str``.
+    """
+    if obj is None or isinstance(obj, bool | str):
+        return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.ndarray):
+        return [to_jsonable(v) for v in obj.tolist()]
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple | set | frozenset):
+        return [to_jsonable(v) for v in obj]
+    return str(obj)
+
+
+def dumps_strict(data, *, indent: int | None = 2) -> str:
+    """Strict JSON text of ``data`` (see :func:`to_jsonable`); never emits NaN or Infinity."""
+    return json.dumps(to_jsonable(data), indent=indent, allow_nan=False)
+
+
+def _temp_in(folder: Path, name: str) -> Path:
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+    os.close(fd)
+    os.chmod(tmp, 0o644)  # mkstemp's 0600 would make every output private
+    return Path(tmp)
+
+
+def _unlink_quietly(path: Path) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a unique temporary path beside ``path``; rename it onto ``path`` on success.
+
+    On any exception (including KeyboardInterrupt and a full disk) the temporary file is
+    removed and ``path`` keeps its old content.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _temp_in(path.parent, path.name)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        _unlink_quietly(tmp)
+        raise
+
+
+def write_json_atomic(path, data) -> Path:
+    """Write ``data`` as strict JSON to ``path`` through a temporary file in the same folder."""
+    text = dumps_strict(data)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text + "\n", encoding="utf-8")
+    return Path(path)
+
+
+class OutputSet:
+    """Files of one result, written to temporaries and renamed into place together.
+
+    ``path(name)`` gives the temporary to write ``folder/name`` to. On a clean exit of the
+    ``with`` block the old ``last`` file (the summary) is removed first, every other file is
+    renamed into place, and ``last`` comes last: a folder with a summary always holds one
+    complete result. On an exception every temporary is removed and the folder is left as
+    it was.
+    """
+
+    def __init__(self, folder, *, last: str):
+        self.folder = Path(folder)
+        self.last = last
+        self._staged: dict[str, Path] = {}
+
+    def path(self, name: str) -> Path:
+        if name not in self._staged:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            self._staged[name] = _temp_in(self.folder, name)
+        return self._staged[name]
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+        return False
+
+    def commit(self) -> None:
+        _unlink_quietly(self.folder / self.last)
+        names = [n for n in self._staged if n != self.last]
+        if self.last in self._staged:
+            names.append(self.last)
+        for name in names:
+            os.replace(self._staged.pop(name), self.folder / name)
+
+    def discard(self) -> None:
+        for tmp in self._staged.values():
+            _unlink_quietly(tmp)
+        self._staged.clear()
