@@ -6,7 +6,6 @@ The CLI is a function of argv (``main(argv=None) -> int``) calling the library i
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -70,11 +69,30 @@ def _build_controller(name: str, sets: dict):
     return AdaptiveBackstepping(gains=gains, **sets)
 
 
+def check_out_dir(path, option: str = "--out") -> Path:
+    """Refuse an output folder that is a file or cannot be written, before any work."""
+    import os
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{option} must be a directory, got {str(out)!r}, which is a file")
+    probe = out
+    while not probe.exists():  # the nearest existing ancestor must be writable
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(
+            f"{option} {str(out)!r} is not writable (no write access to {str(probe)!r})"
+        )
+    return out
+
+
 def _cmd_simulate(args) -> int:
+    from .io import OutputSet, dumps_strict
     from .plant import Disturbance, plant_from_name
     from .references import parse_reference
     from .simulate import Integrator, simulate
 
+    out = check_out_dir(args.out)
     controller = _build_controller(args.controller, _parse_sets(args.controller, args.set))
     plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
     reference = parse_reference(args.reference)
@@ -84,9 +102,7 @@ def _cmd_simulate(args) -> int:
         plant, controller, reference, objective=Objective(t_final=args.t_final),
         integrator=Integrator(method=args.method, rtol=args.rtol), refine=args.refine,
     )  # fmt: skip
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    res.save(out)
+    summ = res.summary()
     summary = {
         "controller": args.controller,
         "gains": dict(zip(controller.gains_type.NAMES, controller.gains.to_vector().tolist(),
@@ -100,34 +116,49 @@ def _cmd_simulate(args) -> int:
         "success": res.success,
         "message": res.message,
         "objective": res.objective if res.success else None,
-        "metrics": res.metrics,
+        "metrics_partial": summ["metrics_partial"],
+        "failure_time_s": summ["failure_time_s"],
+        "metrics": summ["metrics"],
         "peak_valve_current_A": res.metrics["max_abs_u"],
         "peak_pressure_ratio": res.metrics["peak_pressure_ratio"],
         "integrator": res.stats,
     }  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     from .report import plot_response
 
-    plot_response([res], [controller.label], out / "response.png",
-                  title=f"{args.controller}, {args.reference}, {args.plant}")  # fmt: skip
-    state = "ok" if res.success else f"FAILED: {res.message}"
-    print(
-        f"{args.controller} on {args.reference} ({args.plant}): {state}; "
-        f"Obj = {res.objective:.6g}; steady-state e1 = {res.metrics['steady_state_e1']:.6g} m; "
+    # Everything goes to temporaries first; the old folder content is replaced only once
+    # every file is complete, summary.json last (Ctrl-C or a full disk leave the old run).
+    with OutputSet(out, last="summary.json") as files:
+        res.write_files(files)
+        plot_response([res], [controller.label], files.path("response.png"),
+                      title=f"{args.controller}, {args.reference}, {args.plant}")  # fmt: skip
+        files.path("summary.json").write_text(dumps_strict(summary) + "\n")
+    head = f"{args.controller} on {args.reference} ({args.plant}): "
+    tail = (
         f"peak |u| = {res.metrics['max_abs_u']:.4g} A; {res.stats['steps']} steps "
         f"({res.stats['method']}, {res.stats['wall_time_s']:.3f} s) -> {out}"
     )
+    if res.success:
+        print(
+            f"{head}ok; Obj = {res.objective:.6g}; "
+            f"steady-state e1 = {res.metrics['steady_state_e1']:.6g} m; {tail}"
+        )
+    else:
+        t_fail = summ["failure_time_s"]
+        when = f" at t = {t_fail:.6g} s" if t_fail is not None else ""
+        print(f"{head}FAILED{when}: {res.message}; no Obj (metrics up to the failure); {tail}")
     return 0 if res.success else 1
 
 
 def _cmd_reproduce(args) -> int:
     from .experiments import load_config, reproduce
 
+    check_out_dir(args.out)
     config = load_config(args.config) if args.config else None
     progress = sys.stderr.isatty()
     html = reproduce(
         args.experiments or ["all"], out=args.out, quick=args.quick, workers=args.workers,
         scheduler=args.scheduler, config=config, resume=args.resume, progress=progress,
+        scheduler_timeout=args.scheduler_timeout,
     )  # fmt: skip
     print(f"report: {html}")
     return 0
@@ -205,7 +236,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=10,
         help="stored samples per 0.01 s objective sample (default 10)",
     )
-    s.add_argument("--out", default="out", help="output directory")
+    s.add_argument(
+        "--out",
+        default="out",
+        help="output directory; its files are replaced only once the new run is complete. "
+        "Ctrl-C acts when the compiled integrator returns (up to the run's own duration)",
+    )
     s.set_defaults(func=_cmd_simulate)
 
     r = sub.add_parser(
@@ -235,6 +271,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="Dask scheduler address, e.g. tcp://host:8786 (needs ehss[dask])",
     )
+    r.add_argument(
+        "--scheduler-timeout",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help="give up connecting to --scheduler after this many seconds (default 10)",
+    )
     r.add_argument("--config", default=None, metavar="FILE", help="TOML overrides per experiment")
     r.add_argument("--out", default="results", help="output directory (default results/)")
     r.add_argument("--resume", action="store_true", help="continue from saved checkpoints")
@@ -253,8 +296,19 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"ehss: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a folder that vanished: one line, nothing half-done
+        what = f" ({exc.filename})" if exc.filename else ""
+        print(
+            f"ehss: error: {exc.strerror or exc}{what}; outputs already in place were kept",
+            file=sys.stderr,
+        )
+        return 2
     except KeyboardInterrupt:
-        print("ehss: interrupted; rerun with --resume to continue", file=sys.stderr)
+        if args.command == "reproduce":
+            msg = "interrupted; rerun with --resume to continue from the saved runs"
+        else:
+            msg = f"interrupted; nothing was written, {args.out!r} holds what it held before"
+        print(f"ehss: {msg}", file=sys.stderr)
         return 130
 
 

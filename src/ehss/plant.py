@@ -59,22 +59,38 @@ P_PLAM = 20  # laminar-transition pressure of the orifice law [Pa]; 0 = pure sqr
 N_PLANT = 21
 
 
+def _real(obj, name: str):
+    """The field as a float if it is a real number (Python or numpy, not bool), else None.
+
+    A numpy scalar is stored back as a Python float, so every parameter has one type.
+    """
+    value = getattr(obj, name)
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.integer
+                                                               | np.floating):  # fmt: skip
+        return None
+    value = float(value)
+    if math.isfinite(value) and type(getattr(obj, name)) is not float:
+        object.__setattr__(obj, name, value)
+    return value
+
+
 def _check_positive(obj, names: dict[str, str]) -> None:
     for name, unit in names.items():
-        value = getattr(obj, name)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        value = _real(obj, name)
+        if not (value is not None and math.isfinite(value) and value > 0):
             raise ValueError(
                 f"{type(obj).__name__}.{name} must be a finite positive number [{unit}], "
-                f"got {value!r}"
+                f"got {getattr(obj, name)!r}"
             )
 
 
 def _check_finite(obj, names: dict[str, str]) -> None:
     for name, unit in names.items():
-        value = getattr(obj, name)
-        if not (isinstance(value, int | float) and math.isfinite(value)):
+        value = _real(obj, name)
+        if not (value is not None and math.isfinite(value)):
             raise ValueError(
-                f"{type(obj).__name__}.{name} must be a finite number [{unit}], got {value!r}"
+                f"{type(obj).__name__}.{name} must be a finite number [{unit}], "
+                f"got {getattr(obj, name)!r}"
             )
 
 

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .io import atomic_path
+
 __all__ = [
     "PAPER_OPTIMUM",
     "plot_bound",
@@ -89,8 +91,8 @@ def _figure(figsize, nrows=1, ncols=1, **subplot_kw):
 
 def _save(fig, path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, format="png")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI, format="png")
     return path
 
 
@@ -178,6 +180,12 @@ def plot_response(
                 ax.plot(ref.t[keep], ref.r[keep], "k--", lw=1.0, label="reference $r$")
             elif panel == "error":
                 ax.axhline(0.0, color="k", lw=0.6)
+            for k, (res, label) in enumerate(zip(results, labels, strict=True)):
+                t_fail = _failure_time(res)
+                if t_fail is not None and (t_max is None or t_fail <= t_max):
+                    # The series ends here: mark it, so the end is not read as the rod's motion.
+                    ax.axvline(t_fail, color=_COLORS[k % len(_COLORS)], ls=":", lw=1.2,
+                               label=f"{label} failed at {t_fail:.4g} s")  # fmt: skip
             ax.set_ylabel(ylabel)
         _shared_legend(axes.ravel())
         axes[-1, 0].set_xlabel("time $t$ [s]")
@@ -188,32 +196,46 @@ def plot_response(
         return _save(fig, path)
 
 
+def _failure_time(res):
+    """Failure time [s] of a failed run, None for a successful one."""
+    if res.success:
+        return None
+    t_fail = (res.stats or {}).get("failure_time_s")
+    return float(t_fail) if t_fail is not None else (float(res.t[-1]) if res.t.size else 0.0)
+
+
 def write_response_csv(results, labels, path) -> Path:
     """Write the runs side by side: ``t_s, r_m`` then ``<label>_xi1_m, <label>_e1_m,
-    <label>_u_A`` for each run. All runs must share the time grid."""
+    <label>_u_A`` for each run. All runs share the time grid of the longest one; a failed
+    run's series ends at its failure and its cells after it are empty."""
     results, labels = _check_labels(results, labels)
-    t = np.asarray(results[0].t)
-    for k, res in enumerate(results[1:], start=1):
-        if res.t.shape != t.shape or not np.array_equal(res.t, t):
+    ref = max(results, key=lambda res: res.t.size)
+    t = np.asarray(ref.t)
+    for k, res in enumerate(results):
+        if not np.array_equal(res.t, t[: res.t.size]) or (res.t.size < t.size and res.success):
             raise ValueError(
                 f"results must share one time grid: results[{k}] ({labels[k]!r}) has "
-                f"{res.t.size} samples on [{res.t[0]:g}, {res.t[-1]:g}] s, results[0] has "
-                f"{t.size} on [{t[0]:g}, {t[-1]:g}] s"
+                f"{res.t.size} samples on [{res.t[0]:g}, {res.t[-1]:g}] s, the longest run has "
+                f"{t.size} on [{t[0]:g}, {t[-1]:g}] s (only a failed run may end early)"
             )
     if len(set(labels)) != len(labels):
         raise ValueError(f"labels must be unique to name CSV columns, got {labels}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     header = ["t_s", "r_m"]
-    cols = [t, results[0].r]
+    cols = [t, ref.r]
+
+    def padded(v):
+        return np.concatenate([v, np.full(t.size - v.size, np.nan)])
+
     for res, label in zip(results, labels, strict=True):
         header += [f"{label}_xi1_m", f"{label}_e1_m", f"{label}_u_A"]
-        cols += [res.x[:, 0], res.e1, res.u]
-    with open(path, "w", newline="") as fh:
+        cols += [padded(res.x[:, 0]), padded(res.e1), padded(res.u)]
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
         for row in np.column_stack(cols):
-            w.writerow([f"{v:.12g}" for v in row])
+            w.writerow(["" if math.isnan(v) else f"{v:.12g}" for v in row])
     return path
 
 
@@ -767,6 +789,8 @@ def write_report(
     )
     md_path = out_dir / "report.md"
     html_path = out_dir / "report.html"
-    md_path.write_text("\n".join(md), encoding="utf-8")
-    html_path.write_text(page, encoding="utf-8")
+    with atomic_path(md_path) as tmp:
+        tmp.write_text("\n".join(md), encoding="utf-8")
+    with atomic_path(html_path) as tmp:  # the report last: it marks a finished reproduction
+        tmp.write_text(page, encoding="utf-8")
     return md_path, html_path

@@ -17,6 +17,14 @@ __all__ = ["ExperimentSpec", "REGISTRY", "resolve", "load_config", "QUICK"]
 
 
 KINDS = ("table2", "response", "adaptation", "chattering", "landscape")
+# The controllers a figure can compare.
+COMPARED = ("ABC-BSC", "BSC", "SMC")
+
+
+def _variants() -> tuple[str, ...]:
+    from ..controllers.backstepping import VARIANTS
+
+    return VARIANTS
 
 
 @dataclass(frozen=True)
@@ -74,6 +82,15 @@ class ExperimentSpec:
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"{self.key}.{name} must satisfy low < high, got ({lo}, {hi})")
+        for name, known in (("controllers", COMPARED), ("variants", _variants())):
+            unknown = [c for c in getattr(self, name) if c not in known]
+            if unknown or not getattr(self, name):
+                raise ValueError(
+                    f"{self.key}.{name} must be a non-empty list of {list(known)}, got unknown "
+                    f"entries {unknown}"
+                    if unknown
+                    else f"{self.key}.{name} must not be empty"
+                )
         if self.panel not in ("output", "control"):
             raise ValueError(f"{self.key}.panel must be output|control, got {self.panel!r}")
 
@@ -163,6 +180,7 @@ def load_config(path) -> dict:
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
     fields = {f.name for f in dataclasses.fields(ExperimentSpec)} - {"key", "kind"}
+    where = f"config {str(path)!r}"
     for key, table in data.items():
         if key not in REGISTRY and key != "all":
             raise ValueError(
@@ -177,7 +195,57 @@ def load_config(path) -> dict:
                 f"config {str(path)!r}: unknown field(s) {unknown} in [{key}]; valid: "
                 f"{sorted(fields)}"
             )
+    # Every value is checked now, before any experiment runs.
+    for key in REGISTRY:
+        if key in data or "all" in data:
+            try:
+                resolve(key, config=data)
+            except ValueError as exc:
+                raise ValueError(f"{where}: {exc}") from None
     return data
+
+
+def _typed(key: str, name: str, value, default):
+    """``value`` converted to the type of the field's ``default``, or a ValueError naming it."""
+
+    def fail(expected):
+        return ValueError(f"[{key}] {name} must be {expected}, got {value!r}")
+
+    if isinstance(default, bool):  # pragma: no cover - no bool fields today
+        if not isinstance(value, bool):
+            raise fail("true or false")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise fail("an integer")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise fail("a number")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise fail("a string")
+        return value
+    if isinstance(default, tuple):
+        kind = type(default[0]) if default else str
+        n = len(default) if kind is float else None  # bounds are (low, high) pairs
+        expected = f"a list of {n} numbers, e.g. {list(default)}" if n else "a list of strings"
+        if not isinstance(value, list | tuple) or (n is not None and len(value) != n):
+            raise fail(expected)
+        items = []
+        for v in value:
+            if kind is float and (isinstance(v, bool) or not isinstance(v, int | float)):
+                raise fail(expected)
+            if kind is str and not isinstance(v, str):
+                raise fail(expected)
+            items.append(float(v) if kind is float else v)
+        return tuple(items)
+    if isinstance(default, dict):
+        if not isinstance(value, dict):
+            raise fail("a table")
+        return value
+    return value  # pragma: no cover
 
 
 def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> ExperimentSpec:
@@ -188,7 +256,7 @@ def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> Exp
     changes: dict = dict(QUICK) if quick else {}
     for section in ("all", key):
         for name, value in (config or {}).get(section, {}).items():
-            if isinstance(getattr(spec, name), tuple) and isinstance(value, list):
-                value = tuple(value)
-            changes[name] = value
+            if not hasattr(spec, name) or name in ("key", "kind"):
+                raise ValueError(f"[{section}] has no field {name!r}")
+            changes[name] = _typed(section, name, value, getattr(spec, name))
     return dataclasses.replace(spec, **changes)

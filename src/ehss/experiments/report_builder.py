@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import csv
-import json
 import math
 
 import numpy as np
 
 from .. import report
+from ..io import atomic_path, dumps_strict
 from ..references import parse_reference
 from .registry import REGISTRY
 
@@ -264,7 +264,7 @@ def _response_sections(rep, produced):
                          "figures": figures, "tables": []})  # fmt: skip
     if comparison:
         header = ["reference", "controller", *[h for _, h in COMPARE]]
-        with open(rep.out / "comparison.csv", "w", newline="") as fh:
+        with atomic_path(rep.out / "comparison.csv") as tmp, open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(header)
             w.writerows(comparison)
@@ -426,7 +426,8 @@ def build_report(rep, produced: dict, provenance: dict):
                     "rows": [list(r) for r in INTERPRETATIONS]}],
     })  # fmt: skip
     prov = dict(provenance)
-    prov["config"] = json.dumps({k: s.to_dict() for k, s in rep.specs.items()}, default=str)[:2000]
+    specs = {k: s.to_dict() for k, s in rep.specs.items()}
+    prov["config"] = dumps_strict(specs, indent=None)[:2000]
     _, html = report.write_report(
         rep.out, "ehss: reproduction of Ayinde & El-Ferik", sections, prov
     )

@@ -19,8 +19,10 @@ reloaded.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -32,6 +34,7 @@ import numpy as np
 from .. import __version__
 from ..controllers import AdaptiveBackstepping, BacksteppingGains, SlidingMode
 from ..controllers.backstepping import coefficients
+from ..io import atomic_path, dumps_strict, write_json_atomic
 from ..objective import ClosedLoopObjective, Objective
 from ..optimize import bee_colony
 from ..plant import Disturbance, plant_from_name
@@ -75,18 +78,110 @@ def ultimate_bound(lam: float, d_max: float) -> float:
 
 
 def _write_json(path: Path, data) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_json_default))
-    tmp.replace(path)
+    write_json_atomic(path, data)
 
 
-def _json_default(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.floating | np.integer):
-        return obj.item()
-    return str(obj)
+# Spec fields each saved result depends on: a saved result whose fingerprint differs was
+# computed under another configuration and is redone on resume, never mixed in.
+_SIM_FIELDS = ("plant", "reference", "disturbance", "t_final")
+_TUNING_FIELDS = _SIM_FIELDS + (
+    "colony_size", "max_cycles", "lam_bounds", "gamma_bounds", "seed", "updating",
+    "tuning_max_steps", "tuning_rtol",
+)  # fmt: skip
+_GRID_FIELDS = _SIM_FIELDS + (
+    "lam_bounds", "gamma_bounds", "grid_lam", "grid_gamma", "tuning_max_steps", "tuning_rtol",
+)  # fmt: skip
+
+
+def fingerprint(spec: ExperimentSpec, fields: tuple[str, ...], **extra) -> str:
+    """Short hash of the spec fields (and extras) that determine one saved result."""
+    data = {name: getattr(spec, name) for name in fields}
+    data.update(extra)
+    text = dumps_strict(dict(sorted(data.items())), indent=None)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _read_json(path: Path):
+    """The JSON in ``path``, or (None, why) when it is missing, truncated or not JSON."""
+    try:
+        return json.loads(path.read_text()), None
+    except (OSError, ValueError) as exc:
+        return None, f"{type(exc).__name__}: {exc}"
+
+
+class OutputLock:
+    """``<out>/.ehss-reproduce.lock`` holding the pid: one reproduction per folder at a time."""
+
+    NAME = ".ehss-reproduce.lock"
+
+    def __init__(self, out: Path):
+        self.path = Path(out) / self.NAME
+        self._held = False
+
+    def __enter__(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                pid = self._owner()
+                if pid is not None and not _pid_alive(pid):
+                    _log(f"removing stale lock {self.path} (pid {pid} is not running)")
+                    self.path.unlink(missing_ok=True)
+                    continue
+                raise ValueError(
+                    f"--out {str(self.path.parent)!r} is in use by another ehss reproduce "
+                    f"(pid {pid if pid is not None else 'unknown'}, lock file "
+                    f"{str(self.path)!r}); wait for it, use another --out, or delete the lock "
+                    "file if that process is gone"
+                ) from None
+            with os.fdopen(fd, "w") as fh:
+                fh.write(f"{os.getpid()}\n")
+            self._held = True
+            return self
+        raise ValueError(f"could not take the lock file {str(self.path)!r}")  # pragma: no cover
+
+    def _owner(self) -> int | None:
+        try:
+            return int(self.path.read_text().strip())
+        except (OSError, ValueError):
+            return None
+
+    def __exit__(self, *exc):
+        if self._held:
+            self.path.unlink(missing_ok=True)
+            self._held = False
+        return False
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def connect_scheduler(address: str, timeout_s: float):
+    """A ``distributed.Client`` on ``address``, or a one-line ValueError after ``timeout_s``."""
+    if not (isinstance(timeout_s, int | float) and math.isfinite(timeout_s) and timeout_s > 0):
+        raise ValueError(f"--scheduler-timeout must be a number of seconds > 0, got {timeout_s!r}")
+    try:
+        import distributed
+    except ImportError:
+        raise ValueError(
+            f"--scheduler {address!r} needs dask.distributed; install with pip install 'ehss[dask]'"
+        ) from None
+    try:
+        return distributed.Client(address, timeout=timeout_s)
+    except (OSError, TimeoutError, ValueError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(
+            f"--scheduler {address!r}: no Dask scheduler answered within {timeout_s:g} s "
+            f"({first}); check the address or raise --scheduler-timeout"
+        ) from None
 
 
 @dataclass
@@ -100,6 +195,7 @@ class Reproduction:
     config: dict | None = None
     resume: bool = False
     progress: bool = False
+    client: object = None  # a connected distributed.Client for scheduler, if any
     timings: dict = field(default_factory=dict)
     specs: dict = field(default_factory=dict)
     _sims: dict = field(default_factory=dict, repr=False)
@@ -139,24 +235,33 @@ class Reproduction:
         t0 = time.perf_counter()
         for k, seed in enumerate(seeds, start=1):
             done = folder / f"run{k}.json"
+            name = f"table2[{variant}] run {k}/{spec.n_runs}"
+            fp = fingerprint(spec, _TUNING_FIELDS, variant=variant, run=k)
             if self.resume and done.exists():
-                runs.append(json.loads(done.read_text()))
-                _log(f"table2[{variant}] run {k}/{spec.n_runs}: reloaded")
-                continue
+                saved, why = _read_json(done)
+                if saved is not None and saved.get("fingerprint") == fp:
+                    runs.append(saved)
+                    _log(f"{name}: reloaded")
+                    continue
+                why = why or "saved with another configuration (fingerprint differs)"
+                _log(f"{name}: {done} is not reusable ({why}); redoing this run")
+            ckpt = self._checkpoint_for(folder / f"run{k}.ckpt.npz", fp, name)
             tr = time.perf_counter()
             if self.scheduler or self.workers != 1:
-                eval_kw = {"workers": self.scheduler or self.workers, "vectorized": False}
+                eval_kw = {"workers": self.client or self.scheduler or self.workers,
+                           "vectorized": False}  # fmt: skip
             else:
                 eval_kw = {"vectorized": True}
             res = bee_colony(
                 func, [spec.lam_bounds, spec.gamma_bounds],
                 colony_size=spec.colony_size, max_cycles=spec.max_cycles,
                 rng=np.random.default_rng(seed), updating=spec.updating,
-                scale=("linear", "log"), checkpoint=folder / f"run{k}.ckpt.npz",
-                resume=self.resume, progress=self.progress, **eval_kw,
+                scale=("linear", "log"), checkpoint=ckpt,
+                resume=self.resume and ckpt.exists(), progress=self.progress, **eval_kw,
             )  # fmt: skip
             run = {
                 "run": k,
+                "fingerprint": fp,
                 "seed_entropy": str(seed.entropy),
                 "seed_spawn_key": list(seed.spawn_key),
                 "objective": float(res.fun),
@@ -194,14 +299,45 @@ class Reproduction:
             "paper": spec.paper_values,
             "wall_time_s": time.perf_counter() - t0,
         }
-        _write_json(folder / "summary.json", summary)
-        np.savetxt(
-            folder / "convergence.csv",
-            np.column_stack([np.arange(len(runs[0]["history"]))] + [r["history"] for r in runs]),
-            delimiter=",", header="cycle," + ",".join(f"run{r['run']}" for r in runs),
-            comments="",
-        )  # fmt: skip
+        with atomic_path(folder / "convergence.csv") as tmp:
+            np.savetxt(
+                tmp,
+                np.column_stack([np.arange(len(runs[0]["history"]))]
+                                + [r["history"] for r in runs]),
+                delimiter=",", header="cycle," + ",".join(f"run{r['run']}" for r in runs),
+                comments="",
+            )  # fmt: skip
+        _write_json(folder / "summary.json", summary)  # last: the variant is complete
         return summary
+
+    def _checkpoint_for(self, ckpt: Path, fp: str, name: str) -> Path:
+        """Keep ``ckpt`` only when resuming and it is readable and of this configuration.
+
+        Its fingerprint lives beside it (``run<k>.ckpt.json``), written before the solver
+        can write a new checkpoint, so a checkpoint never outlives a change of configuration.
+        """
+        side = ckpt.with_suffix(".json")
+        if ckpt.exists():
+            why = None
+            if self.resume:
+                saved, why = _read_json(side)
+                if why is None and (not isinstance(saved, dict) or saved.get("fingerprint") != fp):
+                    why = "written for another configuration (fingerprint differs)"
+                if why is None:
+                    try:
+                        with np.load(ckpt, allow_pickle=False) as z:
+                            json.loads(str(z["meta"]))
+                            for key in z.files:
+                                z[key]
+                    except Exception as exc:  # truncated zip, EOF, missing member: redo
+                        why = f"unreadable: {type(exc).__name__}: {exc}"
+                if why is not None:
+                    _log(f"{name}: checkpoint {ckpt} is not reusable ({why}); "
+                         "redoing this run from the start")  # fmt: skip
+            if why is not None or not self.resume:
+                ckpt.unlink()
+        _write_json(side, {"fingerprint": fp})
+        return ckpt
 
     def tuned_gains(self, variant: str) -> tuple[tuple[float, float], str]:
         """Best ABC gains of Table 2 for ``variant`` if run, else the paper's optimum."""
@@ -243,19 +379,26 @@ class Reproduction:
             name = name.replace(ch, "_")
         path = self.out / "sims" / f"{name}.npz"
         gains = list(controller.gains.to_vector())
+        fp = fingerprint(spec, _SIM_FIELDS, controller=repr(controller), refine=10)
         if path in self._sims:
             return self._sims[path]
         if self.resume and path.exists():
-            res = SimulationResult.load(path)
-            if res.settings.get("gains") == gains and res.t[-1] == spec.t_final:
+            try:
+                res = SimulationResult.load(path)
+                why = None if res.settings.get("fingerprint") == fp else "another configuration"
+            except Exception as exc:  # truncated or foreign file: simulate again
+                why = f"unreadable: {type(exc).__name__}: {exc}"
+            if why is None:
                 self._sims[path] = res
                 return res
+            _log(f"{path} is not reusable ({why}); simulating it again")
         res = simulate(
             make_plant(spec), controller, parse_reference(spec.reference),
             objective=self.objective(spec), refine=10,
         )  # fmt: skip
         res.settings["gains"] = gains
         res.settings["controller"] = label
+        res.settings["fingerprint"] = fp
         res.save(path)
         self._sims[path] = res
         return res
@@ -326,10 +469,20 @@ class Reproduction:
         out = {}
         for variant in spec.variants:
             path = self.out / "landscape" / f"{variant}.csv"
+            side = path.with_suffix(".json")
+            fp = fingerprint(spec, _GRID_FIELDS, variant=variant)
             if self.resume and path.exists():
-                data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-                out[variant] = (lam, gam, data[:, 2].reshape(G.shape))
-                continue
+                saved, why = _read_json(side)
+                if why is None and (not isinstance(saved, dict) or saved.get("fingerprint") != fp):
+                    why = "computed for another configuration (fingerprint differs)"
+                if why is None:
+                    try:
+                        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+                        out[variant] = (lam, gam, data[:, 2].reshape(G.shape))
+                        continue
+                    except ValueError as exc:
+                        why = f"unreadable: {exc}"
+                _log(f"landscape[{variant}]: {path} is not reusable ({why}); computing it again")
             res = simulate_batch(
                 make_plant(spec), AdaptiveBackstepping(variant=variant),
                 parse_reference(spec.reference), np.column_stack([L.ravel(), G.ravel()]),
@@ -337,11 +490,12 @@ class Reproduction:
                 integrator=Integrator(rtol=spec.tuning_rtol, max_steps=spec.tuning_max_steps),
             )  # fmt: skip
             obj = res.objective.reshape(G.shape)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            np.savetxt(
-                path, np.column_stack([L.ravel(), G.ravel(), res.objective, res.status]),
-                delimiter=",", header="lam,gamma_a,objective,status", comments="",
-            )  # fmt: skip
+            with atomic_path(path) as tmp:
+                np.savetxt(
+                    tmp, np.column_stack([L.ravel(), G.ravel(), res.objective, res.status]),
+                    delimiter=",", header="lam,gamma_a,objective,status", comments="",
+                )  # fmt: skip
+            _write_json(side, {"fingerprint": fp, "csv": path.name})
             out[variant] = (lam, gam, obj)
             _log(
                 f"landscape[{variant}]: {obj.size} cells in {res.wall_time:.1f} s, "
@@ -360,19 +514,38 @@ def reproduce(
     config: dict | None = None,
     resume: bool = False,
     progress: bool = False,
+    scheduler_timeout: float = 10.0,
 ) -> Path:
-    """Run the named experiments (or ``all``) and write the report; returns report.html."""
-    from .report_builder import build_report
+    """Run the named experiments (or ``all``) and write the report; returns report.html.
 
+    One reproduction at a time writes into ``out`` (a lock file holds the pid); with
+    ``scheduler``, a Dask scheduler that does not answer within ``scheduler_timeout``
+    seconds is a ValueError. Saved results of another configuration are redone on resume.
+    """
     keys = list(keys)
+    unknown = [k for k in keys if k != "all" and k not in REGISTRY]
+    if unknown:
+        raise ValueError(
+            f"experiment must be 'all' or one of {sorted(REGISTRY)}, got unknown {unknown}"
+        )
     if "all" in keys:
         keys = list(REGISTRY)
-    for key in keys:
-        if key not in REGISTRY:
-            raise ValueError(f"experiment must be 'all' or one of {sorted(REGISTRY)}, got {key!r}")
+    with OutputLock(Path(out)):
+        client = connect_scheduler(scheduler, scheduler_timeout) if scheduler else None
+        try:
+            return _reproduce(keys, out, quick, workers, scheduler, client, config, resume,
+                              progress)  # fmt: skip
+        finally:
+            if client is not None:
+                client.close()
+
+
+def _reproduce(keys, out, quick, workers, scheduler, client, config, resume, progress) -> Path:
+    from .report_builder import build_report
+
     rep = Reproduction(
         out=out, quick=quick, workers=workers, scheduler=scheduler, config=config,
-        resume=resume, progress=progress,
+        resume=resume, progress=progress, client=client,
     )  # fmt: skip
     t_all = time.perf_counter()
     produced: dict = {}

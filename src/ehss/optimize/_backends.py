@@ -55,7 +55,10 @@ class SafeObjective:
 
     def __call__(self, x) -> tuple[float, str | None]:
         try:
-            f = float(self.func(x, *self.args))
+            value = self.func(x, *self.args)
+            if isinstance(value, str | bytes):  # float("1.0") would accept it silently
+                return math.inf, f"objective returned a {type(value).__name__}: {value!r}"
+            f = float(value)
         except Exception as exc:  # the objective's own failure is recorded, not raised
             return math.inf, f"{type(exc).__name__}: {exc}"
         if f - f != 0.0:  # NaN or +-inf
@@ -157,6 +160,7 @@ class DaskMap:
     """
 
     refresh_s = 5.0  # seconds between refreshes of the worker list
+    connect_timeout_s = 10.0  # seconds to wait for a scheduler given as an address
 
     def __init__(self, client):
         try:
@@ -169,7 +173,13 @@ class DaskMap:
         self._worker_list: list[str] = []
         self._worker_time = -math.inf
         if isinstance(client, str):
-            self._client = distributed.Client(client)
+            try:
+                self._client = distributed.Client(client, timeout=self.connect_timeout_s)
+            except (OSError, TimeoutError) as exc:
+                raise ValueError(
+                    f"workers={client!r}: no Dask scheduler answered within "
+                    f"{self.connect_timeout_s:g} s ({type(exc).__name__}); check the address"
+                ) from None
             self._owned = True
         else:
             self._client = client

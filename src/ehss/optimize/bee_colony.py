@@ -28,10 +28,12 @@ from __future__ import annotations
 import json
 import math
 import os
+import pickle
 import sys
 import tempfile
 import time
 import warnings
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -268,6 +270,18 @@ class BeeColonySolver:
                 "workers must be an int >= 1, -1, a map-like callable, a distributed.Client or "
                 f"a scheduler address string, got {workers!r}"
             )
+        if _is_int(workers) and workers != 1:
+            # A process pool pickles func: fail here, not in a hung pool (Dask uses
+            # cloudpickle, which takes lambdas).
+            try:
+                pickle.dumps(SafeObjective(func, self._args))
+            except Exception as exc:
+                raise ValueError(
+                    f"func (and args) must be picklable for workers={workers!r}, a process "
+                    f"pool; got {func!r} ({type(exc).__name__}: "
+                    f"{exc}). Define the function at module level (not a lambda or a nested "
+                    "function) or use workers=1"
+                ) from None
         self._workers = workers
         self._map = None
         self._map_owned = False
@@ -294,6 +308,15 @@ class BeeColonySolver:
         if resume and checkpoint is None:
             raise ValueError("resume must be False when checkpoint is None, got resume=True")
         self._checkpoint = None if checkpoint is None else Path(checkpoint)
+        if self._checkpoint is not None:
+            folder = self._checkpoint.parent
+            if not folder.is_dir():
+                raise ValueError(
+                    f"checkpoint must be a file in an existing folder, got {str(checkpoint)!r}: "
+                    f"folder {str(folder)!r} does not exist"
+                )
+            if self._checkpoint.is_dir():
+                raise ValueError(f"checkpoint must be a file path, got folder {str(checkpoint)!r}")
         self._progress = bool(progress)
         self._bar = None
 
@@ -451,9 +474,15 @@ class BeeColonySolver:
 
     def load(self, path: str | os.PathLike) -> None:
         """Restore a state written by :meth:`save`."""
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            state = {k: data[k] for k in data.files if k != "meta"}
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                state = {k: data[k] for k in data.files if k != "meta"}
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise ValueError(
+                f"checkpoint {str(path)!r} is unreadable ({type(exc).__name__}: {exc}); "
+                "delete it to start afresh or pass resume=False"
+            ) from None
         meta["best_f"] = float(meta["best_f"])
         meta["rng_state"] = _decode(meta["rng_state"])
         state.update(meta)
@@ -603,7 +632,14 @@ class BeeColonySolver:
             return []
         if self._vectorized:
             try:
-                out = np.asarray(self._func(V.copy(), *self._args), dtype=float)
+                out = np.asarray(self._func(V.copy(), *self._args))
+                if out.dtype.kind in "USO":  # strings ("1.0") are not values
+                    out = np.array(
+                        [math.nan if isinstance(v, str | bytes) else v for v in out.ravel()],
+                        dtype=float,
+                    ).reshape(out.shape)
+                else:
+                    out = out.astype(float)
             except Exception as exc:
                 msg = f"{type(exc).__name__}: {exc}"
                 for _ in range(n):
@@ -837,7 +873,10 @@ class BeeColonySolver:
             v = rows[i].copy()
             v[j] = ve
             try:
-                f = float(func(v, *args))
+                f = func(v, *args)
+                if isinstance(f, str | bytes):
+                    raise TypeError(f"objective returned a {type(f).__name__}: {f!r}")
+                f = float(f)
             except Exception as exc:
                 f = _INF
                 self._record_failure(f"{type(exc).__name__}: {exc}")
