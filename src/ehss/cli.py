@@ -79,7 +79,9 @@ def check_out_dir(path, option: str = "--out") -> Path:
     probe = out
     while not probe.exists():  # the nearest existing ancestor must be writable
         probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+    if not probe.is_dir():
+        raise ValueError(f"{option} {str(out)!r} cannot be created: {str(probe)!r} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
         raise ValueError(
             f"{option} {str(out)!r} is not writable (no write access to {str(probe)!r})"
         )

@@ -530,14 +530,15 @@ def reproduce(
         )
     if "all" in keys:
         keys = list(REGISTRY)
-    with OutputLock(Path(out)):
-        client = connect_scheduler(scheduler, scheduler_timeout) if scheduler else None
-        try:
+    # Connect first: an unreachable scheduler leaves no trace in ``out``.
+    client = connect_scheduler(scheduler, scheduler_timeout) if scheduler else None
+    try:
+        with OutputLock(Path(out)):
             return _reproduce(keys, out, quick, workers, scheduler, client, config, resume,
                               progress)  # fmt: skip
-        finally:
-            if client is not None:
-                client.close()
+    finally:
+        if client is not None:
+            client.close()
 
 
 def _reproduce(keys, out, quick, workers, scheduler, client, config, resume, progress) -> Path:
