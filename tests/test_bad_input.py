@@ -218,8 +218,15 @@ def test_write_json_atomic_keeps_the_old_file_on_enospc(monkeypatch, tmp_path):
 def test_json_is_strict_and_temporary_names_are_unique(tmp_path):
     # A fixed "X.json.tmp" (here a folder in the way) must not matter.
     (tmp_path / "x.json.tmp").mkdir()
-    io.write_json_atomic(tmp_path / "x.json", {"nan": math.nan, "inf": np.float64(np.inf),
-                                               "arr": np.array([1.0, np.nan]), "n": np.int64(3)})
+    io.write_json_atomic(
+        tmp_path / "x.json",
+        {
+            "nan": math.nan,
+            "inf": np.float64(np.inf),
+            "arr": np.array([1.0, np.nan]),
+            "n": np.int64(3),
+        },
+    )
     assert strict_load(tmp_path / "x.json") == {"nan": None, "inf": None, "arr": [1.0, None],
                                                 "n": 3}  # fmt: skip
     assert oct((tmp_path / "x.json").stat().st_mode & 0o777) == oct(0o644)
@@ -302,9 +309,10 @@ def test_resume_redoes_runs_of_another_configuration(tmp_path, capsys):
     assert all(10.0 <= r["lam"] <= 11.0 for r in again["paper"]["runs"])
     for k in (1, 2):
         run = strict_load(tmp_path / "table2" / "paper" / f"run{k}.json")
-        assert run["fingerprint"] == strict_load(
-            tmp_path / "table2" / "paper" / f"run{k}.ckpt.json"
-        )["fingerprint"]
+        assert (
+            run["fingerprint"]
+            == strict_load(tmp_path / "table2" / "paper" / f"run{k}.ckpt.json")["fingerprint"]
+        )
     # The same configuration again: everything reloaded, nothing redone.
     same = Reproduction(out=tmp_path, quick=True, config=changed, resume=True).table2()
     assert _runs(same) == _runs(fresh) and capsys.readouterr().err.count("reloaded") == 2
