@@ -376,7 +376,9 @@ def test_unpicklable_objective_is_refused_before_the_pool_starts():
                    updating="deferred", max_cycles=2, rng=0)  # fmt: skip
 
 
-@pytest.mark.parametrize("kw", [{}, {"updating": "deferred"}, {"vectorized": True}])
+@pytest.mark.parametrize(
+    "kw", [{}, {"updating": "deferred"}, {"vectorized": True, "updating": "deferred"}]
+)
 def test_objective_returning_a_string_is_a_failure(kw):
     def as_text(x):
         if x.ndim == 2:
