@@ -470,8 +470,10 @@ def test_bad_gains_and_smc_options_raise():
         SlidingMode(sample_period=float("nan"))
     with pytest.raises(ValueError, match=r"pressure_floor"):
         SlidingMode(pressure_floor=0.0)
-    with pytest.raises(ValueError, match=r"adaptive-backstepping.*'pid'"):
-        controller_from_name("pid")
+    with pytest.raises(ValueError, match=r"adaptive-backstepping.*'no-such-law'"):
+        controller_from_name("no-such-law")
+    with pytest.raises(ValueError, match=r"unknown setting.*'lamda'"):
+        controller_from_name("adaptive-backstepping", lamda=9.0)
 
 
 def test_paper_literal_law_has_eight_states_and_drifts():
