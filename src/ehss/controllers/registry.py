@@ -29,6 +29,7 @@ _ENTRIES = (
     "backstepping:FixedGainBackstepping",
     "sliding_mode:SlidingMode",
     "pid:PID",
+    "adaptive_robust:AdaptiveRobust",
 )
 
 REGISTRY: dict[str, type] = {}
