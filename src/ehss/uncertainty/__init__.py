@@ -11,7 +11,7 @@ its own design model. Typical use::
     scenarios = unc.sample(space, "lhs", n=256, seed=1)   # the same set for every controller
     plants = scenarios.plants(plant)                       # one Plant per scenario
     summary = unc.summarize(objective_per_scenario)        # mean, quantiles, failures
-    robust = unc.Aggregate("cvar", alpha=0.9)(obj_matrix)  # (candidates, scenarios) -> (candidates,)
+    robust = unc.Aggregate("cvar", alpha=0.9)(obj_matrix)  # (n_cand, n_scen) -> (n_cand,)
 
 or, from a TOML file (docs/uncertainty.md, examples/uncertainty.toml)::
 

@@ -2,9 +2,9 @@
 
 matplotlib is imported inside the functions, and only through ``matplotlib.figure.Figure``
 (the Agg canvas, as in :mod:`ehss.report`), so importing :mod:`ehss.uncertainty` never needs
-a display and a figure never touches pyplot's global state. Each figure can carry a caption: the paper's
-sentence it tests, printed under the axes. Every function returns the Figure and, given
-``path``, also writes it (PNG, no network needed to open).
+a display and a figure never touches pyplot's global state. Each figure can carry a
+caption: the paper's sentence it tests, printed under the axes. Every function returns the
+Figure and, given ``path``, also writes it (PNG, no network needed to open).
 """
 
 from __future__ import annotations
@@ -133,9 +133,7 @@ def plot_envelope(
     for i, (name, s) in enumerate(series.items()):
         env = s if isinstance(s, Envelope) else envelope(s)
         if env.median.shape != t.shape:
-            raise ValueError(
-                f"series[{name!r}] has {env.median.size} samples, t has {t.size}"
-            )
+            raise ValueError(f"series[{name!r}] has {env.median.size} samples, t has {t.size}")
         color = f"C{i}"
         ax.fill_between(t, env.low, env.high, color=color, alpha=0.25, lw=0)
         ax.plot(t, env.median, color=color, lw=1.2, label=f"{name}: median, 5-95 %")

@@ -64,7 +64,7 @@ def _qmc(cls, k: int, seed: int):
 
 
 def unit_points(sampler: str, n: int, k: int, seed: int) -> np.ndarray:
-    """Points in [0, 1)^k of ``sampler`` (not ``corners``): (n, k), or (n (k + 2), k) for saltelli."""
+    """Points in [0, 1)^k of ``sampler`` (not corners): (n, k); (n (k + 2), k) for saltelli."""
     from scipy.stats import qmc
 
     if sampler == "mc":

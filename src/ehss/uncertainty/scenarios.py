@@ -157,7 +157,9 @@ class ScenarioSet:
     def is_disjoint(self, other: ScenarioSet) -> bool:
         """True when no scenario (row) of ``other`` equals one of this set exactly."""
         if other.names != self.names:
-            raise ValueError(f"scenario sets over different parameters: {self.names} vs {other.names}")
+            raise ValueError(
+                f"scenario sets over different parameters: {self.names} vs {other.names}"
+            )
         mine = {row.tobytes() for row in self.values}
         return not any(row.tobytes() in mine for row in other.values)
 
@@ -198,7 +200,9 @@ class ScenarioSet:
     @classmethod
     def from_dict(cls, d: Mapping) -> ScenarioSet:
         if d.get("format") != FORMAT:
-            raise ValueError(f"not a scenario set: format must be {FORMAT!r}, got {d.get('format')!r}")
+            raise ValueError(
+                f"not a scenario set: format must be {FORMAT!r}, got {d.get('format')!r}"
+            )
         nominal = [math.nan if v is None else v for v in d["nominal"]]
         return cls(
             names=tuple(d["names"]), units=tuple(d["units"]), values=np.array(d["values"]),
@@ -233,7 +237,12 @@ class ScenarioSet:
         """CSV, header ``scenario,label,<path [unit]>...,<result columns>``; failures empty."""
         path = Path(path)
         cols = self._results_columns(results or {}, json_ready=True)
-        header = ["scenario", "label", *(f"{n} [{u}]" for n, u in zip(self.names, self.units, strict=True)), *cols]
+        header = [
+            "scenario",
+            "label",
+            *(f"{n} [{u}]" for n, u in zip(self.names, self.units, strict=True)),
+            *cols,
+        ]
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "w", newline="") as fh:
             w = csv.writer(fh)

@@ -293,7 +293,7 @@ def _unit_array(u) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Distribution:
-    """Base: ``ppf(u)`` maps u in [0, 1] to a value (inverse CDF); ``support`` = (ppf(0), ppf(1))."""
+    """Base: ``ppf(u)`` maps u in [0, 1] to a value (inverse CDF); ``support`` is its range."""
 
     KIND = ""
 
@@ -389,7 +389,8 @@ class TruncatedNormal(Distribution):
             raise ValueError(f"TruncatedNormal.std must be >= 0, got {self.std!r}")
         if self.high < self.low:
             raise ValueError(
-                f"TruncatedNormal bounds must satisfy low <= high, got ({self.low!r}, {self.high!r})"
+                "TruncatedNormal bounds must satisfy low <= high, got "
+                f"({self.low!r}, {self.high!r})"
             )
         if not self.low <= self.mean <= self.high:
             raise ValueError(
@@ -454,9 +455,7 @@ class Discrete(Distribution):
         return nz[0], nz[-1]
 
 
-DISTRIBUTIONS = {
-    cls.KIND: cls for cls in (Uniform, LogUniform, TruncatedNormal, Discrete)
-}
+DISTRIBUTIONS = {cls.KIND: cls for cls in (Uniform, LogUniform, TruncatedNormal, Discrete)}
 
 
 def distribution_from_dict(d: Mapping) -> Distribution:
@@ -599,9 +598,7 @@ class ParameterSpace:
         u = np.atleast_2d(np.asarray(u, dtype=float))
         if u.ndim != 2 or u.shape[1] != len(self):
             raise ValueError(f"unit points must have shape (n, {len(self)}), got {u.shape}")
-        return np.column_stack(
-            [p.distribution.ppf(u[:, j]) for j, p in enumerate(self.parameters)]
-        )
+        return np.column_stack([p.distribution.ppf(u[:, j]) for j, p in enumerate(self.parameters)])
 
     def to_dict(self) -> list[dict]:
         return [p.to_dict() for p in self.parameters]

@@ -60,7 +60,15 @@ PARAMETER_KEYS = {
     "uniform": ("name", "distribution", "unit", "relative", "low", "high"),
     "log-uniform": ("name", "distribution", "unit", "relative", "factor", "low", "high"),
     "truncated-normal": (
-        "name", "distribution", "unit", "mean", "std", "relative_std", "relative", "low", "high",
+        "name",
+        "distribution",
+        "unit",
+        "mean",
+        "std",
+        "relative_std",
+        "relative",
+        "low",
+        "high",
     ),  # fmt: skip
     "discrete": ("name", "distribution", "unit", "values", "weights"),
 }
@@ -116,7 +124,9 @@ class UncertaintySpec:
     def __post_init__(self):
         ctx = _Ctx(self.source)
         if self.sampler not in SAMPLERS:
-            raise ctx.error("uncertainty.sampler", f"expected one of {SAMPLERS}, got {self.sampler!r}")
+            raise ctx.error(
+                "uncertainty.sampler", f"expected one of {SAMPLERS}, got {self.sampler!r}"
+            )
         if self.sampler != "corners":
             ctx.integer("uncertainty.n", self.n, 1)
             if self.seed is None:
@@ -158,13 +168,17 @@ def _distribution(ctx: _Ctx, key: str, item: Mapping, plant) -> Distribution:
     name = item["name"]
     kind = item.get("distribution", "uniform")
     if kind not in DISTRIBUTIONS:
-        raise ctx.error(f"{key}.distribution", f"expected one of {tuple(DISTRIBUTIONS)}, got {kind!r}")
+        raise ctx.error(
+            f"{key}.distribution", f"expected one of {tuple(DISTRIBUTIONS)}, got {kind!r}"
+        )
     for k in item:
         if k not in PARAMETER_KEYS[kind]:
             raise ctx.unknown(key, k, PARAMETER_KEYS[kind])
     nominal, unit = get_value(plant, name), unit_of(plant, name)
     if "unit" in item and item["unit"] != unit:
-        raise ctx.error(f"{key}.unit", f"{name} is in {unit!r} (SI), the file says {item['unit']!r}")
+        raise ctx.error(
+            f"{key}.unit", f"{name} is in {unit!r} (SI), the file says {item['unit']!r}"
+        )
     num = {k: ctx.number(f"{key}.{k}", v) for k, v in item.items() if k in (
         "relative", "low", "high", "mean", "std", "relative_std", "factor")}  # fmt: skip
     has_abs = "low" in num or "high" in num
@@ -189,7 +203,9 @@ def _distribution(ctx: _Ctx, key: str, item: Mapping, plant) -> Distribution:
                 return Uniform(num["low"], num["high"])
             return relative_uniform(plant, name, num["relative"])
         if kind == "log-uniform":
-            given = [k for k in ("relative", "factor") if k in num] + (["low/high"] if has_abs else [])
+            given = [k for k in ("relative", "factor") if k in num] + (
+                ["low/high"] if has_abs else []
+            )
             if len(given) != 1:
                 raise ctx.error(key, f"{name} [{unit}]: give one of relative, factor or low/high")
             if "factor" in num:
@@ -293,11 +309,15 @@ def uncertainty_from_dict(
                 raise ctx.unknown(f"{prefix}.aggregate", k, AGGREGATE_KEYS)
         kind = agg.get("kind", "mean")
         if kind not in AGGREGATES:
-            raise ctx.error(f"{prefix}.aggregate.kind", f"expected one of {AGGREGATES}, got {kind!r}")
+            raise ctx.error(
+                f"{prefix}.aggregate.kind", f"expected one of {AGGREGATES}, got {kind!r}"
+            )
         alpha = ctx.number(f"{prefix}.aggregate.alpha", agg.get("alpha", 0.9))
         k = ctx.number(f"{prefix}.aggregate.k", agg.get("k", 1.0))
         if not 0 <= alpha < 1:
-            raise ctx.error(f"{prefix}.aggregate.alpha", f"expected a number in [0, 1), got {alpha!r}")
+            raise ctx.error(
+                f"{prefix}.aggregate.alpha", f"expected a number in [0, 1), got {alpha!r}"
+            )
         if k < 0:
             raise ctx.error(f"{prefix}.aggregate.k", f"expected a number >= 0, got {k!r}")
         aggregate = Aggregate(kind, alpha, k)
