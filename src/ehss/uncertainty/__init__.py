@@ -19,6 +19,7 @@ or, from a TOML file (docs/uncertainty.md, examples/uncertainty.toml)::
     scenarios = spec.sample()
 """
 
+from . import plots
 from .samplers import NAMED_CORNERS, SAMPLERS, corner_values, sample, unit_points
 from .scenarios import ScenarioSet, read_json
 from .sensitivity import SensitivityResult, rank_correlations, sensitivity, sobol_indices
@@ -64,6 +65,7 @@ __all__ = [
     "get_value",
     "load_uncertainty",
     "mean_plus_k_std",
+    "plots",
     "rank_correlations",
     "read_json",
     "relative_uniform",

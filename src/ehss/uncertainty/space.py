@@ -374,7 +374,10 @@ class LogUniform(Distribution):
 
 @dataclass(frozen=True)
 class TruncatedNormal(Distribution):
-    """Normal(mean, std) restricted to [low, high]; std = 0 is the point mass at ``mean``."""
+    """Normal(mean, std) restricted to [low, high]; std = 0 is the point mass at ``mean``.
+
+    ``mean`` may lie outside [low, high] (a one-sided tail); a zero std needs it inside.
+    """
 
     mean: float
     std: float
@@ -387,15 +390,15 @@ class TruncatedNormal(Distribution):
             object.__setattr__(self, name, _finite(f"TruncatedNormal.{name}", getattr(self, name)))
         if self.std < 0:
             raise ValueError(f"TruncatedNormal.std must be >= 0, got {self.std!r}")
+        if self.std == 0 and not self.low <= self.mean <= self.high:
+            raise ValueError(
+                f"TruncatedNormal with std 0 needs low <= mean <= high, got mean {self.mean!r} "
+                f"outside [{self.low!r}, {self.high!r}]"
+            )
         if self.high < self.low:
             raise ValueError(
                 "TruncatedNormal bounds must satisfy low <= high, got "
                 f"({self.low!r}, {self.high!r})"
-            )
-        if not self.low <= self.mean <= self.high:
-            raise ValueError(
-                f"TruncatedNormal.mean must lie in [low, high] = [{self.low!r}, {self.high!r}], "
-                f"got {self.mean!r}"
             )
 
     def ppf(self, u) -> np.ndarray:
@@ -411,7 +414,8 @@ class TruncatedNormal(Distribution):
         else:
             pa, pb = special.ndtr(a), special.ndtr(b)
             z = special.ndtri(pa + u * (pb - pa))
-        return np.clip(self.mean + self.std * z, self.low, self.high)
+        x = np.clip(self.mean + self.std * z, self.low, self.high)
+        return np.where(u == 0, self.low, np.where(u == 1, self.high, x))
 
 
 @dataclass(frozen=True)

@@ -362,11 +362,11 @@ def load_uncertainty(path, plant) -> UncertaintySpec:
         raise ValueError(f"{path}: cannot read the uncertainty spec: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    if "uncertainty" not in data:
-        raise ValueError(f"{path}: missing the [uncertainty] table")
     for k in data:
         if k != "uncertainty":
             close = difflib.get_close_matches(k, ["uncertainty"], n=1, cutoff=0.5)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ValueError(f"{path}: {k}: unknown top-level table{hint} (valid: uncertainty)")
+    if "uncertainty" not in data:
+        raise ValueError(f"{path}: missing the [uncertainty] table")
     return uncertainty_from_dict(data["uncertainty"], plant, source=str(path))
