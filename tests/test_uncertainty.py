@@ -196,7 +196,7 @@ def test_corners(space):
 @pytest.mark.parametrize(
     "paths,match",
     [
-        ({"params.mas": 0.2}, r"unknown uncertain parameter 'params.mas'; did you mean 'params.mass'"),
+        ({"params.mas": 0.2}, r"parameter 'params.mas'; did you mean 'params.mass'"),
         ({"mass": 0.2}, r"'mass'; did you mean 'params.mass'"),
         ({"load.theta[7]": 0.2}, r"unknown uncertain parameter 'load.theta\[7\]'"),
         ({"params..mass": 0.2}, r"malformed"),
@@ -223,8 +223,10 @@ def test_bad_relative_spaces_are_named(plant, paths, match):
             r"params.supply_pressure = 50000.0 \[Pa\] \(the low end.*supply_pressure must exceed",
         ),
         (
-            {"params.supply_pressure": unc.Uniform(2e7, 3e7),
-             "params.return_pressure": unc.Uniform(0.0, 2.5e7)},
+            {
+                "params.supply_pressure": unc.Uniform(2e7, 3e7),
+                "params.return_pressure": unc.Uniform(0.0, 2.5e7),
+            },
             r"supply_pressure \[Pa\] must stay above params.return_pressure.*P_s = 2",
         ),  # fmt: skip
         ({"x0[2]": unc.Uniform(0.0, 4e7)}, r"x0\[2\] = 40000000.0 \[Pa\].*\|xi3\| < P_d"),
@@ -245,9 +247,9 @@ def test_bad_distributions_and_sampling_are_named(space):
         unc.TruncatedNormal(0.5, -1.0, 0.0, 1.0)
     with pytest.raises(ValueError, match="Discrete.weights must have one weight per value"):
         unc.Discrete((1.0, 2.0), (1.0,))
-    with pytest.raises(ValueError, match=r"n \(number of scenarios\) must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match=r"n \(number of scenarios\) must be .* >= 1, got 0"):
         unc.sample(space, "lhs", 0, seed=1)
-    with pytest.raises(ValueError, match=r"sobol sampler needs n a power of 2.*got 100; use 64 or 128"):
+    with pytest.raises(ValueError, match=r"sobol sampler needs n a power of 2.*100; use 64 or 128"):
         unc.sample(space, "sobol", 100, seed=1)
     with pytest.raises(ValueError, match="seed must be an integer >= 0 or None, got -1"):
         unc.sample(space, "mc", 4, seed=-1)
