@@ -238,6 +238,13 @@ def test_bad_absolute_spaces_are_named(plant, dists, match):
         unc.ParameterSpace.for_plant(plant, dists)
 
 
+def test_a_parameter_the_dynamics_ignore_warns(plant):
+    # params.spring / spring_uncertainty are the controller-side nominal split; the true
+    # stiffness of the plant is load.theta, so sampling them would test nothing.
+    with pytest.warns(UserWarning, match=r"params.spring_uncertainty does not reach the plant"):
+        unc.ParameterSpace.relative(plant, {"params.spring_uncertainty": 0.2})
+
+
 def test_bad_distributions_and_sampling_are_named(space):
     with pytest.raises(ValueError, match=r"low <= high, got \(2.0, 1.0\)"):
         unc.Uniform(2.0, 1.0)

@@ -35,6 +35,7 @@ import dataclasses
 import difflib
 import math
 import re
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -513,14 +514,26 @@ def _check_range(plant, p: Parameter) -> None:
             f"{p.path} [{p.unit}] must stay >= 0, but its {p.distribution.KIND} support "
             f"reaches {lo!r} (nominal {p.nominal!r})"
         )
+    ends = []
     for end, value in (("low", lo), ("high", hi)):
         try:
-            apply(plant, {p.path: value})
+            ends.append(apply(plant, {p.path: value}))
         except ValueError as exc:
             raise ValueError(
                 f"{p.path} = {value!r} [{p.unit}] (the {end} end of its range) is outside the "
                 f"physical range: {exc}"
             ) from None
+    to_vector = getattr(plant, "to_vector", None)
+    if lo != hi and callable(to_vector):
+        v0 = to_vector()
+        if all(np.array_equal(v0, q.to_vector()) for q in ends):
+            warnings.warn(
+                f"{p.path} does not reach the plant's dynamics (Plant.to_vector is unchanged "
+                f"over its range {lo!r} .. {hi!r} [{p.unit}]); perturbing it changes nothing "
+                "(the true load stiffness is load.theta)",
+                UserWarning,
+                stacklevel=3,
+            )
 
 
 @dataclass(frozen=True)

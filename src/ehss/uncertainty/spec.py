@@ -244,6 +244,8 @@ def _distribution(ctx: _Ctx, key: str, item: Mapping, plant) -> Distribution:
     except ValueError as exc:
         if str(exc).startswith(ctx.source):
             raise
+        if str(exc).startswith(name):
+            raise ctx.error(key, str(exc)) from None
         raise ctx.error(key, f"{name} [{unit}]: {exc}") from None
 
 
@@ -295,6 +297,10 @@ def uncertainty_from_dict(
         if name in dists:
             raise ctx.error(f"{key}.name", f"{name!r} is given twice")
         dists[name] = _distribution(ctx, key, item, plant)
+        try:  # the physical range of this one parameter, named by its index
+            ParameterSpace.for_plant(plant, {name: dists[name]})
+        except ValueError as exc:
+            raise ctx.error(key, str(exc)) from None
     try:
         space = ParameterSpace.for_plant(plant, dists)
     except ValueError as exc:
