@@ -601,3 +601,72 @@ def test_toml_distributions(tmp_path, plant):
     assert isinstance(dist, unc.Discrete) and set(spec.sample().values[:, 2]) <= {0.0, 0.1, 0.2}
     assert spec.aggregate == unc.Aggregate("mean+kstd", k=2.0)
     assert unc.uncertainty_from_dict(spec.to_dict(), plant) == spec
+
+
+# ------------------------------------------------------------------- running scenarios
+
+
+@pytest.fixture(scope="module")
+def short_runs(plant):
+    from ehss.controllers import controller_from_name
+    from ehss.objective import Objective
+    from ehss.references import parse_reference
+
+    objective = Objective(t_final=0.3, sample_dt=0.01, t_late=0.15)
+    ctrls = {
+        "ABC-BSC": controller_from_name("adaptive-backstepping"),
+        "BSC": controller_from_name("backstepping"),
+    }
+    refs = {"step": parse_reference("step:0.2"), "sine": parse_reference("sine:0.05")}
+    return ctrls, refs, objective
+
+
+def test_run_scenarios_equals_one_batch_per_plant(plant, short_runs, tmp_path):
+    from ehss.simulate import simulate_batch
+
+    ctrls, refs, objective = short_runs
+    space = unc.ParameterSpace.relative(plant, {"params.mass": 0.2, "params.bulk_modulus": 0.2})
+    s = unc.sample(space, "lhs", 4, seed=5)
+    res = unc.run_scenarios(ctrls, plant, s, refs, objective=objective)
+    assert res.metrics.shape[:3] == (2, 2, 4) and res.success.all()
+    for c, ctrl in ctrls.items():
+        for r, ref in refs.items():
+            obj = res.metric("objective", c, r)
+            for i, p in enumerate(s.plants(plant)):
+                g = ctrl.gains.to_vector()[None]
+                one = simulate_batch(p, ctrl, ref, g, objective=objective)
+                assert obj[i] == one.objective[0]  # bit for bit, same plants for every controller
+    # the scenarios reach the plant: the objective varies over them
+    assert np.ptp(res.metric("objective", "BSC", "step")) > 0
+    # zero-width set: the nominal run exactly
+    nom = unc.run_scenarios(ctrls, plant, s.nominal(), refs, objective=objective)
+    ref0 = simulate_batch(plant, ctrls["BSC"], refs["step"],
+                          ctrls["BSC"].gains.to_vector()[None], objective=objective)  # fmt: skip
+    assert nom.metric("objective", "BSC", "step")[0] == ref0.objective[0]
+    paths = res.save(tmp_path)
+    summary = json.loads(paths["summary"].read_text(), parse_constant=_reject)
+    assert summary["summary"]["BSC"]["step"]["objective"]["n"] == 4
+    s2, cols = unc.read_json(paths["scenarios"])
+    assert s2 == s
+    bsc = res.metric("objective", "BSC", "step")
+    np.testing.assert_array_equal(cols["BSC|step|objective"], bsc)
+
+
+def test_run_scenarios_records_failures(plant, short_runs):
+    from ehss.objective import METRIC_INDEX
+
+    ctrls, refs, objective = short_runs
+    # a supply pressure of 2 bar cannot hold the load: the pressure limit is hit, recorded
+    dists = {"params.supply_pressure": unc.Discrete((2e5, 300e5))}
+    s = unc.sample(unc.ParameterSpace.for_plant(plant, dists), "corners")
+    res = unc.run_scenarios({"BSC": ctrls["BSC"]}, plant, s, {"step": refs["step"]},
+                            objective=objective)  # fmt: skip
+    ok = res.success[0, 0]
+    assert ok.tolist() == [False, True]
+    assert res.metric("objective", "BSC", "step")[0] == math.inf
+    assert res.metrics[0, 0, 0, METRIC_INDEX["status"]] != 0
+    summ = res.summary()["BSC"]["step"]["objective"]
+    assert summ["n_failed"] == 1 and summ["failure_rate"] == 0.5
+    assert list(summ["failure_reasons"]) == [res.messages("BSC", "step")[0]]
+    with pytest.raises(ValueError, match="controller must be one of"):
+        res.metric("objective", "SMC", "step")

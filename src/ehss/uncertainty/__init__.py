@@ -20,6 +20,7 @@ or, from a TOML file (docs/uncertainty.md, examples/uncertainty.toml)::
 """
 
 from . import plots
+from .run import COST_METRICS, ScenarioResults, run_scenarios
 from .samplers import NAMED_CORNERS, SAMPLERS, corner_values, sample, unit_points
 from .scenarios import ScenarioSet, read_json
 from .sensitivity import SensitivityResult, rank_correlations, sensitivity, sobol_indices
@@ -43,6 +44,9 @@ from .stats import AGGREGATES, Aggregate, cvar, ecdf, failed, mean_plus_k_std, s
 
 __all__ = [
     "AGGREGATES",
+    "COST_METRICS",
+    "ScenarioResults",
+    "run_scenarios",
     "Aggregate",
     "DISTRIBUTIONS",
     "Discrete",

@@ -1,0 +1,59 @@
+"""Benchmark scenario batches (issue 9). Run: python benchmarks/bench_scenarios.py [--n 256]
+
+Prints, from one run on this machine: the wall time per run of ABC-BSC (Table 2 gains,
+0.2 m step, 20 s) on the nominal plant alone (one-row batch), and per run inside
+``ehss.uncertainty.run_scenarios`` over n Latin hypercube scenarios of
+examples/uncertainty.toml, with the ratio of the two, and which engine path ran ("plants":
+one compiled call for all scenarios; "per-scenario": one batch call per plant). Compile
+time is excluded (one warm-up call first). Both use the step budget ``--max-steps`` (as the
+tuning runs do): without one, a scenario whose loop chatters costs millions of steps (one of
+8 scenarios of the example took 3e6 steps, 29 s, on this machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+from ehss import uncertainty as unc
+from ehss.controllers import AdaptiveBackstepping
+from ehss.plant import plant_from_name
+from ehss.references import step
+from ehss.simulate import Integrator, simulate_batch
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "uncertainty.toml"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--n", type=int, default=64, help="scenarios")
+    ap.add_argument("--repeat", type=int, default=5, help="single-run repetitions")
+    ap.add_argument("--max-steps", type=int, default=20000, help="step budget per run")
+    args = ap.parse_args(argv)
+    integ = Integrator(max_steps=args.max_steps)
+    plant = plant_from_name("vibrator-ground")
+    ctrl = AdaptiveBackstepping().with_gains([13.5585, 1e-10])
+    ref = step(0.2)
+    gains = ctrl.gains.to_vector()[None]
+    simulate_batch(plant, ctrl, ref, gains, integrator=integ)  # warm-up / compile
+    t0 = time.perf_counter()
+    for _ in range(args.repeat):
+        simulate_batch(plant, ctrl, ref, gains, integrator=integ)
+    single = (time.perf_counter() - t0) / args.repeat
+    spec = dataclasses.replace(unc.load_uncertainty(EXAMPLE, plant), n=args.n)
+    scen = spec.sample()
+    res = unc.run_scenarios({"ABC-BSC": ctrl}, plant, scen, {"step": ref}, integrator=integ)
+    per_run = res.wall_time / len(scen)
+    s = res.summary()["ABC-BSC"]["step"]["objective"]
+    print(f"single run (nominal plant):          {1e3 * single:8.2f} ms")
+    print(f"per run in {len(scen)} scenarios ({res.path}): {1e3 * per_run:8.2f} ms")
+    print(f"ratio scenario / single:             {per_run / single:8.3f}")
+    print(f"Obj over scenarios: mean {s['mean']:.5g}, q05 {s['q05']:.5g}, q95 {s['q95']:.5g}, "
+          f"worst {s['worst']:.5g}")  # fmt: skip
+    print(f"failed {s['n_failed']}/{s['n']}: {s['failure_reasons']}")
+
+
+if __name__ == "__main__":
+    main()
