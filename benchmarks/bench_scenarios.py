@@ -3,8 +3,8 @@
 Prints, from one run on this machine: the wall time per run of ABC-BSC (Table 2 gains,
 0.2 m step, 20 s) on the nominal plant alone (one-row batch), and per run inside
 ``ehss.uncertainty.run_scenarios`` over n Latin hypercube scenarios of
-examples/uncertainty.toml, with the ratio of the two, and which engine path ran ("plants":
-one compiled call for all scenarios; "per-scenario": one batch call per plant). Compile
+examples/uncertainty.toml (one compiled ``simulate_batch(..., plants=...)`` call for all
+scenarios), with the ratio of the two, and the same with envelopes (grid output). Compile
 time is excluded (one warm-up call first). Both use the step budget ``--max-steps`` (as the
 tuning runs do): without one, a scenario whose loop chatters costs millions of steps (one of
 8 scenarios of the example took 3e6 steps, 29 s, on this machine).
@@ -48,7 +48,10 @@ def main(argv=None):
     per_run = res.wall_time / len(scen)
     s = res.summary()["ABC-BSC"]["step"]["objective"]
     print(f"single run (nominal plant):          {1e3 * single:8.2f} ms")
-    print(f"per run in {len(scen)} scenarios ({res.path}): {1e3 * per_run:8.2f} ms")
+    env = unc.run_scenarios({"ABC-BSC": ctrl}, plant, scen, {"step": ref}, integrator=integ,
+                            envelopes=True)  # fmt: skip
+    print(f"per run in {len(scen)} scenarios:            {1e3 * per_run:8.2f} ms")
+    print(f"  with envelopes of e1 and u:         {1e3 * env.wall_time / len(scen):8.2f} ms")
     print(f"ratio scenario / single:             {per_run / single:8.3f}")
     print(f"Obj over scenarios: mean {s['mean']:.5g}, q05 {s['q05']:.5g}, q95 {s['q95']:.5g}, "
           f"worst {s['worst']:.5g}")  # fmt: skip

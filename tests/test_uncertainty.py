@@ -652,6 +652,30 @@ def test_run_scenarios_equals_one_batch_per_plant(plant, short_runs, tmp_path):
     np.testing.assert_array_equal(cols["BSC|step|objective"], bsc)
 
 
+def test_run_scenarios_envelopes(plant, short_runs):
+    from ehss.simulate import simulate_batch
+
+    ctrls, refs, objective = short_runs
+    space = unc.ParameterSpace.relative(plant, {"params.mass": 0.2, "params.supply_pressure": 0.2})
+    s = unc.sample(space, "mc", 5, seed=2)
+    res = unc.run_scenarios({"BSC": ctrls["BSC"]}, plant, s, ["sine:0.05"], objective=objective,
+                            envelopes=True)  # fmt: skip
+    env = res.envelope("e1", "BSC", "sine:0.05")
+    g = ctrls["BSC"].gains.to_vector()[None]
+    e1 = []
+    for p in s.plants(plant):
+        one = simulate_batch(p, ctrls["BSC"], "sine:0.05", g, objective=objective, grid=True)
+        e1.append(one.x_grid[0] - refs["sine"](one.t_grid)[0])
+    e1 = np.array(e1)
+    np.testing.assert_array_equal(res.t_grid, one.t_grid)
+    np.testing.assert_array_equal(env.median, np.median(e1, axis=0))
+    np.testing.assert_array_equal(env.high, np.quantile(e1, 0.95, axis=0))
+    worst = int(np.argmax(res.metric("objective", "BSC", "sine:0.05")))
+    assert env.worst_index == worst
+    np.testing.assert_array_equal(env.worst, e1[worst])
+    assert res.envelope("u", "BSC", "sine:0.05").median.shape == res.t_grid.shape
+
+
 def test_run_scenarios_records_failures(plant, short_runs):
     from ehss.objective import METRIC_INDEX
 

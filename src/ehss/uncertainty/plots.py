@@ -67,8 +67,14 @@ class Envelope:
         }  # fmt: skip
 
 
-def envelope(series, quantiles: tuple[float, float] = (0.05, 0.95)) -> Envelope:
-    """Envelope of ``series`` (n_scenarios, n_samples) over its successful scenarios."""
+def envelope(
+    series, quantiles: tuple[float, float] = (0.05, 0.95), worst_index: int | None = None
+) -> Envelope:
+    """Envelope of ``series`` (n_scenarios, n_samples) over its successful scenarios.
+
+    ``worst_index`` picks the scenario shown as the worst (e.g. the largest Obj); by default
+    the successful scenario with the largest max |signal|.
+    """
     s = np.asarray(series, dtype=float)
     if s.ndim != 2 or s.shape[0] < 1:
         raise ValueError(f"series must have shape (n_scenarios, n_samples), got {s.shape}")
@@ -78,7 +84,12 @@ def envelope(series, quantiles: tuple[float, float] = (0.05, 0.95)) -> Envelope:
     good = s[ok]
     lo, med, hi = np.quantile(good, [quantiles[0], 0.5, quantiles[1]], axis=0)
     idx_ok = np.where(ok)[0]
-    w = int(idx_ok[np.argmax(np.abs(good).max(axis=1))])
+    if worst_index is None:
+        w = int(idx_ok[np.argmax(np.abs(good).max(axis=1))])
+    else:
+        w = int(worst_index)
+        if not 0 <= w < s.shape[0]:
+            raise ValueError(f"worst_index must be in [0, {s.shape[0]}), got {worst_index!r}")
     return Envelope(med, lo, hi, s[w].copy(), w, s.shape[0], int((~ok).sum()))
 
 

@@ -1,13 +1,16 @@
 """Run controllers over a scenario set through the compiled batch path; per-scenario metrics.
 
-Only the public engine API is used (:func:`ehss.simulate.simulate_batch`). Every controller
-and reference sees the same plants in the same order (common random numbers); the scenario
-changes only the plant, never the controller.
+Only the public engine API is used: one :func:`ehss.simulate.simulate_batch` call with
+``plants=`` per (controller, reference) runs every scenario in one compiled, thread-parallel
+call. Every controller and reference sees the same plants in the same order (common random
+numbers); a scenario changes only the plant, never the controller or its design model.
+With ``envelopes=True`` the position and current of every run come back on the objective
+grid, are reduced at once to envelopes (median, 5-95 %, worst scenario) and dropped, so no
+per-step or per-scenario time series is kept.
 """
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import time
@@ -17,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .plots import Envelope, envelope
 from .scenarios import ScenarioSet
 from .stats import summarize
 
@@ -68,11 +72,22 @@ class ScenarioResults:
     metrics: np.ndarray
     status: np.ndarray
     wall_time: float  # [s]
-    path: str  # "plants" (one batch per controller and reference) or "per-scenario"
+    t_grid: np.ndarray | None = None  # [s], with envelopes
+    envelopes: dict | None = None  # (controller, reference) -> {"e1": Envelope, "u": Envelope}
 
     @property
     def success(self) -> np.ndarray:
-        return self.status == 0
+        return self.status == 0  # Status.OK; an abandoned (capped) run is not a success
+
+    def envelope(self, signal: str, controller: str, reference: str) -> Envelope:
+        """Envelope of ``"e1"`` (xi1 - r [m]) or ``"u"`` (applied current [A])."""
+        if self.envelopes is None:
+            raise ValueError("no envelopes: run run_scenarios(..., envelopes=True)")
+        self._index(self.controllers, controller, "controller")
+        self._index(self.references, reference, "reference")
+        if signal not in ("e1", "u"):
+            raise ValueError(f"signal must be 'e1' or 'u', got {signal!r}")
+        return self.envelopes[(controller, reference)][signal]
 
     def metric(self, name: str, controller: str, reference: str) -> np.ndarray:
         """One metric over the scenarios [its unit]; +inf where the run failed (costs)."""
@@ -131,10 +146,21 @@ class ScenarioResults:
             "scenarios": self.scenario_set.save(d / "scenarios.json", results=cols),
             "metrics": self.scenario_set.to_csv(d / "metrics.csv", results=cols),
         }
-        summary = {"wall_time_s": self.wall_time, "path": self.path, "summary": self.summary()}
+        summary = {"wall_time_s": self.wall_time, "summary": self.summary()}
         text = json.dumps(_strict(summary), indent=1, allow_nan=False)
         (d / "summary.json").write_text(text)
         paths["summary"] = d / "summary.json"
+        if self.envelopes is not None:
+            env = {
+                "t_s": self.t_grid.tolist(),
+                "envelopes": {
+                    f"{c}|{r}": {sig: None if e is None else e.to_dict() for sig, e in sigs.items()}
+                    for (c, r), sigs in self.envelopes.items()
+                },
+            }
+            text = json.dumps(_strict(env), allow_nan=False)
+            (d / "envelopes.json").write_text(text)
+            paths["envelopes"] = d / "envelopes.json"
         return paths
 
 
@@ -148,11 +174,10 @@ def _strict(obj):
     return obj
 
 
-def _batch_takes_plants(simulate_batch) -> bool:
-    try:
-        return "plants" in inspect.signature(simulate_batch).parameters
-    except (TypeError, ValueError):
-        return False
+def _reference_label(ref, i) -> str:
+    if isinstance(ref, str):
+        return ref
+    return str(getattr(ref, "label", "") or i)
 
 
 def run_scenarios(
@@ -163,6 +188,7 @@ def run_scenarios(
     *,
     objective=None,
     integrator=None,
+    envelopes: bool = False,
     progress: bool = False,
 ) -> ScenarioResults:
     """Score each controller (with its own gains) on every scenario and reference.
@@ -175,11 +201,18 @@ def run_scenarios(
         The nominal true plant; scenario i is ``scenario_set.plant(plant, i)``.
     scenario_set : ScenarioSet
         The same set for every controller (common random numbers).
-    references : mapping label -> reference, or a sequence (labelled by ``.label``)
+    references : mapping label -> reference, or a sequence
+        SineSum objects or their CLI spelling (``"step:0.2"``); a sequence is labelled by
+        ``.label`` (or the string itself).
     objective, integrator
-        As for :func:`ehss.simulate.simulate_batch`.
+        As for :func:`ehss.simulate.simulate_batch`. Give the integrator a step budget
+        (``max_steps``) as tuning does: a scenario whose loop chatters otherwise costs
+        millions of steps before it is recorded as failed.
+    envelopes : bool
+        Also reduce e1 = xi1 - r [m] and u [A] over the scenarios to envelopes (the worst
+        scenario shown is the one with the largest Obj among the successful runs).
     progress : bool
-        A tqdm bar over the runs.
+        A tqdm bar over the (controller, reference) batches.
 
     Returns
     -------
@@ -191,46 +224,52 @@ def run_scenarios(
     if not isinstance(scenario_set, ScenarioSet):
         raise ValueError(f"scenario_set must be a ScenarioSet, got {type(scenario_set).__name__}")
     ctrls = _labelled(controllers, "controllers", lambda c, i: str(getattr(c, "label", i)))
-    refs = _labelled(references, "references", lambda r, i: str(getattr(r, "label", "") or i))
+    refs = _labelled(references, "references", _reference_label)
+    from ..references import parse_reference
+
+    refs = {k: parse_reference(v) if isinstance(v, str) else v for k, v in refs.items()}
     plants = scenario_set.plants(plant)  # validates every scenario before any run
     n = len(plants)
-    from ..objective import METRICS
+    from ..objective import METRIC_INDEX, METRICS
 
     metrics = np.zeros((len(ctrls), len(refs), n, len(METRICS)))
     status = np.zeros((len(ctrls), len(refs), n), dtype=int)
-    by_plants = _batch_takes_plants(simulate_batch)
+    envs, t_grid = ({}, None) if envelopes else (None, None)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(ctrls) * len(refs) * n, unit="run", desc="scenarios")
+        bar = tqdm(total=len(ctrls) * len(refs), unit="batch", desc=f"{n} scenarios")
     t0 = time.perf_counter()
     try:
-        for ci, ctrl in enumerate(ctrls.values()):
+        for ci, (clabel, ctrl) in enumerate(ctrls.items()):
             gains = ctrl.gains.to_vector()[None, :]
-            for ri, ref in enumerate(refs.values()):
-                if by_plants:
-                    res = simulate_batch(
-                        plant, ctrl, ref, gains, plants=plants, objective=objective,
-                        integrator=integrator,
-                    )  # fmt: skip
-                    metrics[ci, ri] = res.metrics
-                    status[ci, ri] = res.status
-                    if bar is not None:
-                        bar.update(n)
-                    continue
-                for si, p in enumerate(plants):
-                    res = simulate_batch(p, ctrl, ref, gains, objective=objective,
-                                         integrator=integrator)  # fmt: skip
-                    metrics[ci, ri, si] = res.metrics[0]
-                    status[ci, ri, si] = res.status[0]
-                    if bar is not None:
-                        bar.update(1)
+            for ri, (rlabel, ref) in enumerate(refs.items()):
+                res = simulate_batch(
+                    plant, ctrl, ref, gains, plants=plants, objective=objective,
+                    integrator=integrator, grid=envelopes,
+                )  # fmt: skip
+                metrics[ci, ri] = res.metrics
+                status[ci, ri] = res.status
+                if envelopes:
+                    t_grid = res.t_grid
+                    ok = res.status == 0
+                    obj = np.where(ok, res.metrics[:, METRIC_INDEX["objective"]], -np.inf)
+                    worst = int(np.argmax(obj)) if ok.any() else None
+                    e1 = res.x_grid - ref(res.t_grid)[0][None, :]
+                    e1[~ok] = np.nan  # failed runs are counted, not drawn
+                    u = np.where(ok[:, None], res.u_grid, np.nan)
+                    envs[(clabel, rlabel)] = {
+                        "e1": envelope(e1, worst_index=worst) if ok.any() else None,
+                        "u": envelope(u, worst_index=worst) if ok.any() else None,
+                    }
+                if bar is not None:
+                    bar.update(1)
     finally:
         if bar is not None:
             bar.close()
     return ScenarioResults(
         scenario_set=scenario_set, controllers=tuple(ctrls), references=tuple(refs),
-        metrics=metrics, status=status, wall_time=time.perf_counter() - t0,
-        path="plants" if by_plants else "per-scenario",
+        metrics=metrics, status=status, wall_time=time.perf_counter() - t0, t_grid=t_grid,
+        envelopes=envs,
     )  # fmt: skip
