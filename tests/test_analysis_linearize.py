@@ -162,7 +162,11 @@ def test_iosystem_matches_compiled_rhs_and_simulates():
     assert resp.outputs.shape == (51,)
     from scipy.integrate import solve_ivp
 
-    ref = solve_ivp(lambda tt, xx: plant.rhs(tt, xx, 1e-4 * np.sin(100 * tt)), (0.0, 0.05),
+    # python-control interpolates the input linearly between the time points
+    def u_of(tt):
+        return np.interp(tt, t, 1e-4 * np.sin(100 * t))
+
+    ref = solve_ivp(lambda tt, xx: plant.rhs(tt, xx, u_of(tt)), (0.0, 0.05),
                     [0.0, 0.0, 0.0], method="Radau", t_eval=t, **tol)  # fmt: skip
     np.testing.assert_allclose(resp.outputs, ref.y[0], rtol=0, atol=1e-8)
     assert resp.outputs[-1] > 0.004  # the 0.1 m/s disturbance moves the rod ~5 mm in 50 ms
