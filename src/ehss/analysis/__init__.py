@@ -9,6 +9,16 @@
   Jacobian confidence intervals.
 """
 
+from .frequency import (
+    FrequencyResponse,
+    PIDGains,
+    frequency_response,
+    linear_stepped_sine,
+    pid_closed_loop,
+    pid_loop_response,
+    stepped_sine,
+)
+from .identify import IdentificationResult, Record, identify, load_record, simulate_open_loop
 from .linearize import (
     Linearization,
     OperatingPoint,
@@ -21,6 +31,18 @@ from .linearize import (
 )
 
 __all__ = [
+    "FrequencyResponse",
+    "IdentificationResult",
+    "PIDGains",
+    "Record",
+    "frequency_response",
+    "identify",
+    "linear_stepped_sine",
+    "load_record",
+    "pid_closed_loop",
+    "pid_loop_response",
+    "simulate_open_loop",
+    "stepped_sine",
     "Linearization",
     "OperatingPoint",
     "equilibrium",
