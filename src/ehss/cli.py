@@ -169,6 +169,76 @@ def _cmd_list(args) -> int:
     return 0
 
 
+def _cmd_frequency_response(args) -> int:
+    import time
+
+    import numpy as np
+
+    from .analysis.frequency import (
+        frequency_response,
+        parse_frequencies,
+        pid_gains_of,
+        pid_loop_response,
+        write_frequency_response,
+    )
+    from .plant import Disturbance, plant_from_name
+
+    t0 = time.perf_counter()
+    omegas = parse_frequencies(args.freqs)
+    phase_at = parse_frequencies(args.phase_at) if args.phase_at else [
+        w for w in (1.0, 10.0, 100.0, 1000.0) if omegas[0] <= w <= omegas[-1]
+    ]  # fmt: skip
+    controller = _build_controller(args.controller, _parse_sets(args.controller, args.set))
+    plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
+    resp = frequency_response(
+        plant, controller, omegas, amplitude=args.amplitude, settle_periods=args.settle_periods,
+        fit_periods=args.fit_periods, settle_time=args.settle_time,
+    )  # fmt: skip
+    gains = pid_gains_of(controller)
+    linear = pid_loop_response(plant, gains, omegas) if gains is not None else None
+    settings = {"controller": args.controller, "set": list(args.set), "plant": args.plant,
+                "disturbance_m_s": args.disturbance, "freqs": args.freqs,
+                "wall_time_s": time.perf_counter() - t0}  # fmt: skip
+    summary = write_frequency_response(
+        resp, args.out, linear=linear, phase_at=np.asarray(phase_at, dtype=float),
+        settings=settings, title=f"{args.controller}, A = {args.amplitude:g} m, {args.plant}",
+    )  # fmt: skip
+    bw = summary["bandwidth_rad_s"]
+    lags = ", ".join(f"{p['lag_deg']:.3g} deg at {p['omega_rad_s']:g} rad/s"
+                     for p in summary["phase_lag_deg"])  # fmt: skip
+    bw_text = f"{bw:.4g} rad/s" if bw is not None else "not crossed in band"
+    print(
+        f"{args.controller}: {len(omegas) - summary['n_failed']}/{len(omegas)} points ok; "
+        f"bandwidth {bw_text}{'; phase lag ' + lags if lags else ''}; "
+        f"{time.perf_counter() - t0:.1f} s -> {args.out}"
+    )
+    return 0
+
+
+def _cmd_identify(args) -> int:
+    import time
+
+    from .analysis.identify import identify, load_record, parse_bounds, write_identification
+    from .plant import Disturbance, plant_from_name
+
+    t0 = time.perf_counter()
+    names = [n.strip() for n in args.params.split(",") if n.strip()]
+    bounds = parse_bounds(args.bounds, names)
+    record = load_record(args.record)
+    plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
+    res = identify(record, names, plant=plant, bounds=bounds, rel_bounds=args.rel_bounds,
+                   n_sources=args.sources, max_cycles=args.cycles, rng=args.seed)  # fmt: skip
+    res.settings["plant"] = args.plant
+    res.settings["disturbance_m_s"] = args.disturbance
+    write_identification(res, args.out, title=f"identify {', '.join(names)} ({args.record})")
+    for i, n in enumerate(names):
+        print(f"{n} = {res.values[i]:.6g} {res.units[i]}  (95 % CI {res.ci_low[i]:.6g} .. "
+              f"{res.ci_high[i]:.6g})")  # fmt: skip
+    rms = ", ".join(f"{k} {v:.3g}" for k, v in res.residual_rms.items())
+    print(f"residual RMS {rms}; {res.message}; {time.perf_counter() - t0:.1f} s -> {args.out}")
+    return 0 if res.success else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .controllers import REGISTRY as CONTROLLERS
     from .experiments import REGISTRY
@@ -281,6 +351,53 @@ def build_parser() -> argparse.ArgumentParser:
 
     ls = sub.add_parser("list", help="list the experiments with paper reference and run time")
     ls.set_defaults(func=_cmd_list)
+
+    fr = sub.add_parser(
+        "frequency-response",
+        help="stepped-sine frequency response xi1/r of the nonlinear closed loop",
+        description="Track r = A sin(w t) at each frequency, fit the fundamental of xi1 and r "
+        "after the transient; write frequency_response.csv, bode.png and summary.json "
+        "(-3 dB bandwidth, phase lags; the linearised PID loop beside it for a PID).",
+    )
+    fr.add_argument("--controller", choices=CONTROLLERS, default="adaptive-backstepping")
+    fr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="controller setting (repeatable), as for simulate")  # fmt: skip
+    fr.add_argument("--plant", choices=LOAD_MODELS, default="vibrator-ground")
+    fr.add_argument("--disturbance", type=float, default=0.1, help="d [m/s] (default 0.1)")
+    fr.add_argument("--freqs", default="log:2:400:10",
+                    help="rad/s: a list 1,2,5 or log:LO:HI:N (default log:2:400:10)")  # fmt: skip
+    fr.add_argument("--amplitude", type=float, default=0.01, help="A [m] (default 0.01)")
+    fr.add_argument("--phase-at", default=None, metavar="FREQS",
+                    help="rad/s of the reported phase lags (default: decades in band)")  # fmt: skip
+    fr.add_argument("--settle-periods", type=float, default=2.0, help="transient periods")
+    fr.add_argument("--fit-periods", type=float, default=3.0, help="periods fitted")
+    fr.add_argument("--settle-time", type=float, default=0.5, help="minimum transient [s]")
+    fr.add_argument("--out", default="out-frequency", help="output directory")
+    fr.set_defaults(func=_cmd_frequency_response)
+
+    idn = sub.add_parser(
+        "identify",
+        help="fit plant parameters to a measured record (ABC, then least squares)",
+        description="Fit EHSSParams / load fields to a CSV record (t_s, u_A, x_m, optional "
+        "p_Pa) by open-loop simulation under the recorded current; write fit.json (values, "
+        "95 %% Jacobian intervals, residuals), fit.csv and fit.png.",
+    )
+    idn.add_argument("record", help="CSV with columns t_s, u_A, x_m and optionally p_Pa")
+    idn.add_argument("--params", required=True, metavar="NAMES",
+                     help="comma list, e.g. bulk_modulus,leakage,damping")  # fmt: skip
+    idn.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
+                     help="search box of one parameter in SI units (repeatable)")  # fmt: skip
+    idn.add_argument("--rel-bounds", type=float, default=0.5,
+                     help="default box: base value +- this fraction (default 0.5)")  # fmt: skip
+    idn.add_argument("--plant", choices=LOAD_MODELS, default="vibrator-ground",
+                     help="base plant (values not fitted)")  # fmt: skip
+    idn.add_argument("--disturbance", type=float, default=0.0,
+                     help="d [m/s] in the model (default 0: a rig record)")  # fmt: skip
+    idn.add_argument("--sources", type=int, default=10, help="ABC food sources")
+    idn.add_argument("--cycles", type=int, default=20, help="ABC cycles")
+    idn.add_argument("--seed", type=int, default=0, help="ABC seed")
+    idn.add_argument("--out", default="out-identify", help="output directory")
+    idn.set_defaults(func=_cmd_identify)
     return p
 
 

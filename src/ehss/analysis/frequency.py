@@ -431,6 +431,11 @@ def parse_frequencies(text: str) -> np.ndarray:
     return _check_omegas(values)
 
 
+def _cell(v) -> str:
+    """A CSV number; empty where it is not finite (a failed run)."""
+    return f"{v:.9g}" if math.isfinite(v) else ""
+
+
 def _finite(v):
     if v is None:
         return None
@@ -468,19 +473,26 @@ def write_frequency_response(
             head += ["linear_magnitude_dB", "linear_phase_deg"]
         w.writerow(head)
         for i, om in enumerate(resp.omega):
-            row = [f"{om:.9g}", f"{om / (2 * math.pi):.9g}", f"{resp.magnitude[i]:.9g}",
-                   f"{mdb[i]:.9g}", f"{ph[i]:.9g}", int(resp.success[i]),
+            row = [f"{om:.9g}", f"{om / (2 * math.pi):.9g}", _cell(resp.magnitude[i]),
+                   _cell(mdb[i]), _cell(ph[i]), int(resp.success[i]),
                    f"{resp.wall_time[i]:.4g}", resp.messages[i]]  # fmt: skip
             if linear is not None:
-                row += [f"{lin_db[i]:.9g}", f"{lin_ph[i]:.9g}"]
+                row += [_cell(lin_db[i]), _cell(lin_ph[i])]
             w.writerow(row)
     bw = resp.bandwidth()
+    ok = resp.success
+    top = float(resp.omega[ok].max()) if ok.any() else None
+    note = None
+    if bw is None:
+        note = "magnitude does not cross -3 dB within the measured band"
+        if (~ok).any():
+            note += f"; {int((~ok).sum())} point(s) failed (see points), highest run ok at "
+            note += f"{top:g} rad/s" if top is not None else "none"
     summary = {
         "bandwidth_rad_s": _finite(bw),
         "bandwidth_Hz": _finite(bw / (2 * math.pi)) if bw is not None else None,
-        "bandwidth_note": None
-        if bw is not None
-        else "magnitude does not cross -3 dB within the measured band",
+        "bandwidth_note": note,
+        "highest_ok_omega_rad_s": top,
         "phase_lag_deg": [
             {"omega_rad_s": float(o), "lag_deg": _finite(v)}
             for o, v in zip(np.atleast_1d(phase_at), phase_lags, strict=True)
