@@ -350,10 +350,11 @@ def linearize(plant: Plant, operating_point, *, t: float = 0.0) -> Linearization
     )  # fmt: skip
 
 
-def plant_iosystem(plant: Plant):
+def plant_iosystem(plant: Plant, *, full_state: bool = False):
     """The nonlinear plant as a python-control ``NonlinearIOSystem``.
 
-    States (xi1 [m], xi2 [m/s], xi3 [Pa]); input u [A]; output xi1 [m]. The update function
+    States (xi1 [m], xi2 [m/s], xi3 [Pa]); input u [A]; output xi1 [m], or all three states
+    with ``full_state=True`` (what a state-feedback controller block needs). The update function
     calls the compiled right-hand side :func:`ehss.plant.plant_rhs` (MyEq4, with the plant's
     disturbance d(t) and load model), so ``control.input_output_response(sys, T, U, X0)``
     simulates exactly the model ``ehss.simulate`` integrates.
@@ -367,9 +368,10 @@ def plant_iosystem(plant: Plant):
         return out
 
     def outfcn(t, x, u, params):
-        return np.array([x[0]])
+        return np.array(x[:3]) if full_state else np.array([x[0]])
 
+    outputs = list(STATE_LABELS) if full_state else ["xi1"]
     return ct.nlsys(
-        updfcn, outfcn, states=list(STATE_LABELS), inputs=["u"], outputs=["xi1"],
+        updfcn, outfcn, states=list(STATE_LABELS), inputs=["u"], outputs=outputs,
         name="ehss-plant",
     )  # fmt: skip
