@@ -6,7 +6,8 @@ One closed loop, the same in every column: the vibrator-ground plant under the
 certainty-equivalence adaptive backstepping law (lambda = 13.5585, gamma_a = 1e-9), step
 0.2 m, rtol 1e-7. The python-control run interconnects ``ehss.analysis.plant_iosystem``
 (full state out) with a controller ``nlsys`` whose update and output call the compiled law
-``ehss.controllers.control_law``, and integrates it with ``control.input_output_response``
+``ehss.controllers.control_law`` (its design vector, the true acceleration measured), and
+integrates it with ``control.input_output_response``
 (scipy Radau, the atol of ehss.simulate). Printed: wall time of each, the ratio to the
 default compiled ``ehss.simulate`` (SDIRK) measured in the same run, and the largest
 difference of xi1 on the shared 0.01 s grid. Then the open-loop model of ``ehss identify``
@@ -28,21 +29,27 @@ def closed_loop_iosystem(plant, controller, reference):
 
     from ehss.analysis import plant_iosystem
     from ehss.controllers import control_law
+    from ehss.plant import acceleration_at
+    from ehss.references import reference_eval
 
     pp, rp, cp = plant.to_vector(), reference.to_vector(), controller.to_vector()
+    dp = controller.design_vector()
     n = controller.n_states
-    scratch = np.empty(3 + n)
 
-    def full(x, z):
-        return np.concatenate([np.asarray(x, dtype=float), np.asarray(z, dtype=float)])
+    def law(t, xi, z, zdot):
+        # the continuous law measures the states and the true acceleration exactly
+        r, r1, r2, r3 = reference_eval(float(t), rp)
+        acc = acceleration_at(float(t), xi[0], xi[1], xi[2], pp)
+        z = np.asarray(z, dtype=float)
+        return control_law(float(t), xi[0], xi[1], xi[2], acc, z, cp, dp, r, r1, r2, r3, zdot)
 
     def upd(t, z, xi, params):
         zdot = np.zeros(n)
-        control_law(float(t), full(xi, z), cp, pp, rp, zdot)
+        law(t, xi, z, zdot)
         return zdot
 
     def out(t, z, xi, params):
-        return np.array([control_law(float(t), full(xi, z), cp, pp, rp, scratch[3:])])
+        return np.array([law(t, xi, z, np.zeros(n))])
 
     ctrl = ct.nlsys(upd, out, states=[f"z{i}" for i in range(n)], inputs=["xi1", "xi2", "xi3"],
                     outputs=["u"], name="ehss-controller")  # fmt: skip

@@ -11,7 +11,7 @@ import pytest
 
 from ehss.analysis.frequency import (
     MINUS_3DB,
-    PIDGains,
+    LinearPID,
     bandwidth,
     fit_fundamental,
     frequency_response,
@@ -130,7 +130,7 @@ def test_write_frequency_response_strict_files(tmp_path):
     assert (tmp_path / "bode.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-PID = PIDGains(kp=0.1, ki=0.2, kd=1e-4, tau_d=1e-3)
+PID = LinearPID(kp=0.1, ki=0.2, kd=1e-4, tau_d=1e-3, derivative="error")
 
 
 def test_pid_loop_response_is_the_textbook_closed_loop():
@@ -163,3 +163,36 @@ def test_stepped_sine_of_linear_pid_loop_matches_its_bode_curve():
     dense = np.geomspace(2.0, 300.0, 400)
     bw_exact = bandwidth(dense, 20 * np.log10(np.abs(pid_loop_response(plant, PID, dense))))
     assert resp.bandwidth() == pytest.approx(bw_exact, rel=0.05)
+
+
+def test_registered_pid_small_signal_matches_linearised_loop():
+    """The nonlinear loop (ehss.simulate) at 0.1 mm against T(j w) of the linearised loop."""
+    from ehss.analysis.frequency import pid_gains_of
+    from ehss.plant import Disturbance
+
+    plant = plant_from_name("vibrator-ground", disturbance=Disturbance.zero())
+    ctrl = controller_from_name("pid")
+    lin_pid = pid_gains_of(ctrl)
+    assert lin_pid.kp == ctrl.gains.kp and lin_pid.derivative == "measurement"
+    assert pid_gains_of(controller_from_name("sliding-mode")) is None
+    w = np.array([5.0, 13.0, 30.0, 200.0])
+    resp = frequency_response(plant, ctrl, w, amplitude=1e-4, settle_time=2.0)
+    T = pid_loop_response(plant, lin_pid, w)
+    assert resp.success.all()
+    np.testing.assert_allclose(resp.magnitude_db, 20 * np.log10(np.abs(T)), atol=0.01)
+    np.testing.assert_allclose(resp.phase_deg, np.degrees(np.unwrap(np.angle(T))), atol=0.2)
+    assert resp.magnitude_db[2] < MINUS_3DB < resp.magnitude_db[1]  # crossing in band
+
+
+def test_pid_closed_loop_transfer_function_with_feedforward_and_measured_derivative():
+    from ehss.analysis.frequency import pid_closed_loop
+
+    plant = plant_from_name("vibrator-ground")
+    pid = LinearPID(kp=0.1, ki=0.3, kd=1e-5, tau_d=1e-3, feedforward=1.0)
+    loop = pid_closed_loop(plant, pid)
+    w = np.geomspace(0.5, 2000.0, 12)
+    np.testing.assert_allclose(np.array([complex(loop(1j * wi)) for wi in w]),
+                               pid_loop_response(plant, pid, w), rtol=1e-6)  # fmt: skip
+    # (minreal cancels the duplicated poles of the feedforward sum at its default tolerance)
+    # full feedforward: |T| -> 1 at low frequency whatever the gains
+    assert abs(pid_loop_response(plant, pid, [1e-3])[0]) == pytest.approx(1.0, abs=1e-3)

@@ -67,6 +67,29 @@ def test_jacobians_match_central_differences_of_compiled_rhs(load, op):
     assert A[0, 1] == 1.0 and A[2, 0] == 0.0
 
 
+def test_jacobians_follow_time_varying_mass_and_supply():
+    from ehss.plant import Variation
+
+    var = Variation(mass_amplitude=0.3, mass_omega=2.0, supply_drop=5e6, drop_start=0.5,
+                    drop_duration=1.0)  # fmt: skip
+    plant = plant_from_name("vibrator-ground").replace(variation=var)
+    op = (0.02, 0.05, 2.0e6, 1.0e-3)
+    t = 0.9
+    A, B = jacobians(plant, op, t=t)
+    A0, _ = jacobians(plant, op)
+    pp = plant.to_vector()
+    out_p, out_m = np.empty(3), np.empty(3)
+    x = np.array(op[:3])
+    for j, h in enumerate((1e-8, 1e-7, 1.0)):
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        plant_rhs(t, xp, op[3], pp, out_p)
+        plant_rhs(t, xm, op[3], pp, out_m)
+        np.testing.assert_allclose(A[:, j], (out_p - out_m) / (2 * h), rtol=1e-5, atol=1e-9)
+    assert A[1, 2] != pytest.approx(A0[1, 2], rel=0.05)  # the mass differs at t = 0.9 s
+
+
 def test_jacobian_entries_at_origin_are_table1_coefficients():
     plant = plant_from_name("nominal")
     A, B = jacobians(plant, OperatingPoint())

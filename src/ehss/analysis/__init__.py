@@ -11,7 +11,7 @@
 
 from .frequency import (
     FrequencyResponse,
-    PIDGains,
+    LinearPID,
     frequency_response,
     linear_stepped_sine,
     pid_closed_loop,
@@ -33,7 +33,7 @@ from .linearize import (
 __all__ = [
     "FrequencyResponse",
     "IdentificationResult",
-    "PIDGains",
+    "LinearPID",
     "Record",
     "frequency_response",
     "identify",

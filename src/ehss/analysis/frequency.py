@@ -15,9 +15,11 @@ The -3 dB bandwidth is the lowest frequency where 20 log10 |H| falls to -3.0103 
 the phase lag at a chosen frequency is -arg H interpolated in log omega on the unwrapped
 phase.
 
-Linear loop: a PID on the error e = r - y,
-``C(s) = k_p + k_i / s + k_d s / (tau_d s + 1)`` [A/m], closed around the plant linearised
-at rest (:func:`ehss.analysis.linearize.equilibrium`), ``T = C G / (1 + C G)``.
+Linear loop: the PID of :mod:`ehss.controllers.pid` (``k_p + k_i / s`` on e = r - y, the
+filtered derivative ``k_d s / (tau_d s + 1)`` on the measurement, optional reference-velocity
+feedforward F) closed around the plant linearised at rest
+(:func:`ehss.analysis.linearize.equilibrium`, which holds the constant disturbance):
+``T = G (C_e + F) / (1 + G (C_e + C_y))`` (:class:`LinearPID`).
 """
 
 from __future__ import annotations
@@ -31,12 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..plant import Plant
+from ..plant import PAPER, EHSSParams, Plant
 from .linearize import equilibrium, jacobians
 
 __all__ = [
     "FrequencyResponse",
-    "PIDGains",
+    "LinearPID",
     "fit_fundamental",
     "measure_gain",
     "sine_grid",
@@ -339,29 +341,58 @@ def linear_stepped_sine(system, omegas, amplitude: float = 1.0, **grid) -> Frequ
 
 # ----------------------------------------------------------------------------- PID loop
 @dataclass(frozen=True)
-class PIDGains:
-    """PID on e = r - y: ``C(s) = kp + ki/s + kd s / (tau_d s + 1)``.
+class LinearPID:
+    """A PID as numbers, for the linear loop (the registered ``pid`` maps onto it).
 
-    kp [A/m], ki [A/(m s)], kd [A s/m], tau_d [s] (derivative filter, > 0).
+    ``U = (kp + ki/s) E - D(s) Y + F(s) R`` with E = R - Y and the filtered derivative
+    ``D(s) = kd s / (tau_d s + 1)`` on the measurement (``derivative="measurement"``, as
+    :mod:`ehss.controllers.pid`) or on the error (``"error"``: then it joins kp + ki/s).
+    The reference-velocity feedforward ``F(s) = feedforward S s / (k sqrt(P_d / 2))`` uses
+    the design constants ``design`` (S, k, P_d). Saturation is not in a linear loop.
+
+    kp [A/m], ki [A/(m s)], kd [A s/m], tau_d [s] (> 0), feedforward [1].
     """
 
     kp: float
     ki: float = 0.0
     kd: float = 0.0
     tau_d: float = 1e-3
+    feedforward: float = 0.0
+    derivative: str = "measurement"
+    design: EHSSParams = PAPER
 
     def __post_init__(self):
-        for name, unit in (("kp", "A/m"), ("ki", "A/(m s)"), ("kd", "A s/m")):
+        for name, unit in (("kp", "A/m"), ("ki", "A/(m s)"), ("kd", "A s/m"),
+                           ("feedforward", "1")):  # fmt: skip
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v)):
-                raise ValueError(f"PIDGains.{name} must be a finite number [{unit}], got {v!r}")
+                raise ValueError(f"LinearPID.{name} must be a finite number [{unit}], got {v!r}")
         if not (math.isfinite(self.tau_d) and self.tau_d > 0):
-            raise ValueError(f"PIDGains.tau_d must be a finite number > 0 [s], got {self.tau_d!r}")
+            raise ValueError(f"LinearPID.tau_d must be a finite number > 0 [s], got {self.tau_d!r}")
+        if self.derivative not in ("measurement", "error"):
+            raise ValueError(
+                f"LinearPID.derivative must be 'measurement' or 'error', got {self.derivative!r}"
+            )
 
-    def response(self, omega) -> np.ndarray:
-        """C(j omega) [A/m]."""
+    @property
+    def feedforward_gain(self) -> float:
+        """feedforward S / (k sqrt(P_d / 2)) [A s/m]."""
+        d = self.design
+        return (
+            self.feedforward
+            * d.piston_area
+            / (d.valve_gain * math.sqrt(0.5 * d.pressure_difference))
+        )
+
+    def parts(self, omega):
+        """(C_e, C_y, F) at j omega: error, measurement and reference paths [A/m]."""
         s = 1j * np.asarray(omega, dtype=float)
-        return self.kp + self.ki / s + self.kd * s / (self.tau_d * s + 1.0)
+        pi = self.kp + self.ki / s
+        d = self.kd * s / (self.tau_d * s + 1.0)
+        ff = self.feedforward_gain * s
+        if self.derivative == "error":
+            return pi + d, 0.0 * s, ff
+        return pi, d, ff
 
 
 def _plant_response(plant: Plant, omega) -> np.ndarray:
@@ -371,14 +402,15 @@ def _plant_response(plant: Plant, omega) -> np.ndarray:
     return np.array([np.linalg.solve(1j * w * eye - A, B)[0, 0] for w in np.atleast_1d(omega)])
 
 
-def pid_loop_response(plant: Plant, gains: PIDGains, omega) -> np.ndarray:
-    """T(j omega) = C G / (1 + C G) [m/m] of a PID on the linearised plant (numpy only)."""
+def pid_loop_response(plant: Plant, pid: LinearPID, omega) -> np.ndarray:
+    """T(j omega) = G (C_e + F) / (1 + G (C_e + C_y)) [m/m] on the linearised plant (numpy)."""
     omega = np.atleast_1d(np.asarray(omega, dtype=float))
-    L = gains.response(omega) * _plant_response(plant, omega)
-    return L / (1.0 + L)
+    G = _plant_response(plant, omega)
+    ce, cy, ff = pid.parts(omega)
+    return G * (ce + ff) / (1.0 + G * (ce + cy))
 
 
-def pid_closed_loop(plant: Plant, gains: PIDGains):
+def pid_closed_loop(plant: Plant, pid: LinearPID):
     """The linear PID loop r -> xi1 as a python-control ``TransferFunction``.
 
     The plant is :func:`ehss.analysis.linearize` at rest (:func:`equilibrium` at 0 m).
@@ -389,23 +421,26 @@ def pid_closed_loop(plant: Plant, gains: PIDGains):
     ct = require_control("ehss.analysis.pid_closed_loop")
     G = linearize(plant, equilibrium(plant, 0.0)).tf
     s = ct.tf("s")
-    C = gains.kp + gains.ki / s + gains.kd * s / (gains.tau_d * s + 1)
-    return ct.feedback(C * G, 1)
+    d = pid.kd * s / (pid.tau_d * s + 1)
+    ce = pid.kp + pid.ki / s + (d if pid.derivative == "error" else 0)
+    cy = d if pid.derivative == "measurement" else 0 * s
+    # G (C_e + F) / (1 + G (C_e + C_y)); F = f s is improper alone, G F is proper
+    loop = ct.feedback(G, ce + cy) * ce
+    if pid.feedforward_gain:
+        loop = loop + ct.feedback(G, ce + cy) * (pid.feedforward_gain * s)
+    return ct.minreal(loop, verbose=False)
 
 
-def pid_gains_of(controller) -> PIDGains | None:
-    """The PID gains of a controller that is a PID (has kp, ki, kd, tau_d), else None."""
+def pid_gains_of(controller) -> LinearPID | None:
+    """The registered ``pid`` controller as a :class:`LinearPID`; None for other kinds."""
     if getattr(controller, "name", None) != "pid":
         return None
-    src = [getattr(controller, "gains", None), controller]
-
-    def get(name, default):
-        for obj in src:
-            if obj is not None and hasattr(obj, name):
-                return float(getattr(obj, name))
-        return default
-
-    return PIDGains(get("kp", math.nan), get("ki", 0.0), get("kd", 0.0), get("tau_d", 1e-3))
+    g = controller.gains
+    return LinearPID(
+        kp=float(g.kp), ki=float(g.ki), kd=float(g.kd), tau_d=float(g.tau_d),
+        feedforward=float(getattr(controller, "feedforward", 0.0)), derivative="measurement",
+        design=getattr(controller, "design", PAPER),
+    )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- parsing, files

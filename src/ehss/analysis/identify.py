@@ -59,7 +59,7 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from ..plant import Plant, plant_rhs
+from ..plant import Plant, plant_rhs, saturate_current
 
 __all__ = [
     "Record",
@@ -242,7 +242,7 @@ def _rk4_zoh(x0, t, u, pp, substeps, X):
     X[0, :] = x
     for i in range(n - 1):
         h = (t[i + 1] - t[i]) / substeps
-        ui = u[i]
+        ui = saturate_current(u[i], pp)
         tt = t[i]
         for _ in range(substeps):
             plant_rhs(tt, x, ui, pp, k1)
@@ -325,7 +325,7 @@ def simulate_open_loop(
     X[0] = x0
     x = x0
     for i in range(t.size - 1):
-        ui = float(u[i])
+        ui = float(saturate_current(float(u[i]), pp))
 
         def rhs(tt, xx, ui=ui):
             out = np.empty(3)

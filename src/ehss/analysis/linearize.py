@@ -45,14 +45,16 @@ from ..plant import (
     P_FV,
     P_GAMMA,
     P_K,
-    P_M,
     P_PD,
     P_PLAM,
     P_S,
     P_THETA,
     P_VT,
     Plant,
+    mass_at,
     plant_rhs,
+    pressure_difference_at,
+    saturate_current,
 )
 from ._control import require_control
 
@@ -137,13 +139,16 @@ def _orifice(dp: float, p_lam: float) -> tuple[float, float]:
     return dp * (3.0 - dp / p_lam) / (2.0 * sq), (3.0 - 2.0 * dp / p_lam) / (2.0 * sq)
 
 
-def jacobians(plant: Plant, operating_point) -> tuple[np.ndarray, np.ndarray]:
+def jacobians(plant: Plant, operating_point, *, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Analytic Jacobians A = df/dx (3 x 3) and B = df/du (3 x 1) of MyEq4.
 
     Parameters
     ----------
     plant : Plant
     operating_point : OperatingPoint or 4 numbers (xi1 [m], xi2 [m/s], xi3 [Pa], u [A])
+    t : float
+        Time [s] at which m_t(t) and P_d(t) are taken (they vary only with a
+        ``Plant.variation``); the current limit is not applied (u is the valve's current).
 
     Returns
     -------
@@ -160,13 +165,14 @@ def jacobians(plant: Plant, operating_point) -> tuple[np.ndarray, np.ndarray]:
     """
     op = _as_point(operating_point)
     p = plant.to_vector()
-    if abs(op.xi3) >= p[P_PD]:
+    pd = float(pressure_difference_at(float(t), p))
+    if abs(op.xi3) >= pd:
         raise ValueError(
             f"operating_point.xi3 (load pressure [Pa]) must satisfy |xi3| < P_d = "
-            f"{p[P_PD]:g} Pa, got {op.xi3!r}"
+            f"{pd:g} Pa, got {op.xi3!r}"
         )
     xi1, xi2, xi3, u = op.xi1, op.xi2, op.xi3, op.u
-    m, S = p[P_M], p[P_S]
+    m, S = float(mass_at(float(t), p)), p[P_S]
     th0, th1, th2, th3 = p[P_THETA : P_THETA + 4]
     beta = th0 + th1 * xi1**2 + th2 * xi2**2 + th3 * xi3**2
     tanh = math.tanh(xi2 / p[P_FV])
@@ -180,7 +186,7 @@ def jacobians(plant: Plant, operating_point) -> tuple[np.ndarray, np.ndarray]:
     A[1, 2] = (S - 2.0 * th3 * xi3 * xi1) / m
     # MyEq4c
     c = 4.0 * p[P_B] / p[P_VT]
-    k, alpha, gamma, pd, plam = p[P_K], p[P_ALPHA], p[P_GAMMA], p[P_PD], p[P_PLAM]
+    k, alpha, gamma, plam = p[P_K], p[P_ALPHA], p[P_GAMMA], p[P_PLAM]
     s = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
     root, droot = _orifice(pd - s * xi3, plam)
     den = 1.0 + gamma * abs(u)
@@ -321,7 +327,7 @@ def linearize(plant: Plant, operating_point, *, t: float = 0.0) -> Linearization
     operating_point : OperatingPoint or 4 numbers (xi1 [m], xi2 [m/s], xi3 [Pa], u [A])
         Use :func:`equilibrium` for a point at rest.
     t : float
-        Time [s] at which the drift f(x0, u0) (it holds d(t)) is evaluated.
+        Time [s] of the drift f(x0, u0) (it holds d(t)) and of m_t(t), P_d(t).
 
     Returns
     -------
@@ -332,7 +338,7 @@ def linearize(plant: Plant, operating_point, *, t: float = 0.0) -> Linearization
     """
     ct = require_control("ehss.analysis.linearize")
     op = _as_point(operating_point)
-    A, B = jacobians(plant, op)
+    A, B = jacobians(plant, op, t=t)
     C = np.array([[1.0, 0.0, 0.0]])
     D = np.zeros((1, 1))
     ss = ct.ss(A, B, C, D, states=list(STATE_LABELS), inputs=["u"], outputs=["xi1"],
@@ -354,17 +360,19 @@ def plant_iosystem(plant: Plant, *, full_state: bool = False):
     """The nonlinear plant as a python-control ``NonlinearIOSystem``.
 
     States (xi1 [m], xi2 [m/s], xi3 [Pa]); input u [A]; output xi1 [m], or all three states
-    with ``full_state=True`` (what a state-feedback controller block needs). The update function
-    calls the compiled right-hand side :func:`ehss.plant.plant_rhs` (MyEq4, with the plant's
-    disturbance d(t) and load model), so ``control.input_output_response(sys, T, U, X0)``
-    simulates exactly the model ``ehss.simulate`` integrates.
+    with ``full_state=True`` (what a state-feedback controller block needs). The update
+    function calls the compiled right-hand side :func:`ehss.plant.plant_rhs` (MyEq4, with the
+    plant's disturbance d(t), load model, variations and current limit), so
+    ``control.input_output_response(sys, T, U, X0)`` simulates the model ``ehss.simulate``
+    integrates.
     """
     ct = require_control("ehss.analysis.plant_iosystem")
     pp = plant.to_vector()
 
     def updfcn(t, x, u, params):
         out = np.empty(3)
-        plant_rhs(float(t), np.asarray(x, dtype=float), float(np.ravel(u)[0]), pp, out)
+        current = saturate_current(float(np.ravel(u)[0]), pp)  # Plant.current_limit
+        plant_rhs(float(t), np.asarray(x, dtype=float), current, pp, out)
         return out
 
     def outfcn(t, x, u, params):
