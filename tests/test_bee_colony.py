@@ -49,7 +49,10 @@ def same_result(a: OptimizeResult, b: OptimizeResult) -> None:
     np.testing.assert_array_equal(a.trials, b.trials)
     np.testing.assert_array_equal(a.history, b.history)
     np.testing.assert_array_equal(a.history_evals, b.history_evals)
+    np.testing.assert_array_equal(a.history_values, b.history_values)
+    np.testing.assert_array_equal(a.history_is_lower_bound, b.history_is_lower_bound)
     assert a.nfev == b.nfev and a.nit == b.nit and a.scouts == b.scouts
+    assert a.n_abandoned == b.n_abandoned
 
 
 # ---------------------------------------------------------------------------------------------
@@ -556,6 +559,7 @@ def test_bounds_object_and_colony_size_alias():
         (dict(callback=3), "callback must be callable"),
         (dict(resume=True), "resume must be False when checkpoint is None"),
         (dict(func=3), "func must be callable"),
+        (dict(abandon="yes"), "abandon must be True or False, got 'yes'"),
     ],
 )
 def test_bad_arguments_raise_value_error_naming_them(kw, match):
@@ -585,3 +589,162 @@ def test_quality_shifted_optimum_with_args():
     c = np.array([1.5, -0.7, 0.25])
     r = bee_colony(shifted, BOX3, args=(c,), max_cycles=300, rng=1)
     np.testing.assert_allclose(r.x, c, atol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# exact early abandonment (the objective's ``bounded`` protocol)
+# ---------------------------------------------------------------------------------------------
+class BoundedSum:
+    """f(x) = t_1 + ... + t_N, N non-negative terms added left to right.
+
+    ``bounded(x, cap)`` adds the same terms in the same order and stops once the partial sum
+    reaches ``cap`` (adding a non-negative float never decreases a sum, so the partial sum is
+    a lower bound of f). ``n_terms`` counts the terms added, ``n_calls`` / ``n_bounded`` the
+    calls of each kind. Row and batch forms are bit-identical (one term function for both).
+    """
+
+    def __init__(self, kind: str):
+        self.kind = kind
+        self.n_terms = self.n_calls = self.n_bounded = 0
+
+    def terms(self, X):
+        X = np.atleast_2d(X)
+        if self.kind == "sphere":
+            return X * X
+        if self.kind == "rastrigin":  # x^2 + 10 (1 - cos 2 pi x) >= 0
+            return X * X + 10.0 * (1.0 - np.cos(2.0 * np.pi * X))
+        if self.kind == "steps":  # integer plateaus: many exact ties
+            return np.floor(np.abs(X))
+        # "signal": 200 squared samples of a response, like the paper's Obj
+        k = np.arange(200)
+        sig = np.sin(np.outer(X[:, 0], 0.05 * k)) * X[:, 1:2] - 0.3 * np.cos(0.1 * k) * X[:, 2:3]
+        return sig * sig / 200.0
+
+    def _sums(self, X, caps):
+        T = self.terms(X)
+        s = np.zeros(len(T))
+        live = np.ones(len(T), bool)
+        for k in range(T.shape[1]):
+            if not live.any():
+                break
+            s[live] = s[live] + T[live, k]
+            self.n_terms += int(live.sum())
+            live &= s < caps
+        return s
+
+    def __call__(self, x):
+        self.n_calls += 1
+        return float(self._sums(x, np.array([math.inf]))[0])
+
+    def bounded(self, x, cap):
+        self.n_bounded += 1
+        return float(self._sums(x, np.array([cap]))[0])
+
+
+class BoundedSumBatch(BoundedSum):
+    def __call__(self, X):
+        self.n_calls += len(X)
+        return self._sums(X, np.full(len(X), math.inf))
+
+    def bounded(self, X, caps):
+        assert X.shape == (len(caps), 3)
+        self.n_bounded += len(X)
+        return self._sums(X, caps)
+
+
+BOX_SUM = [(-4.0, 4.0), (-3.0, 3.0), (-5.12, 5.12)]
+
+
+def same_trajectory_and_bounds(full: OptimizeResult, cut: OptimizeResult) -> None:
+    """Identical ABC trajectory; values differ only where flagged, and then only downwards."""
+    np.testing.assert_array_equal(full.population, cut.population)
+    np.testing.assert_array_equal(full.population_energies, cut.population_energies)
+    np.testing.assert_array_equal(full.trials, cut.trials)
+    np.testing.assert_array_equal(full.x, cut.x)
+    assert full.fun == cut.fun
+    np.testing.assert_array_equal(full.history, cut.history)
+    np.testing.assert_array_equal(full.history_evals, cut.history_evals)
+    assert (full.nfev, full.nit, full.scouts) == (cut.nfev, cut.nit, cut.scouts)
+    assert full.n_abandoned == 0 and not full.history_is_lower_bound.any()
+    low = cut.history_is_lower_bound
+    assert cut.n_abandoned == int(low.sum()) > 0
+    np.testing.assert_array_equal(full.history_values[~low], cut.history_values[~low])
+    assert np.all(cut.history_values[low] <= full.history_values[low])
+
+
+@pytest.mark.parametrize("kind", ["sphere", "rastrigin", "steps", "signal"])
+@pytest.mark.parametrize("mode", ["immediate", "deferred", "vectorized", "map"])
+def test_abandonment_is_exact(kind, mode):
+    kw = dict(n_sources=8, limit=10, max_cycles=30, rng=5)
+    if mode == "vectorized":
+        kw.update(vectorized=True, updating="deferred")
+    else:
+        kw.update(updating="immediate" if mode == "immediate" else "deferred")
+        if mode == "map":
+            kw.update(workers=map)
+    cls = BoundedSumBatch if mode == "vectorized" else BoundedSum
+    f_full, f_cut = cls(kind), cls(kind)
+    full = bee_colony(f_full, BOX_SUM, abandon=False, **kw)
+    cut = bee_colony(f_cut, BOX_SUM, **kw)  # abandon=True is the default
+    same_trajectory_and_bounds(full, cut)
+    assert f_full.n_bounded == 0 and f_cut.n_terms < f_full.n_terms
+    # the initial sources and the scouts are evaluated in full, every trial through bounded
+    assert f_cut.n_calls == 8 + len(cut.scouts) and f_cut.n_bounded == cut.nfev - f_cut.n_calls
+    if kind == "signal":  # long sums: most of a losing trial's terms are skipped
+        assert f_cut.n_terms < 0.9 * f_full.n_terms
+
+
+def test_abandonment_keeps_the_canonical_transcription():
+    lo, hi = [-5.12] * 4, [5.12] * 4
+    f = BoundedSum("rastrigin")
+    res = bee_colony(f, list(zip(lo, hi, strict=True)), n_sources=6, limit=4, max_cycles=40, rng=3)
+    X, F, T, nfev = reference_abc(BoundedSum("rastrigin"), lo, hi, 6, 4, 40, 3)
+    np.testing.assert_array_equal(res.population, X)
+    np.testing.assert_array_equal(res.population_energies, F)
+    np.testing.assert_array_equal(res.trials, T)
+    assert res.nfev == nfev and res.n_abandoned > 0
+
+
+def test_abandonment_on_a_process_pool_equals_serial():
+    kw = dict(n_sources=6, limit=6, max_cycles=8, rng=9, updating="deferred")
+    serial = bee_colony(BoundedSum("signal"), BOX_SUM, **kw)
+    procs = bee_colony(BoundedSum("signal"), BOX_SUM, workers=2, **kw)
+    same_result(serial, procs)
+    same_trajectory_and_bounds(bee_colony(BoundedSum("signal"), BOX_SUM, abandon=False, **kw),
+                               procs)  # fmt: skip
+
+
+@pytest.mark.parametrize("updating", ["immediate", "deferred"])
+def test_abandonment_resumed_equals_uninterrupted(tmp_path, updating):
+    kw = dict(n_sources=6, limit=5, rng=21, updating=updating)
+    full = bee_colony(BoundedSum("signal"), BOX_SUM, max_cycles=20, **kw)
+    ck = tmp_path / "ab.npz"
+    bee_colony(BoundedSum("signal"), BOX_SUM, max_cycles=7, checkpoint=ck, **kw)
+    ck2 = tmp_path / "ab2.npz"
+    ck2.write_bytes(ck.read_bytes())
+    # resumed without abandonment: the trajectory cannot tell, only the later values can
+    plain = bee_colony(BoundedSum("signal"), BOX_SUM, max_cycles=20, checkpoint=ck2, resume=True,
+                       abandon=False, **kw)  # fmt: skip
+    resumed = bee_colony(BoundedSum("signal"), BOX_SUM, max_cycles=20, checkpoint=ck,
+                         resume=True, **kw)  # fmt: skip
+    same_result(full, resumed)
+    np.testing.assert_array_equal(full.population_energies, plain.population_energies)
+    assert 0 < plain.n_abandoned < full.n_abandoned  # only those of the first 7 cycles
+
+
+def test_version_1_checkpoint_still_loads(tmp_path):
+    a = BeeColonySolver(rastrigin, BOX3, n_sources=5, limit=3, max_cycles=10, rng=3)
+    for _ in range(4):
+        next(a)
+    state = a.state_dict()
+    for key in ("evaluation_values", "evaluation_is_lower_bound", "n_abandoned"):
+        del state[key]
+    state["version"] = 1
+    rest = a.solve()
+    b = BeeColonySolver(rastrigin, BOX3, n_sources=5, limit=3, max_cycles=10)
+    b.load_state_dict(state)
+    res = b.solve()
+    np.testing.assert_array_equal(rest.population_energies, res.population_energies)
+    n_old = state["nfev"]
+    assert np.isnan(res.history_values[:n_old]).all()
+    np.testing.assert_array_equal(rest.history_values[n_old:], res.history_values[n_old:])

@@ -45,17 +45,23 @@ class SafeObjective:
 
     An exception, a NaN, an infinity or a value that is not a real scalar becomes
     ``(inf, message)``: a failed evaluation is data for the optimizer, never a crash.
+    With ``capped=True`` the item is a row ``[x..., cap]`` and ``func`` is a bounded
+    evaluation ``func(x, cap, *args)`` (the objective protocol of docs/optimizer.md).
     """
 
-    __slots__ = ("func", "args")
+    __slots__ = ("func", "args", "capped")
 
-    def __init__(self, func: Callable, args: tuple = ()):
+    def __init__(self, func: Callable, args: tuple = (), capped: bool = False):
         self.func = func
         self.args = tuple(args)
+        self.capped = bool(capped)
 
     def __call__(self, x) -> tuple[float, str | None]:
         try:
-            value = self.func(x, *self.args)
+            if self.capped:
+                value = self.func(np.array(x[:-1], dtype=float), float(x[-1]), *self.args)
+            else:
+                value = self.func(x, *self.args)
             if isinstance(value, str | bytes):  # float("1.0") would accept it silently
                 return math.inf, f"objective returned a {type(value).__name__}: {value!r}"
             f = float(value)
@@ -66,10 +72,10 @@ class SafeObjective:
         return f, None
 
     def __getstate__(self):
-        return (self.func, self.args)
+        return (self.func, self.args, self.capped)
 
     def __setstate__(self, state):
-        self.func, self.args = state
+        self.func, self.args, self.capped = state
 
 
 def _map_chunk(func: Callable, chunk: np.ndarray) -> list:

@@ -47,7 +47,7 @@ __all__ = ["bee_colony", "BeeColonySolver"]
 _UPDATING = ("immediate", "deferred")
 _PROBABILITY = ("karaboga", "paper")
 _SCALES = ("linear", "log")
-_STATE_VERSION = 1
+_STATE_VERSION = 2  # 2: per-evaluation values, lower-bound flags, n_abandoned
 _PKG_DIR = os.path.dirname(os.path.abspath(__file__))
 _INF = math.inf
 
@@ -139,11 +139,18 @@ class BeeColonySolver:
         checkpoint: str | os.PathLike | None = None,
         resume: bool = False,
         progress: bool = False,
+        abandon: bool = True,
     ):
         if not callable(func):
             raise ValueError(f"func must be callable, got {func!r}")
         self._func = func
         self._args = tuple(args) if isinstance(args, (tuple, list)) else (args,)
+        if not isinstance(abandon, (bool, np.bool_)):
+            raise ValueError(f"abandon must be True or False, got {abandon!r}")
+        # Early abandonment through the objective's own bounded evaluation (exact; see
+        # docs/optimizer.md): only where func offers it.
+        bounded = getattr(func, "bounded", None) if abandon else None
+        self._bounded = bounded if callable(bounded) else None
 
         # --- problem geometry: external (user) bounds, internal (search) bounds -------------
         ext_lo, ext_hi = _parse_bounds(bounds)
@@ -343,6 +350,9 @@ class BeeColonySolver:
         self._n_failed = 0
         self._first_error: str | None = None
         self._history: list[float] = []
+        self._values: list[float] = []  # value of every evaluation, in order ...
+        self._lower: list[bool] = []  # ... and whether it is only a lower bound
+        self._n_abandoned = 0
         self._imp_evals: list[int] = []  # nfev at which best improved ...
         self._imp_values: list[float] = []  # ... and its new value
         self._scouts: list[tuple[int, int]] = []
@@ -366,6 +376,7 @@ class BeeColonySolver:
             "n_failed": self._n_failed,
             "first_error": self._first_error,
             "n_history": len(self._history),
+            "n_abandoned": self._n_abandoned,
             "n_imp": len(self._imp_evals),
             "n_scouts": len(self._scouts),
             "last_improve_cycle": self._last_improve_cycle,
@@ -407,7 +418,10 @@ class BeeColonySolver:
             "nit": int(s["nit"]),
             "n_failed": int(s["n_failed"]),
             "first_error": s["first_error"],
+            "n_abandoned": int(s["n_abandoned"]),
             "history": np.array(self._history[: s["n_history"]], dtype=float),
+            "evaluation_values": np.array(self._values[: s["nfev"]], dtype=float),
+            "evaluation_is_lower_bound": np.array(self._lower[: s["nfev"]], dtype=bool),
             "improve_evals": np.array(self._imp_evals[: s["n_imp"]], dtype=np.int64),
             "improve_values": np.array(self._imp_values[: s["n_imp"]], dtype=float),
             "scouts": np.array(self._scouts[: s["n_scouts"]], dtype=np.int64).reshape(-1, 2),
@@ -417,9 +431,9 @@ class BeeColonySolver:
 
     def load_state_dict(self, state: dict) -> None:
         """Restore a state produced by :meth:`state_dict` (same problem and control flow)."""
-        if state.get("version") != _STATE_VERSION:
+        if state.get("version") not in (1, _STATE_VERSION):
             raise ValueError(
-                f"state version must be {_STATE_VERSION}, got {state.get('version')!r}"
+                f"state version must be 1 or {_STATE_VERSION}, got {state.get('version')!r}"
             )
         mine, theirs = self._config(), state["config"]
         for key, value in mine.items():
@@ -441,6 +455,14 @@ class BeeColonySolver:
         self._n_failed = int(state["n_failed"])
         self._first_error = state["first_error"]
         self._history = [float(h) for h in state["history"]]
+        if state["version"] == 1:  # written before values were kept: unknown (NaN), exact
+            self._values = [math.nan] * self._nfev
+            self._lower = [False] * self._nfev
+            self._n_abandoned = 0
+        else:
+            self._values = [float(v) for v in state["evaluation_values"]]
+            self._lower = [bool(b) for b in state["evaluation_is_lower_bound"]]
+            self._n_abandoned = int(state["n_abandoned"])
         self._imp_evals = [int(e) for e in state["improve_evals"]]
         self._imp_values = [float(v) for v in state["improve_values"]]
         self._scouts = [(int(c), int(i)) for c, i in np.asarray(state["scouts"]).reshape(-1, 2)]
@@ -593,6 +615,9 @@ class BeeColonySolver:
             trials=np.array(self._T, dtype=np.int64),
             history=np.array(self._history, dtype=float),
             history_evals=self._history_evals(),
+            history_values=np.array(self._values, dtype=float),
+            history_is_lower_bound=np.array(self._lower, dtype=bool),
+            n_abandoned=self._n_abandoned,
             scouts=list(self._scouts),
             n_failed=self._n_failed,
             first_error=self._first_error,
@@ -625,14 +650,20 @@ class BeeColonySolver:
                 stacklevel=_user_stacklevel(),
             )
 
-    def _eval_batch(self, V: np.ndarray) -> list[float]:
-        """Energies of the rows of ``V`` (external coordinates), failures as +inf."""
+    def _eval_batch(self, V: np.ndarray, caps: np.ndarray | None = None) -> list[float]:
+        """Energies of the rows of ``V`` (external coordinates), failures as +inf.
+
+        With ``caps``, through ``func.bounded``: a value ``>= caps[m]`` may be a lower bound.
+        """
         n = len(V)
         if n == 0:
             return []
         if self._vectorized:
             try:
-                out = np.asarray(self._func(V.copy(), *self._args))
+                if caps is None:
+                    out = np.asarray(self._func(V.copy(), *self._args))
+                else:
+                    out = np.asarray(self._bounded(V.copy(), caps.copy(), *self._args))
                 if out.dtype.kind in "USO":  # strings ("1.0") are not values
                     out = np.array(
                         [math.nan if isinstance(v, str | bytes) else v for v in out.ravel()],
@@ -657,7 +688,12 @@ class BeeColonySolver:
                 out = np.where(bad, _INF, out)
             return out.tolist()
         # copies: the objective may modify its argument, V must stay as evaluated
-        pairs = self._ensure_map()(SafeObjective(self._func, self._args), list(V.copy()))
+        if caps is None:
+            safe, items = SafeObjective(self._func, self._args), list(V.copy())
+        else:  # the cap travels as a last column, so every back-end sees plain rows
+            safe = SafeObjective(self._bounded, self._args, capped=True)
+            items = list(np.column_stack([V, caps]))
+        pairs = self._ensure_map()(safe, items)
         pairs = list(pairs)
         if len(pairs) != n:
             raise ValueError(
@@ -716,6 +752,8 @@ class BeeColonySolver:
                 values.append(f)
         for i, f in enumerate(values):
             self._nfev += 1
+            self._values.append(f)
+            self._lower.append(False)
             self._F[i] = f
             self._note_best(f, X[i])
         self._initialized = True
@@ -793,6 +831,8 @@ class BeeColonySolver:
                 if msg is not None:
                     self._record_failure(msg)
             self._nfev += 1
+            self._values.append(f)
+            self._lower.append(False)
             self._P[i] = u.tolist()
             self._Xe[i] = x
             self._F[i] = f
@@ -837,8 +877,10 @@ class BeeColonySolver:
 
     def _moves_immediate(self, targets, js, ks, phis) -> bool:
         """Canonical moves: each candidate sees every earlier update. False if interrupted."""
-        func, args = self._func, self._args
+        func, args, bounded = self._func, self._args, self._bounded
         P, rows, F, T = self._P, self._rows, self._F, self._T
+        values, lower = self._values, self._lower
+        n_abandoned = self._n_abandoned
         lo, hi = self._lo.tolist(), self._hi.tolist()
         any_log, is_log = self._any_log, self._is_log.tolist()
         elo, ehi = self._ext_lo.tolist(), self._ext_hi.tolist()
@@ -872,8 +914,9 @@ class BeeColonySolver:
                 ve = min(max(10.0**vj, elo[j]), ehi[j])
             v = rows[i].copy()
             v[j] = ve
+            cap = F[i]  # the trial matters only if it beats its source
             try:
-                f = func(v, *args)
+                f = func(v, *args) if bounded is None else bounded(v, cap, *args)
                 if isinstance(f, str | bytes):
                     raise TypeError(f"objective returned a {type(f).__name__}: {f!r}")
                 f = float(f)
@@ -885,7 +928,9 @@ class BeeColonySolver:
                     self._record_failure(f"objective returned {f!r}")
                     f = _INF
             nfev += 1
-            if f < F[i]:  # strict, as in Karaboga's greedy selection
+            values.append(f)
+            if f < cap:  # strict, as in Karaboga's greedy selection; f is exact here
+                lower.append(False)
                 F[i] = f
                 T[i] = 0
                 xi[j] = vj
@@ -897,8 +942,13 @@ class BeeColonySolver:
                     self._imp_values.append(f)
             else:
                 T[i] += 1
+                # f >= cap: with a bounded evaluation only a lower bound (never used again)
+                low = bounded is not None and f < _INF
+                lower.append(low)
+                n_abandoned += low
         self._nfev = nfev
         self._best_f = best_f
+        self._n_abandoned = n_abandoned
         return done
 
     def _moves_deferred(self, targets, js, ks, phis) -> bool:
@@ -920,10 +970,18 @@ class BeeColonySolver:
         V[np.arange(n), js] = ve
         Uc = U[targets]
         Uc[np.arange(n), js] = vj
-        values = self._eval_batch(V)
         P, rows, F, T = self._P, self._rows, self._F, self._T
+        # Caps are the phase-start values of the sources. A source only improves during the
+        # phase, so when a trial is compared its source's value is <= its cap: a value >= cap
+        # (perhaps only a lower bound) loses, a value < cap is exact. See docs/optimizer.md.
+        caps = None if self._bounded is None else np.array(F)[targets]
+        values = self._eval_batch(V, caps)
         for m, (i, f) in enumerate(zip(targets.tolist(), values, strict=True)):
             self._nfev += 1
+            self._values.append(f)
+            low = caps is not None and bool(caps[m] <= f < _INF)
+            self._lower.append(low)
+            self._n_abandoned += low
             # Applied in bee order; a later onlooker on the same source is compared with the
             # current value, and if it wins the source becomes that candidate as evaluated
             # (built from the phase-start source), so position and energy always match.
@@ -995,6 +1053,7 @@ def bee_colony(
     checkpoint: str | os.PathLike | None = None,
     resume: bool = False,
     progress: bool = False,
+    abandon: bool = True,
 ) -> OptimizeResult:
     """Minimize ``func`` over a box with the Artificial Bee Colony algorithm (Karaboga 2009).
 
@@ -1045,6 +1104,14 @@ def bee_colony(
         Continue from ``checkpoint`` if it exists.
     progress : bool
         Show a tqdm progress bar over cycles.
+    abandon : bool
+        Exact early abandonment (default True): if ``func`` has a method
+        ``bounded(x, cap, *args)`` (same shapes as ``func``; with ``vectorized=True`` a batch
+        and an array of caps), the employed and onlooker trials are evaluated through it with
+        the source's value as the cap. It returns the exact value where that is ``< cap``, else
+        any lower bound ``>= cap`` (it may stop early). The run is the same, bit for bit, as
+        with ``abandon=False`` (docs/optimizer.md says why); without ``bounded`` this does
+        nothing.
 
     Returns
     -------
@@ -1052,7 +1119,10 @@ def bee_colony(
         ``x, fun, nfev, nit, success, message, stop_reason, population,
         population_energies, trials, history`` (best after initialisation and after every
         cycle, ``nit + 1`` entries), ``history_evals`` (best after every evaluation, ``nfev``
-        entries), ``scouts`` ((cycle, index) pairs), ``n_failed`` and ``first_error``.
+        entries), ``history_values`` (the value of every evaluation, ``nfev`` entries),
+        ``history_is_lower_bound`` (True where that value is only a lower bound, from a
+        bounded evaluation that lost its greedy selection), ``n_abandoned`` (how many such),
+        ``scouts`` ((cycle, index) pairs), ``n_failed`` and ``first_error``.
     """
     with BeeColonySolver(
         func,
@@ -1077,5 +1147,6 @@ def bee_colony(
         checkpoint=checkpoint,
         resume=resume,
         progress=progress,
+        abandon=abandon,
     ) as solver:
         return solver.solve()
