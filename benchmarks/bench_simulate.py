@@ -1,23 +1,154 @@
-"""Benchmark the closed-loop simulator (issue 2). Run: python benchmarks/bench_simulate.py
+"""Benchmark the closed-loop simulator against its peers. Run: python benchmarks/bench_simulate.py
 
-Prints, from one run on this machine: wall time of one 20 s run by scipy Radau (rtol 1e-8,
-the reference), by the compiled single-run path, and per candidate by the batch path
-(50 candidates over the Table 2 box, step 0.2 m), with steps, RHS evaluations and the
-objective error against the reference; then a chattering candidate (lambda = 12).
-Compile time is excluded (one warm-up call first; the kernels are cached on disk).
+Prints, from one run on this machine (compile time excluded: one warm-up call of each first;
+the kernels are cached on disk):
+
+1. At fixed points of the Table 2 box (both corners and the paper's optimum; at some random
+   points scipy Radau takes minutes): scipy Radau (rtol 1e-8, the reference), SUNDIALS CVODE
+   (BDF, through scikit-sundae, the same compiled closed loop) at rtol 1e-7 and 1e-8, and ehss
+   (compiled SDIRK, rtol 1e-7): wall time per run, RHS evaluations, Obj error relative to
+   Radau.
+2. At 50 random candidates over the box, one core each: CVODE (rtol 1e-7) and ehss (with the
+   tuning step budget), per candidate; ehss split into the start-up (the same run stopped at
+   10 ms), the steady part (the rest) and the chattering candidates (those that run into the
+   step budget).
+3. The batch path (all cores) with its settings, and a chattering candidate alone.
+4. Peak resident memory (``resource.getrusage``) after each section.
+
+How CVODE gets the right-hand side: scikit-sundae (1.2) accepts only a Python callable (its
+Cython wrapper calls ``rhsfn(t, y, yp, userdata)`` as a Python object; there is no C function
+pointer or ``LowLevelCallable`` entry). The callable given here is a numba-compiled function,
+so the RHS itself is compiled, but every call crosses the Python boundary (boxing of t, y, yp
+and the userdata tuple). It also counts its own calls, so the RHS counts include CVODE's
+finite-difference Jacobians (scikit-sundae's ``nfev`` does not).
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import time
 
+import numba as nb
 import numpy as np
 
 from ehss.controllers import AdaptiveBackstepping
+from ehss.objective import Objective
 from ehss.plant import plant_from_name
 from ehss.references import step
 from ehss.simulate import Integrator, simulate, simulate_batch
+
+I0 = ".0f"  # format of counts
+TUNING_MAX_STEPS = 20_000  # the experiments' tuning step budget (registry: tuning_max_steps)
+START_UP = 0.01  # s: what counts as the start-up of a run
+
+
+# ---------------------------------------------------------------------------------------------
+# adapter to the engine's compiled closed loop (it moves from ehss._integrators to
+# ehss.kernels with the kernel restructuring; the signature closed_loop(t, x, pp, rp, cp, out)
+# -> u and control_only(t, x, pp, rp, cp, scratch) -> u is the same in both places)
+# ---------------------------------------------------------------------------------------------
+def _kernels():
+    try:
+        from ehss import kernels as k
+
+        return k.closed_loop, k.control_only
+    except (ImportError, AttributeError):
+        from ehss import _integrators as k
+
+        return k.closed_loop, k.control_only
+
+
+def _loop_vectors(plant, controller, reference, objective, integrator):
+    """(pp, rp, cp, x0, atol) exactly as the engine builds them for its kernels."""
+    from ehss.simulate import _prepare
+
+    return _prepare(plant, controller, reference, objective, integrator)
+
+
+CLOSED_LOOP, CONTROL_ONLY = _kernels()
+
+
+@nb.njit(cache=True)
+def _cvode_rhs(t, y, yp, userdata):
+    pp, rp, cp, count = userdata
+    count[0] += 1
+    CLOSED_LOOP(t, y, pp, rp, cp, yp)
+
+
+@nb.njit(cache=True)
+def _rhs_loop(n, t, y, pp, rp, cp, out):
+    acc = 0.0
+    for i in range(n):
+        acc += CLOSED_LOOP(t + 1e-9 * i, y, pp, rp, cp, out)
+    return acc
+
+
+def rhs_cost(plant, controller, reference, objective, integrator, n=200_000):
+    """(ns per closed-loop RHS call inside compiled code, us per call through Python)."""
+    pp, rp, cp, x0, _ = _loop_vectors(plant, controller, reference, objective, integrator)
+    out = np.empty(x0.size)
+    y = x0 + 1e-3 * np.abs(x0)
+    _rhs_loop(10, 0.001, y, pp, rp, cp, out)
+    t0 = time.perf_counter()
+    _rhs_loop(n, 0.001, y, pp, rp, cp, out)
+    compiled = (time.perf_counter() - t0) / n * 1e9
+    userdata = (pp, rp, cp, np.zeros(1, np.int64))
+    m = n // 20
+    _cvode_rhs(0.001, y, out, userdata)
+    t0 = time.perf_counter()
+    for i in range(m):
+        _cvode_rhs(0.001 + 1e-9 * i, y, out, userdata)
+    return compiled, (time.perf_counter() - t0) / m * 1e6
+
+
+def cvode_run(plant, controller, reference, objective, integrator, rtol):
+    """One run by SUNDIALS CVODE (BDF, dense DQ Jacobian) on the engine's closed loop.
+
+    Returns (Obj, RHS evaluations, wall s, success). Obj is summed on the same grid and with
+    the same u (the law at the sampled state) as the engine's.
+    """
+    import sksundae
+
+    pp, rp, cp, x0, atol = _loop_vectors(plant, controller, reference, objective, integrator)
+    atol = atol * (rtol / integrator.rtol)  # the engine's atol is rtol x scale
+    count = np.zeros(1, np.int64)
+    userdata = (pp, rp, cp, count)
+    n = int(round(objective.t_final / objective.sample_dt))
+    t_grid = np.arange(n + 1) * objective.sample_dt
+    t0 = time.perf_counter()
+    solver = sksundae.cvode.CVODE(
+        _cvode_rhs, userdata=userdata, method="BDF", rtol=rtol, atol=atol,
+        max_step=integrator.h_max, max_num_steps=50_000,
+    )  # fmt: skip
+    sol = solver.solve(t_grid, x0)
+    wall = time.perf_counter() - t0
+    if not sol.success or sol.y.shape[0] != t_grid.size:
+        return np.inf, int(count[0]), wall, False
+    scratch = np.empty(x0.size)
+    r = reference(t_grid)[0]
+    y = np.ascontiguousarray(sol.y)
+    obj = 0.0
+    for j in range(1, t_grid.size):
+        u = CONTROL_ONLY(t_grid[j], y[j], pp, rp, cp, scratch)
+        e1 = y[j, 0] - r[j]
+        obj += objective.weight_error * e1 * e1 + objective.weight_control * u * u
+    return obj, int(count[0]), wall, True
+
+
+def ehss_run(plant, controller, reference, objective, integrator, repeat=3):
+    """Best-of-``repeat`` wall time [s] of one ``simulate`` call, and its result."""
+    best, res = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        res = simulate(plant, controller, reference, objective=objective, integrator=integrator)
+        best = min(best, time.perf_counter() - t0)
+    return best, res
+
+
+def peak_rss_mib() -> float:
+    """Peak resident set size of this process so far [MiB] (Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def main(argv=None):
@@ -25,59 +156,136 @@ def main(argv=None):
     ap.add_argument("--variant", default="paper", choices=["paper", "certainty-equivalence"])
     ap.add_argument("--candidates", type=int, default=50)
     ap.add_argument("--radau-points", type=int, default=3)
+    ap.add_argument("--skip-batch", action="store_true")
     ap.add_argument("--skip-chatter", action="store_true")
     args = ap.parse_args(argv)
     plant = plant_from_name("vibrator-ground")
     ref = step(0.2)
     ctrl = AdaptiveBackstepping(variant=args.variant)
-    simulate(plant, ctrl, ref, integrator=Integrator(rtol=1e-5))  # warm-up / compile
+    objective = Objective()
+    start_obj = Objective(t_final=START_UP, sample_dt=START_UP)
+    default = Integrator()
+    tuning = Integrator(max_steps=TUNING_MAX_STEPS)
+    # warm-up / compile
+    simulate(plant, ctrl, ref, integrator=Integrator(rtol=1e-5))
     simulate_batch(plant, ctrl, ref, [[13.0, 1e-9], [14.0, 1e-8]])
+    cvode_run(plant, ctrl.with_gains([13.0, 1e-9]), ref, objective, default, 1e-5)
 
     rng = np.random.default_rng(0)
     G = np.column_stack([rng.uniform(9, 16, args.candidates),
                          10 ** rng.uniform(-10, -7, args.candidates)])  # fmt: skip
-    # Radau references at fixed points (both corners, the paper's optimum): at some random
-    # points (e.g. lambda 9.29, gamma_a 4.3e-8) Radau takes minutes on the start-up.
     G[0], G[1], G[2] = (9.0, 1e-10), (16.0, 1e-7), (13.5585, 1e-10)
-    print(f"variant={args.variant}, step 0.2 m, vibrator-ground, 20 s")
-    print(f"{'point':>22} {'radau s':>8} {'single ms':>9} {'ratio':>7} {'steps':>6} "
-          f"{'rhs':>7} {'rel. err':>9}")  # fmt: skip
-    ratios = []
+    print(f"variant={args.variant}, step 0.2 m, vibrator-ground, 20 s, ehss rtol "
+          f"{default.rtol:g}; CVODE: BDF, dense DQ Jacobian, same atol/rtol ratio, h_max "
+          f"{default.h_max:g} s, RHS through Python (numba-compiled)")  # fmt: skip
+
+    ns, us = rhs_cost(plant, ctrl.with_gains([13.0, 1e-9]), ref, objective, default)
+    print(f"one closed-loop RHS evaluation: {ns:.0f} ns inside compiled code, {us:.2f} us "
+          f"through Python as CVODE calls it")  # fmt: skip
+
+    # -- 1. fixed points against Radau -----------------------------------------------------
+    print("\n1. one run per point; rel. err = |Obj - Obj_radau| / Obj_radau")
+    head = (f"{'point':>22} | {'radau s':>7} {'rhs':>6} | {'cvode7 ms':>9} {'rhs':>6} "
+            f"{'err':>7} | {'cvode8 ms':>9} {'rhs':>6} {'err':>7} | {'ehss ms':>7} {'rhs':>6} "
+            f"{'err':>7}")  # fmt: skip
+    print(head)
+    ratio = {"radau": [], "cvode7": [], "cvode8": []}
     for lam, gam in G[: args.radau_points]:
         c = ctrl.with_gains([lam, gam])
         t0 = time.perf_counter()
-        ref_res = simulate(plant, c, ref, integrator=Integrator(method="radau", rtol=1e-8))
+        rr = simulate(plant, c, ref, integrator=Integrator(method="radau", rtol=1e-8))
         t_radau = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        res = simulate(plant, c, ref)
-        t_single = time.perf_counter() - t0
-        err = abs(res.objective - ref_res.objective) / ref_res.objective
-        ratios.append(t_radau / t_single)
-        print(f"({lam:6.3f}, {gam:8.2e}) {t_radau:8.3f} {t_single * 1e3:9.2f} "
-              f"{t_radau / t_single:7.0f} {res.stats['steps']:6d} "
-              f"{res.stats['rhs_evaluations']:7d} {err:9.1e}")  # fmt: skip
-    for title, c, integ in (
-        ("default settings", ctrl, Integrator()),
-        ("tuning step budget 20 000", ctrl, Integrator(max_steps=20_000)),
-        ("g_bound='smooth' (chattering fix)", ctrl.replace(g_bound="smooth"), Integrator()),
-    ):
-        b = simulate_batch(plant, c, ref, G, integrator=integ)
-        per = b.wall_time / len(G)
-        steps = b.metrics[:, 10]
-        smooth = b.success & (b.metrics[:, 8] < 1.0e3)
+        o_ref = rr.objective
+        cv = {}
+        for key, rtol in (("cvode7", 1e-7), ("cvode8", 1e-8)):
+            runs = [cvode_run(plant, c, ref, objective, default, rtol) for _ in range(3)]
+            cv[key] = (runs[0][0], runs[0][1], min(r[2] for r in runs))
+        t_e, res = ehss_run(plant, c, ref, objective, default)
+        row = f"({lam:6.3f}, {gam:8.2e}) | {t_radau:7.3f} {rr.stats['rhs_evaluations']:6d}"
+        for key in ("cvode7", "cvode8"):
+            o, nr, w = cv[key]
+            row += f" | {w * 1e3:9.2f} {nr:6d} {abs(o - o_ref) / o_ref:7.1e}"
+            ratio[key].append(w / t_e)
+        row += (f" | {t_e * 1e3:7.2f} {res.stats['rhs_evaluations']:6d} "
+                f"{abs(res.objective - o_ref) / o_ref:7.1e}")  # fmt: skip
+        ratio["radau"].append(t_radau / t_e)
+        print(row)
+    if ratio["radau"]:
+        print("wall time relative to ehss (same point): " + ", ".join(
+            f"{k} {min(v):.2f}-{max(v):.2f}x" for k, v in ratio.items()))  # fmt: skip
+    print(f"peak RSS {peak_rss_mib():.0f} MiB")
+
+    # -- 2. every candidate, one core ------------------------------------------------------
+    print(f"\n2. {len(G)} candidates over the box, one core each; ehss with the tuning budget "
+          f"({TUNING_MAX_STEPS} steps), start-up = first {START_UP * 1e3:.0f} ms")  # fmt: skip
+    rows = []
+    for lam, gam in G:
+        c = ctrl.with_gains([lam, gam])
+        o_cv, n_cv, w_cv, ok_cv = cvode_run(plant, c, ref, objective, default, 1e-7)
+        w_e, res = ehss_run(plant, c, ref, objective, tuning, repeat=2)
+        w_s, rs = ehss_run(plant, c, ref, start_obj, tuning, repeat=2)
+        rows.append((lam, gam, w_cv, n_cv, o_cv, ok_cv, w_e, res.stats["rhs_evaluations"],
+                     res.objective, res.status, w_s, rs.stats["rhs_evaluations"]))  # fmt: skip
+    A = np.array([r[:9] + (float(r[9]),) + r[10:] for r in rows], dtype=float)
+    chatter = A[:, 9] == 4  # step budget exhausted
+    smooth = ~chatter & (A[:, 9] == 0)
+    both = smooth & (A[:, 5] > 0)
+
+    def stats(v, f=".2f"):
+        return f"median {np.median(v):8{f}}, min {v.min():8{f}}, max {v.max():8{f}}"
+
+    if smooth.any():
+        print(f"smooth candidates ({int(smooth.sum())}):")
         print(
-            f"\nbatch, {title}: {len(G)} candidates in {b.wall_time:.3f} s on all cores = "
-            f"{per * 1e3:.2f} ms per candidate; {int(b.success.sum())} succeeded; steps median "
-            f"{np.median(steps):.0f}, max {steps.max():.0f}"
+            f"  ehss total     ms  {stats(A[smooth, 6] * 1e3)};  rhs {stats(A[smooth, 7], '.0f')}"
         )
-        slow = np.argsort(b.metrics[:, 12])[-3:]
-        for i in slow:
+        print(
+            f"  ehss start-up  ms  {stats(A[smooth, 10] * 1e3)};  rhs {stats(A[smooth, 11], '.0f')}"
+        )
+        steady_w = np.maximum(A[smooth, 6] - A[smooth, 10], 0.0)
+        steady_n = A[smooth, 7] - A[smooth, 11]
+        print(f"  ehss steady    ms  {stats(steady_w * 1e3)};  rhs {stats(steady_n, '.0f')}")
+        share = A[smooth, 10] / A[smooth, 6]
+        print(f"  start-up share of the wall time: median {np.median(share):.0%}, "
+              f"max {share.max():.0%}")  # fmt: skip
+    if both.any():
+        print(f"  CVODE rtol 1e-7 ms {stats(A[both, 2] * 1e3)};  rhs {stats(A[both, 3], '.0f')}")
+        d = np.abs(A[both, 4] - A[both, 8]) / A[both, 8]
+        print(f"  |Obj_cvode - Obj_ehss| / Obj_ehss: median {np.median(d):.1e}, max {d.max():.1e}"
+              f"  (agreement, not an error: no reference at these points)")  # fmt: skip
+        r = A[both, 2] / A[both, 6]
+        print(f"  CVODE wall / ehss wall: median {np.median(r):.2f}, {r.min():.2f}-{r.max():.2f}")
+    if (~smooth).any():
+        print(f"chattering or failed candidates ({int((~smooth).sum())}):")
+        for i in np.flatnonzero(~smooth):
+            lam, gam = A[i, 0], A[i, 1]
+            cv = f"{A[i, 2] * 1e3:.1f} ms, {A[i, 3]:.0f} rhs" + ("" if A[i, 5] else " (failed)")
+            print(f"  ({lam:6.3f}, {gam:8.2e}): ehss {A[i, 6] * 1e3:.1f} ms, {A[i, 7]:.0f} rhs, "
+                  f"status {A[i, 9]:.0f}; CVODE {cv}")  # fmt: skip
+    print(f"peak RSS {peak_rss_mib():.0f} MiB")
+
+    # -- 3. the batch path -----------------------------------------------------------------
+    if not args.skip_batch:
+        for title, c, integ in (
+            ("default settings", ctrl, default),
+            (f"tuning step budget {TUNING_MAX_STEPS}", ctrl, tuning),
+            ("g_bound='smooth' (chattering fix)", ctrl.replace(g_bound="smooth"), default),
+        ):
+            b = simulate_batch(plant, c, ref, G, integrator=integ)
+            per = b.wall_time / len(G)
+            steps = b.metrics[:, 10]
             print(
-                f"  costliest: lambda {G[i, 0]:.3f}, gamma_a {G[i, 1]:.2e}: "
-                f"{b.metrics[i, 10]:.0f} steps, {b.metrics[i, 12]:.0f} rhs, "
-                f"TV(u) {b.metrics[i, 8]:.2f}, status {b.status[i]}"
+                f"\n3. batch, {title}: {len(G)} candidates in {b.wall_time:.3f} s on all cores "
+                f"= {per * 1e3:.2f} ms per candidate; {int(b.success.sum())} succeeded; steps "
+                f"median {np.median(steps):.0f}, max {steps.max():.0f}"
             )
-        del smooth
+            for i in np.argsort(b.metrics[:, 12])[-3:]:
+                print(
+                    f"  costliest: lambda {G[i, 0]:.3f}, gamma_a {G[i, 1]:.2e}: "
+                    f"{b.metrics[i, 10]:.0f} steps, {b.metrics[i, 12]:.0f} rhs, "
+                    f"TV(u) {b.metrics[i, 8]:.2f}, status {b.status[i]}"
+                )
+        print(f"peak RSS {peak_rss_mib():.0f} MiB")
     if not args.skip_chatter:
         c = ctrl.with_gains([12.0, 1e-10])
         for rtol in (1e-6, 1e-7):
@@ -88,11 +296,7 @@ def main(argv=None):
                 f"(spec RK4 reference 0.25154), TV(u) {res.metrics['total_variation_u']:.1f}, "
                 f"{res.stats['steps']} steps, {time.perf_counter() - t0:.2f} s"
             )
-    if ratios:
-        print(
-            f"\nspeed-up of the single-run path over scipy Radau: "
-            f"{min(ratios):.0f}x to {max(ratios):.0f}x"
-        )
+        print(f"peak RSS {peak_rss_mib():.0f} MiB")
 
 
 if __name__ == "__main__":
