@@ -69,10 +69,15 @@ def _loop_vectors(plant, controller, reference, objective, integrator):
 CLOSED_LOOP, CONTROL_ONLY = _kernels()
 
 
+CVODE_MAX_RHS = 200_000  # a CVODE run past this many RHS evaluations is stopped (failed)
+
+
 @nb.njit(cache=True)
 def _cvode_rhs(t, y, yp, userdata):
     pp, rp, cp, count = userdata
     count[0] += 1
+    if count[0] > count[1]:  # the budget: the exception ends the CVODE run
+        raise RuntimeError("RHS budget exhausted")
     CLOSED_LOOP(t, y, pp, rp, cp, yp)
 
 
@@ -93,7 +98,7 @@ def rhs_cost(plant, controller, reference, objective, integrator, n=200_000):
     t0 = time.perf_counter()
     _rhs_loop(n, 0.001, y, pp, rp, cp, out)
     compiled = (time.perf_counter() - t0) / n * 1e9
-    userdata = (pp, rp, cp, np.zeros(1, np.int64))
+    userdata = (pp, rp, cp, np.array([0, 2 * n], np.int64))
     m = n // 20
     _cvode_rhs(0.001, y, out, userdata)
     t0 = time.perf_counter()
@@ -112,7 +117,7 @@ def cvode_run(plant, controller, reference, objective, integrator, rtol):
 
     pp, rp, cp, x0, atol = _loop_vectors(plant, controller, reference, objective, integrator)
     atol = atol * (rtol / integrator.rtol)  # the engine's atol is rtol x scale
-    count = np.zeros(1, np.int64)
+    count = np.array([0, CVODE_MAX_RHS], np.int64)
     userdata = (pp, rp, cp, count)
     n = int(round(objective.t_final / objective.sample_dt))
     t_grid = np.arange(n + 1) * objective.sample_dt
@@ -121,7 +126,10 @@ def cvode_run(plant, controller, reference, objective, integrator, rtol):
         _cvode_rhs, userdata=userdata, method="BDF", rtol=rtol, atol=atol,
         max_step=integrator.h_max, max_num_steps=50_000,
     )  # fmt: skip
-    sol = solver.solve(t_grid, x0)
+    try:
+        sol = solver.solve(t_grid, x0)
+    except RuntimeError:  # the budget, or CVODE's own failure
+        return np.inf, int(count[0]), time.perf_counter() - t0, False
     wall = time.perf_counter() - t0
     if not sol.success or sol.y.shape[0] != t_grid.size:
         return np.inf, int(count[0]), wall, False
