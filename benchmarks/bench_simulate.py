@@ -261,6 +261,9 @@ def main(argv=None):
         d = np.abs(A[both, 4] - A[both, 8]) / A[both, 8]
         print(f"  |Obj_cvode - Obj_ehss| / Obj_ehss: median {np.median(d):.1e}, max {d.max():.1e}"
               f"  (agreement, not an error: no reference at these points)")  # fmt: skip
+        w = np.flatnonzero(both)[np.argmax(d)]
+        print(f"  largest disagreement at ({A[w, 0]:.3f}, {A[w, 1]:.2e}): ehss {A[w, 7]:.0f} rhs,"
+              f" CVODE {A[w, 3]:.0f} rhs")  # fmt: skip
         r = A[both, 2] / A[both, 6]
         print(f"  CVODE wall / ehss wall: median {np.median(r):.2f}, {r.min():.2f}-{r.max():.2f}")
     if (~smooth).any():
@@ -270,6 +273,9 @@ def main(argv=None):
             cv = f"{A[i, 2] * 1e3:.1f} ms, {A[i, 3]:.0f} rhs" + ("" if A[i, 5] else " (failed)")
             print(f"  ({lam:6.3f}, {gam:8.2e}): ehss {A[i, 6] * 1e3:.1f} ms, {A[i, 7]:.0f} rhs, "
                   f"status {A[i, 9]:.0f}; CVODE {cv}")  # fmt: skip
+    print(f"mean over all {len(G)} candidates (what a tuning run pays): ehss "
+          f"{A[:, 6].mean() * 1e3:.2f} ms, {A[:, 7].mean():.0f} rhs; CVODE "
+          f"{A[:, 2].mean() * 1e3:.2f} ms, {A[:, 3].mean():.0f} rhs")  # fmt: skip
     print(f"peak RSS {peak_rss_mib():.0f} MiB")
 
     # -- 3. the batch path -----------------------------------------------------------------
