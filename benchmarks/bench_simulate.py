@@ -33,6 +33,8 @@ import numba as nb
 import numpy as np
 
 from ehss.controllers import AdaptiveBackstepping
+from ehss.kernels import closed_loop as CLOSED_LOOP
+from ehss.kernels import control_only as CONTROL_ONLY
 from ehss.objective import Objective
 from ehss.plant import plant_from_name
 from ehss.references import step
@@ -44,29 +46,18 @@ START_UP = 0.01  # s: what counts as the start-up of a run
 
 
 # ---------------------------------------------------------------------------------------------
-# adapter to the engine's compiled closed loop (it moves from ehss._integrators to
-# ehss.kernels with the kernel restructuring; the signature closed_loop(t, x, pp, rp, cp, out)
-# -> u and control_only(t, x, pp, rp, cp, scratch) -> u is the same in both places)
+# adapter to the engine's compiled closed loop: ehss.kernels.closed_loop(t, x, pp, rp, cp, dp,
+# out) -> u and control_only(t, x, pp, rp, cp, dp, scratch) -> u, on the parameter vectors
+# the engine builds (the one place to change if the kernels' signature changes)
 # ---------------------------------------------------------------------------------------------
-def _kernels():
-    try:
-        from ehss import kernels as k
-
-        return k.closed_loop, k.control_only
-    except (ImportError, AttributeError):
-        from ehss import _integrators as k
-
-        return k.closed_loop, k.control_only
 
 
 def _loop_vectors(plant, controller, reference, objective, integrator):
-    """(pp, rp, cp, x0, atol) exactly as the engine builds them for its kernels."""
+    """((pp, rp, cp, dp), x0, atol) exactly as the engine builds them for its kernels."""
     from ehss.simulate import _prepare
 
-    return _prepare(plant, controller, reference, objective, integrator)
-
-
-CLOSED_LOOP, CONTROL_ONLY = _kernels()
+    pp, rp, cp, dp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
+    return (pp, rp, cp, dp), x0, atol
 
 
 CVODE_MAX_RHS = 200_000  # a CVODE run past this many RHS evaluations is stopped (failed)
@@ -74,31 +65,32 @@ CVODE_MAX_RHS = 200_000  # a CVODE run past this many RHS evaluations is stopped
 
 @nb.njit(cache=True)
 def _cvode_rhs(t, y, yp, userdata):
-    pp, rp, cp, count = userdata
+    pp, rp, cp, dp, count = userdata
     count[0] += 1
     if count[0] > count[1]:  # the budget: the exception ends the CVODE run
         raise RuntimeError("RHS budget exhausted")
-    CLOSED_LOOP(t, y, pp, rp, cp, yp)
+    CLOSED_LOOP(t, y, pp, rp, cp, dp, yp)
 
 
 @nb.njit(cache=True)
-def _rhs_loop(n, t, y, pp, rp, cp, out):
+def _rhs_loop(n, t, y, params, out):
+    pp, rp, cp, dp = params
     acc = 0.0
     for i in range(n):
-        acc += CLOSED_LOOP(t + 1e-9 * i, y, pp, rp, cp, out)
+        acc += CLOSED_LOOP(t + 1e-9 * i, y, pp, rp, cp, dp, out)
     return acc
 
 
 def rhs_cost(plant, controller, reference, objective, integrator, n=200_000):
     """(ns per closed-loop RHS call inside compiled code, us per call through Python)."""
-    pp, rp, cp, x0, _ = _loop_vectors(plant, controller, reference, objective, integrator)
+    params, x0, _ = _loop_vectors(plant, controller, reference, objective, integrator)
     out = np.empty(x0.size)
     y = x0 + 1e-3 * np.abs(x0)
-    _rhs_loop(10, 0.001, y, pp, rp, cp, out)
+    _rhs_loop(10, 0.001, y, params, out)
     t0 = time.perf_counter()
-    _rhs_loop(n, 0.001, y, pp, rp, cp, out)
+    _rhs_loop(n, 0.001, y, params, out)
     compiled = (time.perf_counter() - t0) / n * 1e9
-    userdata = (pp, rp, cp, np.array([0, 2 * n], np.int64))
+    userdata = (*params, np.array([0, 2 * n], np.int64))
     m = n // 20
     _cvode_rhs(0.001, y, out, userdata)
     t0 = time.perf_counter()
@@ -115,10 +107,10 @@ def cvode_run(plant, controller, reference, objective, integrator, rtol):
     """
     import sksundae
 
-    pp, rp, cp, x0, atol = _loop_vectors(plant, controller, reference, objective, integrator)
+    params, x0, atol = _loop_vectors(plant, controller, reference, objective, integrator)
     atol = atol * (rtol / integrator.rtol)  # the engine's atol is rtol x scale
     count = np.array([0, CVODE_MAX_RHS], np.int64)
-    userdata = (pp, rp, cp, count)
+    userdata = (*params, count)
     n = int(round(objective.t_final / objective.sample_dt))
     t_grid = np.arange(n + 1) * objective.sample_dt
     t0 = time.perf_counter()
@@ -138,7 +130,7 @@ def cvode_run(plant, controller, reference, objective, integrator, rtol):
     y = np.ascontiguousarray(sol.y)
     obj = 0.0
     for j in range(1, t_grid.size):
-        u = CONTROL_ONLY(t_grid[j], y[j], pp, rp, cp, scratch)
+        u = CONTROL_ONLY(t_grid[j], y[j], *params, scratch)
         e1 = y[j, 0] - r[j]
         obj += objective.weight_error * e1 * e1 + objective.weight_control * u * u
     return obj, int(count[0]), wall, True

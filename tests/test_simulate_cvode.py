@@ -12,25 +12,21 @@ import pytest
 
 from ehss import references as R
 from ehss.controllers import AdaptiveBackstepping
+from ehss.kernels import closed_loop, control_only
 from ehss.objective import Objective
 from ehss.plant import plant_from_name
 from ehss.simulate import Integrator, _prepare, simulate
 
 sksundae = pytest.importorskip("sksundae")
 
-try:  # the compiled closed loop, wherever the kernels live
-    from ehss.kernels import closed_loop, control_only
-except ImportError:
-    from ehss._integrators import closed_loop, control_only
-
 
 def cvode_objective(plant, controller, reference, rtol):
     """Obj and e1 on the 0.01 s grid by CVODE at ``rtol`` (u = the law at the sampled state)."""
     objective, integrator = Objective(), Integrator()
-    pp, rp, cp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
+    pp, rp, cp, dp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
 
     def rhs(t, y, yp):
-        closed_loop(t, y, pp, rp, cp, yp)
+        closed_loop(t, y, pp, rp, cp, dp, yp)
 
     t = np.arange(2001) * 0.01
     sol = sksundae.cvode.CVODE(
@@ -39,7 +35,7 @@ def cvode_objective(plant, controller, reference, rtol):
     assert sol.success, sol.message
     y = np.ascontiguousarray(sol.y)
     scratch = np.empty(x0.size)
-    u = np.array([control_only(t[j], y[j], pp, rp, cp, scratch) for j in range(t.size)])
+    u = np.array([control_only(t[j], y[j], pp, rp, cp, dp, scratch) for j in range(t.size)])
     e1 = y[:, 0] - reference(t)[0]
     return float(np.sum(e1[1:] ** 2 + u[1:] ** 2)), e1
 

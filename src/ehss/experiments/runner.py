@@ -270,6 +270,7 @@ class Reproduction:
                 "nfev": int(res.nfev),
                 "nit": int(res.nit),
                 "n_failed": int(res.n_failed),
+                "n_abandoned": int(res.n_abandoned),  # trials stopped early (exact)
                 "stop_reason": str(res.stop_reason),
                 "history": [float(v) for v in res.history],
                 "wall_time_s": time.perf_counter() - tr,
