@@ -20,9 +20,10 @@ import numpy as np
 from ehss.controllers import AdaptiveBackstepping
 from ehss.experiments.registry import resolve
 from ehss.experiments.runner import make_plant, parse_reference
-from ehss.objective import ClosedLoopObjective, Objective
+from ehss.objective import Objective
 from ehss.optimize import bee_colony
 from ehss.simulate import Integrator
+from ehss.tuning import ClosedLoopObjective
 
 SAME = ("population", "population_energies", "trials", "x", "history", "history_evals")
 

@@ -7,10 +7,11 @@ import numpy as np
 
 from ehss import references as R
 from ehss.controllers import AdaptiveBackstepping
-from ehss.objective import ClosedLoopObjective, Objective
+from ehss.objective import Objective
 from ehss.optimize import bee_colony
 from ehss.plant import plant_from_name
 from ehss.simulate import Integrator
+from ehss.tuning import ClosedLoopObjective
 
 SHORT = Objective(t_final=2.0)  # 200 samples: enough for the start-up and the settling
 GAINS = np.array([[9.0, 1e-10], [13.5585, 1e-10], [16.0, 1e-7], [11.0, 3e-9]])

@@ -11,9 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
-__all__ = ["Objective", "METRICS", "ClosedLoopObjective"]
+__all__ = ["Objective", "METRICS", "METRIC_INDEX"]
 
 # (name, unit, description), in the order of the kernels' metric vector.
 METRICS = (
@@ -79,79 +77,3 @@ class Objective:
     @property
     def n_samples(self) -> int:
         return int(round(self.t_final / self.sample_dt))
-
-
-class ClosedLoopObjective:
-    """Vectorized objective for the optimizer: ``f(X) -> Obj`` for rows X = (lambda, gamma_a).
-
-    Calls :func:`ehss.simulate.simulate_batch` once per batch; failed candidates score +inf.
-    Picklable (plain dataclasses inside), so it also runs on process pools and Dask workers.
-
-    It implements the optimizer's bounded-evaluation protocol (docs/optimizer.md):
-    :meth:`bounded` stops each run once its partial Obj, a running sum of non-negative terms,
-    reaches the row's cap, so ``bee_colony`` abandons losing trials early with an unchanged
-    trajectory. Counters: ``n_calls`` (rows evaluated), ``n_failed`` (rows that failed, an
-    abandoned row is no failure), ``n_abandoned`` (rows stopped at their cap) and
-    ``simulated_time`` [s] (closed-loop time integrated over all rows: ``t_final`` for a
-    complete run, the stop time for a failed or abandoned one).
-    """
-
-    def __init__(self, plant, controller, reference, *, objective=None, integrator=None):
-        from .simulate import Integrator
-
-        self.plant = plant
-        self.controller = controller
-        self.reference = reference
-        self.objective = objective or Objective()
-        self.integrator = integrator or Integrator()
-        self.n_calls = 0
-        self.n_failed = 0
-        self.n_abandoned = 0
-        self.simulated_time = 0.0
-
-    def batch(self, X, caps=None):
-        """The :class:`~ehss.simulate.BatchResult` of the rows of ``X`` (optional caps)."""
-        from .simulate import simulate_batch
-
-        X = np.atleast_2d(X)
-        res = simulate_batch(
-            self.plant, self.controller, self.reference, X,
-            objective=self.objective, integrator=self.integrator, caps=caps,
-        )  # fmt: skip
-        abandoned = res.abandoned
-        stop = res.metrics[:, METRIC_INDEX["failure_time"]]
-        self.n_calls += len(res.objective)
-        self.n_failed += int((~res.success & ~abandoned).sum())
-        self.n_abandoned += int(abandoned.sum())
-        self.simulated_time += float(
-            np.where(res.success | np.isnan(stop), self.objective.t_final, stop).sum()
-        )
-        return res
-
-    def __call__(self, X):
-        X = np.asarray(X, dtype=float)
-        if X.ndim == 1:
-            return float(self.batch(X[None, :]).objective[0])
-        return self.batch(X).objective
-
-    def bounded(self, X, caps):
-        """Obj of each row where it is ``< caps[i]``, else a lower bound ``>= caps[i]``.
-
-        Parameters
-        ----------
-        X : array (n, 2) or (2,)
-            Gain rows (lambda [1/s], gamma_a [1]); a single row gives a float.
-        caps : array (n,) or float
-            Objective caps [m^2 + A^2]; ``inf`` for none. A run stops once its partial Obj
-            reaches its cap and reports that partial sum (status "abandoned").
-
-        Returns
-        -------
-        ndarray (n,) or float
-            Exactly what ``self(X)`` returns where that is below the cap (the cap check
-            does not change the integration); +inf for failed runs.
-        """
-        X = np.asarray(X, dtype=float)
-        if X.ndim == 1:
-            return float(self.batch(X[None, :], np.atleast_1d(caps)).objective[0])
-        return self.batch(X, np.asarray(caps, dtype=float)).objective

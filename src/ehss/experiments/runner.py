@@ -35,11 +35,12 @@ from .. import __version__
 from ..controllers import AdaptiveBackstepping, BacksteppingGains, SlidingMode
 from ..controllers.backstepping import coefficients
 from ..io import atomic_path, dumps_strict, write_json_atomic
-from ..objective import ClosedLoopObjective, Objective
+from ..objective import Objective
 from ..optimize import bee_colony
 from ..plant import Disturbance, plant_from_name
 from ..references import parse_reference
 from ..simulate import Integrator, SimulationResult, simulate, simulate_batch
+from ..tuning import ClosedLoopObjective
 from .registry import REGISTRY, ExperimentSpec, resolve
 
 __all__ = ["Reproduction", "reproduce", "ultimate_bound", "PAPER_OPTIMUM"]
