@@ -98,7 +98,10 @@ class AdaptiveRobust(Controller):
     pressure_floor : float
         sqrt argument floored at this fraction of P_d [1].
     projection_layer : float
-        Lipschitz layer of the projection, fraction of the box range [1].
+        Lipschitz layer of the projection, fraction of the box range [1]. 1e-3: with 1e-6
+        (the backstepping law's) d_hat crossed its bound by 1 % of the range on the sine
+        reference (a step over the thin layer); with 1e-3 only integration error crosses
+        it (measured <= 1.2e-5 of the range on the paper's four references).
     sample_period, design, label : as for every controller.
     """
 
@@ -113,7 +116,7 @@ class AdaptiveRobust(Controller):
     pressure_bound: float = 3e6
     leakage_max: float = 1e-11
     pressure_floor: float = 0.01
-    projection_layer: float = 1e-6
+    projection_layer: float = 1e-3
     sample_period: float | None = None
     design: EHSSParams = PAPER
     label: str = "ARC"
