@@ -298,13 +298,13 @@ def _runs(summary):
 
 def test_resume_redoes_runs_of_another_configuration(tmp_path, capsys):
     cfg = {"all": dict(TINY["all"], variants=["paper"])}
-    first = Reproduction(out=tmp_path, quick=True, config=cfg).table2()
+    first = Reproduction(out=tmp_path, quick=True, config=cfg).run("table2")
     changed = {"all": dict(cfg["all"], lam_bounds=[10.0, 11.0], seed=7)}
     capsys.readouterr()
-    again = Reproduction(out=tmp_path, quick=True, config=changed, resume=True).table2()
+    again = Reproduction(out=tmp_path, quick=True, config=changed, resume=True).run("table2")
     err = capsys.readouterr().err
     assert err.count("another configuration") >= 2 and "reloaded" not in err
-    fresh = Reproduction(out=tmp_path / "fresh", quick=True, config=changed).table2()
+    fresh = Reproduction(out=tmp_path / "fresh", quick=True, config=changed).run("table2")
     assert _runs(again) == _runs(fresh) != _runs(first)
     assert all(10.0 <= r["lam"] <= 11.0 for r in again["paper"]["runs"])
     for k in (1, 2):
@@ -314,19 +314,19 @@ def test_resume_redoes_runs_of_another_configuration(tmp_path, capsys):
             == strict_load(tmp_path / "table2" / "paper" / f"run{k}.ckpt.json")["fingerprint"]
         )
     # The same configuration again: everything reloaded, nothing redone.
-    same = Reproduction(out=tmp_path, quick=True, config=changed, resume=True).table2()
+    same = Reproduction(out=tmp_path, quick=True, config=changed, resume=True).run("table2")
     assert _runs(same) == _runs(fresh) and capsys.readouterr().err.count("reloaded") == 2
 
 
 def test_resume_redoes_a_truncated_checkpoint_and_run_file(tmp_path, capsys):
     cfg = {"all": dict(TINY["all"], variants=["paper"], n_runs=1)}
-    first = Reproduction(out=tmp_path, quick=True, config=cfg).table2()
+    first = Reproduction(out=tmp_path, quick=True, config=cfg).run("table2")
     folder = tmp_path / "table2" / "paper"
     for name in ("run1.json", "run1.ckpt.npz"):
         data = (folder / name).read_bytes()
         (folder / name).write_bytes(data[: len(data) // 2])
     capsys.readouterr()
-    again = Reproduction(out=tmp_path, quick=True, config=cfg, resume=True).table2()
+    again = Reproduction(out=tmp_path, quick=True, config=cfg, resume=True).run("table2")
     err = capsys.readouterr().err
     assert "run1.json is not reusable" in err and "run1.ckpt.npz is not reusable" in err
     assert "redoing" in err and "Traceback" not in err
@@ -336,13 +336,13 @@ def test_resume_redoes_a_truncated_checkpoint_and_run_file(tmp_path, capsys):
 def test_resume_resimulates_figures_and_landscape_of_another_configuration(tmp_path, capsys):
     cfg = {"all": dict(TINY["all"], variants=["paper"], controllers=["BSC"])}
     rep = Reproduction(out=tmp_path, quick=True, config=cfg)
-    rep.responses("fig5")
-    rep.landscape()
+    rep.run("fig5")
+    rep.run("landscape")
     changed = {"all": dict(cfg["all"], t_final=0.3, grid_lam=3)}
     capsys.readouterr()
     rep2 = Reproduction(out=tmp_path, quick=True, config=changed, resume=True)
-    res = rep2.responses("fig5")
-    grid = rep2.landscape()
+    res = rep2.run("fig5")
+    grid = rep2.run("landscape")
     err = capsys.readouterr().err
     assert "simulating it again" in err and "computing it again" in err
     assert all(r.t[-1] == pytest.approx(0.3) for r in res.values())
@@ -351,7 +351,7 @@ def test_resume_resimulates_figures_and_landscape_of_another_configuration(tmp_p
     sim = next((tmp_path / "sims").glob("*.npz"))
     sim.write_bytes(sim.read_bytes()[:100])
     rep3 = Reproduction(out=tmp_path, quick=True, config=changed, resume=True)
-    rep3.responses("fig5")
+    rep3.run("fig5")
     assert "unreadable" in capsys.readouterr().err
     assert SimulationResult.load(sim).t[-1] == pytest.approx(0.3)
 

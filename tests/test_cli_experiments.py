@@ -70,8 +70,8 @@ def test_reproduce_quick_end_to_end_and_resume(tmp_path, capsys):
 
 
 def test_table2_runs_are_deterministic_under_the_seed(tmp_path):
-    a = Reproduction(out=tmp_path / "a", quick=True, config=TINY).table2()
-    b = Reproduction(out=tmp_path / "b", quick=True, config=TINY).table2()
+    a = Reproduction(out=tmp_path / "a", quick=True, config=TINY).run("table2")
+    b = Reproduction(out=tmp_path / "b", quick=True, config=TINY).run("table2")
     assert [r["objective"] for r in a["paper"]["runs"]] == [
         r["objective"] for r in b["paper"]["runs"]
     ]
@@ -145,8 +145,8 @@ def test_cli_list_and_help(capsys):
 
 
 def test_table2_serial_equals_process_pool_bit_for_bit(tmp_path):
-    serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).table2()
-    pooled = Reproduction(out=tmp_path / "p", quick=True, config=TINY, workers=2).table2()
+    serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).run("table2")
+    pooled = Reproduction(out=tmp_path / "p", quick=True, config=TINY, workers=2).run("table2")
     for variant in serial:
         a = [(r["objective"], r["lam"], r["gamma_a"]) for r in serial[variant]["runs"]]
         b = [(r["objective"], r["lam"], r["gamma_a"]) for r in pooled[variant]["runs"]]
@@ -155,13 +155,13 @@ def test_table2_serial_equals_process_pool_bit_for_bit(tmp_path):
 
 def test_table2_on_a_dask_cluster_equals_serial(tmp_path):
     distributed = pytest.importorskip("distributed")
-    serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).table2()
+    serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).run("table2")
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
     ) as cluster:
         dask = Reproduction(
             out=tmp_path / "d", quick=True, config=TINY, scheduler=cluster.scheduler_address
-        ).table2()
+        ).run("table2")
     for variant in serial:
         a = [(r["objective"], r["lam"], r["gamma_a"]) for r in serial[variant]["runs"]]
         b = [(r["objective"], r["lam"], r["gamma_a"]) for r in dask[variant]["runs"]]

@@ -16,7 +16,6 @@ from pathlib import Path
 __all__ = ["ExperimentSpec", "REGISTRY", "resolve", "load_config", "QUICK"]
 
 
-KINDS = ("table2", "response", "adaptation", "chattering", "landscape")
 # The controllers a figure can compare.
 COMPARED = ("ABC-BSC", "BSC", "SMC")
 
@@ -31,7 +30,8 @@ def _variants() -> tuple[str, ...]:
 class ExperimentSpec:
     """One experiment of the paper (all times in s, amplitudes in m).
 
-    ``kind`` is one of :data:`KINDS`.
+    ``kind`` names a handler of :data:`ehss.experiments.handlers.HANDLERS` (one module
+    per kind under ``experiments/kinds/``).
     """
 
     key: str
@@ -71,8 +71,6 @@ class ExperimentSpec:
     expected_time_s: float = 10.0
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"ExperimentSpec.kind must be one of {KINDS}, got {self.kind!r}")
         if self.n_runs < 1 or self.colony_size < 4 or self.max_cycles < 0:
             raise ValueError(
                 f"{self.key}: n_runs >= 1, colony_size >= 4, max_cycles >= 0 required, got "
@@ -250,6 +248,9 @@ def _typed(key: str, name: str, value, default):
 
 def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> ExperimentSpec:
     """The spec of ``key`` with the quick budget and the config's overrides applied."""
+    from . import kinds  # noqa: F401  (registers the handlers)
+    from .handlers import HANDLERS
+
     if key not in REGISTRY:
         raise ValueError(f"experiment must be one of {sorted(REGISTRY)}, got {key!r}")
     spec = REGISTRY[key]
@@ -259,4 +260,8 @@ def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> Exp
             if not hasattr(spec, name) or name in ("key", "kind"):
                 raise ValueError(f"[{section}] has no field {name!r}")
             changes[name] = _typed(section, name, value, getattr(spec, name))
+    if spec.kind not in HANDLERS:
+        raise ValueError(
+            f"{key}: ExperimentSpec.kind must be one of {sorted(HANDLERS)}, got {spec.kind!r}"
+        )
     return dataclasses.replace(spec, **changes)

@@ -1,0 +1,114 @@
+"""What the experiment kinds share: logging, provenance, plants, fingerprints, formats."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..controllers.backstepping import coefficients
+from ..io import dumps_strict, write_json_atomic
+from ..plant import Disturbance, plant_from_name
+from .registry import ExperimentSpec
+
+PAPER_OPTIMUM = (13.5585, 1e-10)  # (lambda, gamma_a) of the paper's Table 2
+
+COMPARE = (
+    ("ise", "ISE [m^2 s]"),
+    ("iae", "IAE [m s]"),
+    ("late_max_abs_e1", "max|e1|, t>10 s [m]"),
+    ("steady_state_e1", "e1(t_f) [m]"),
+    ("max_abs_u", "max|u| [A]"),
+    ("total_variation_u", "TV(u) [A]"),
+    ("objective", "Obj"),
+)
+
+
+def _log(msg: str) -> None:
+    print(f"[ehss {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def git_revision() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        )  # fmt: skip
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def make_plant(spec: ExperimentSpec):
+    return plant_from_name(spec.plant, disturbance=Disturbance(offset=spec.disturbance))
+
+
+def ultimate_bound(lam: float, d_max: float) -> float:
+    """The Theorem's ||e||^2 <= d_max^2 / (lambda sigma_min(Phi Phi^T)) [PAPER-SPEC 3].
+
+    Phi is the matrix of MyEq phi2 with (alpha1, alpha2, alpha3) = (alpha4, alpha5, alpha6).
+    """
+    a4, a5, a6 = coefficients(lam)
+    phi = np.array([[1.0, lam, a4 / lam**2], [0.0, 1.0, a5 / lam**2], [0.0, 0.0, a6 / lam**2]])
+    smin = np.linalg.svd(phi @ phi.T, compute_uv=False).min()
+    return d_max**2 / (lam * smin)
+
+
+def _write_json(path: Path, data) -> None:
+    write_json_atomic(path, data)
+
+
+# Spec fields each saved result depends on: a saved result whose fingerprint differs was
+# computed under another configuration and is redone on resume, never mixed in.
+_SIM_FIELDS = ("plant", "reference", "disturbance", "t_final")
+_TUNING_FIELDS = _SIM_FIELDS + (
+    "colony_size", "max_cycles", "lam_bounds", "gamma_bounds", "seed", "updating",
+    "tuning_max_steps", "tuning_rtol",
+)  # fmt: skip
+_GRID_FIELDS = _SIM_FIELDS + (
+    "lam_bounds", "gamma_bounds", "grid_lam", "grid_gamma", "tuning_max_steps", "tuning_rtol",
+)  # fmt: skip
+
+
+def fingerprint(spec: ExperimentSpec, fields: tuple[str, ...], **extra) -> str:
+    """Short hash of the spec fields (and extras) that determine one saved result."""
+    data = {name: getattr(spec, name) for name in fields}
+    data.update(extra)
+    text = dumps_strict(dict(sorted(data.items())), indent=None)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _read_json(path: Path):
+    """The JSON in ``path``, or (None, why) when it is missing, truncated or not JSON."""
+    try:
+        return json.loads(path.read_text()), None
+    except (OSError, ValueError) as exc:
+        return None, f"{type(exc).__name__}: {exc}"
+
+
+def _acceleration(plant, x):
+    p, ld = plant.params, plant.load
+    xi1, xi2, xi3 = x[:, 0], x[:, 1], x[:, 2]
+    beta = ld.theta[0] + ld.theta[1] * xi1**2 + ld.theta[2] * xi2**2 + ld.theta[3] * xi3**2
+    b = p.damping + ld.friction_offset + ld.friction_amplitude * np.tanh(xi2 / ld.friction_velocity)
+    return (p.piston_area * xi3 - b * xi2 - beta * xi1) / p.mass
+
+
+def _error_norm_sq(plant, res, reference):
+    r, r1, r2, _ = reference(res.t)
+    a = _acceleration(plant, res.x)
+    return (res.x[:, 0] - r) ** 2 + (res.x[:, 1] - r1) ** 2 + (a - r2) ** 2
+
+
+def _fmt(v, digits=6):
+    if isinstance(v, float | np.floating):
+        if not math.isfinite(v):
+            return "inf" if v > 0 else str(v)
+        return f"{v:.{digits}g}"
+    return str(v)

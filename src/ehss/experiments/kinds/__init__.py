@@ -1,0 +1,13 @@
+"""The experiment kinds: one module each (its run and its report section), one line each here.
+
+A module registers itself with :func:`ehss.experiments.handlers.register_kind`; the order
+of the lines below is the order of their sections in the report.
+"""
+
+from . import (
+    adaptation,  # noqa: F401
+    chattering,  # noqa: F401
+    landscape,  # noqa: F401
+    response,  # noqa: F401
+    table2,  # noqa: F401
+)

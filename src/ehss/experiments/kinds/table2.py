@@ -1,0 +1,219 @@
+"""Table 2: eight ABC tuning runs per controller variant, and its report section."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ... import report
+from ...controllers import AdaptiveBackstepping
+from ...io import atomic_path
+from ...optimize import bee_colony
+from ...references import parse_reference
+from ...simulate import Integrator
+from ...tuning import ClosedLoopObjective
+from ..common import (
+    _TUNING_FIELDS,
+    _fmt,
+    _log,
+    _read_json,
+    _write_json,
+    fingerprint,
+    make_plant,
+)
+from ..handlers import register_kind
+from ..registry import REGISTRY, ExperimentSpec
+
+
+def run(rep, key) -> dict:
+    spec = rep.spec(key)
+    summaries = {}
+    for variant in spec.variants:
+        summaries[variant] = _tune_variant(rep, spec, variant)
+    return summaries
+
+
+def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
+    folder = rep.out / "table2" / variant
+    folder.mkdir(parents=True, exist_ok=True)
+    plant = make_plant(spec)
+    controller = AdaptiveBackstepping(variant=variant)
+    func = ClosedLoopObjective(
+        plant, controller, parse_reference(spec.reference),
+        objective=rep.objective(spec),
+        integrator=Integrator(rtol=spec.tuning_rtol, max_steps=spec.tuning_max_steps),
+    )  # fmt: skip
+    seeds = np.random.SeedSequence(spec.seed).spawn(spec.n_runs)
+    runs = []
+    t0 = time.perf_counter()
+    for k, seed in enumerate(seeds, start=1):
+        done = folder / f"run{k}.json"
+        name = f"table2[{variant}] run {k}/{spec.n_runs}"
+        fp = fingerprint(spec, _TUNING_FIELDS, variant=variant, run=k)
+        if rep.resume and done.exists():
+            saved, why = _read_json(done)
+            if saved is not None and saved.get("fingerprint") == fp:
+                runs.append(saved)
+                _log(f"{name}: reloaded")
+                continue
+            why = why or "saved with another configuration (fingerprint differs)"
+            _log(f"{name}: {done} is not reusable ({why}); redoing this run")
+        ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, name)
+        tr = time.perf_counter()
+        if rep.scheduler or rep.workers != 1:
+            eval_kw = {"workers": rep.client or rep.scheduler or rep.workers,
+                       "vectorized": False}  # fmt: skip
+        else:
+            eval_kw = {"vectorized": True}
+        res = bee_colony(
+            func, [spec.lam_bounds, spec.gamma_bounds],
+            colony_size=spec.colony_size, max_cycles=spec.max_cycles,
+            rng=np.random.default_rng(seed), updating=spec.updating,
+            scale=("linear", "log"), checkpoint=ckpt,
+            resume=rep.resume and ckpt.exists(), progress=rep.progress, **eval_kw,
+        )  # fmt: skip
+        run = {
+            "run": k,
+            "fingerprint": fp,
+            "seed_entropy": str(seed.entropy),
+            "seed_spawn_key": list(seed.spawn_key),
+            "objective": float(res.fun),
+            "lam": float(res.x[0]),
+            "gamma_a": float(res.x[1]),
+            "nfev": int(res.nfev),
+            "nit": int(res.nit),
+            "n_failed": int(res.n_failed),
+            "n_abandoned": int(res.n_abandoned),  # trials stopped early (exact)
+            "stop_reason": str(res.stop_reason),
+            "history": [float(v) for v in res.history],
+            "wall_time_s": time.perf_counter() - tr,
+        }
+        _write_json(done, run)
+        runs.append(run)
+        _log(
+            f"table2[{variant}] run {k}/{spec.n_runs}: Obj {run['objective']:.6f} at "
+            f"lambda {run['lam']:.4f}, gamma_a {run['gamma_a']:.3g} "
+            f"({run['nfev']} evaluations, {run['n_failed']} failed, "
+            f"{run['wall_time_s']:.1f} s)"
+        )
+    objs = np.array([r["objective"] for r in runs])
+    best = runs[int(np.argmin(objs))]
+    summary = {
+        "variant": variant,
+        "runs": [{k: v for k, v in r.items() if k != "history"} for r in runs],
+        "objective_mean": float(objs.mean()),
+        "objective_std": float(objs.std(ddof=1)) if objs.size > 1 else 0.0,
+        "objective_spread_rel": float((objs.max() - objs.min()) / objs.min()),
+        "lam_mean": float(np.mean([r["lam"] for r in runs])),
+        "best": {
+            "objective": best["objective"],
+            "lam": best["lam"],
+            "gamma_a": best["gamma_a"],
+        },
+        "paper": spec.paper_values,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    with atomic_path(folder / "convergence.csv") as tmp:
+        np.savetxt(
+            tmp,
+            np.column_stack([np.arange(len(runs[0]["history"]))]
+                            + [r["history"] for r in runs]),
+            delimiter=",", header="cycle," + ",".join(f"run{r['run']}" for r in runs),
+            comments="",
+        )  # fmt: skip
+    _write_json(folder / "summary.json", summary)  # last: the variant is complete
+    return summary
+
+
+def _checkpoint_for(rep, ckpt: Path, fp: str, name: str) -> Path:
+    """Keep ``ckpt`` only when resuming and it is readable and of this configuration.
+
+    Its fingerprint lives beside it (``run<k>.ckpt.json``), written before the solver
+    can write a new checkpoint, so a checkpoint never outlives a change of configuration.
+    """
+    side = ckpt.with_suffix(".json")
+    if ckpt.exists():
+        why = None
+        if rep.resume:
+            saved, why = _read_json(side)
+            if why is None and (not isinstance(saved, dict) or saved.get("fingerprint") != fp):
+                why = "written for another configuration (fingerprint differs)"
+            if why is None:
+                try:
+                    with np.load(ckpt, allow_pickle=False) as z:
+                        json.loads(str(z["meta"]))
+                        for key in z.files:
+                            z[key]
+                except Exception as exc:  # truncated zip, EOF, missing member: redo
+                    why = f"unreadable: {type(exc).__name__}: {exc}"
+            if why is not None:
+                _log(f"{name}: checkpoint {ckpt} is not reusable ({why}); "
+                     "redoing this run from the start")  # fmt: skip
+        if why is not None or not rep.resume:
+            ckpt.unlink()
+    _write_json(side, {"fingerprint": fp})
+    return ckpt
+
+
+def section(rep, produced):
+    summaries = next(v for k, v in produced.items() if REGISTRY[k].kind == "table2")
+    spec = rep.spec("table2")
+    paper = spec.paper_values
+    tables, figures, body = [], [], []
+    for variant, s in summaries.items():
+        runs = s["runs"]
+        header = ["", *[str(r["run"]) for r in runs], "mean", "rel. spread"]
+        objs = [r["objective"] for r in runs]
+        rows = [
+            ["Obj (ours)", *[_fmt(v) for v in objs], _fmt(s["objective_mean"]),
+             _fmt(s["objective_spread_rel"], 3)],
+            ["gamma_a (ours)", *[_fmt(r["gamma_a"], 3) for r in runs], "", ""],
+            ["lambda (ours)", *[_fmt(r["lam"]) for r in runs], _fmt(s["lam_mean"]), ""],
+            ["failed candidates", *[str(r["n_failed"]) for r in runs], "", ""],
+        ]  # fmt: skip
+        if len(runs) == len(paper.get("objective", [])):
+            rows += [
+                ["Obj (paper)", *[_fmt(v) for v in paper["objective"]], "", ""],
+                ["gamma_1 (paper)", *[_fmt(v, 3) for v in paper["gamma_a"]], "", ""],
+                ["lambda (paper)", *[_fmt(v) for v in paper["lam"]], "", ""],
+            ]
+        tables.append({"caption": f"Table 2, variant '{variant}'", "header": header, "rows": rows})
+        conv = rep.out / "table2" / variant / "convergence.csv"
+        data = np.loadtxt(conv, delimiter=",", skiprows=1, ndmin=2)
+        png = report.plot_convergence(
+            [data[:, i] for i in range(1, data.shape[1])],
+            rep.out / "table2" / f"convergence_{variant}.png",
+            labels=[f"run {r['run']}" for r in runs],
+            title=f"ABC best-so-far Obj, variant '{variant}'",
+        )
+        figures.append((png, f"Convergence of the {len(runs)} ABC runs ({variant})"))
+        spread = s["objective_spread_rel"]
+        agree = "agree" if spread < 1e-3 else "do NOT agree"
+        body.append(
+            f"- **{variant}**: {len(runs)} runs of colony {spec.colony_size}, "
+            f"{spec.max_cycles} cycles ({runs[0]['nfev']} evaluations each); best Obj "
+            f"{_fmt(s['best']['objective'])} at lambda = {_fmt(s['best']['lam'])}, gamma_a = "
+            f"{_fmt(s['best']['gamma_a'], 3)}. The runs {agree} with each other "
+            f"(relative spread of Obj {spread:.2e}, threshold 1e-3). Wall time "
+            f"{s['wall_time_s']:.1f} s."
+        )
+    body.append(
+        "\nThe paper reports Obj = 2.1368 at lambda = 13.5585, gamma_1 = 1e-10. Under this "
+        "package's interpretation (PAPER-SPEC), Obj falls monotonically with lambda over "
+        "[9, 16] and is flat in gamma_a (the xi3^2 estimate saturates at its box bound in "
+        "about a millisecond for every gamma_a), so ABC lands on the upper bound lambda = 16; "
+        "the objective scale (0.17-0.37 for the paper variant) differs from the paper's 2.1368 "
+        "because the paper leaves the constants of Phi, the load coefficients and the friction "
+        "model undefined (see the interpretation table). The landscape below shows why. "
+        "Candidates that exceed the tuning step budget (chattering loops near lambda = 12-13 "
+        f"for the paper variant, {spec.tuning_max_steps} steps) score +inf; they are never "
+        "near the optimum."
+    )
+    return {"title": "Table 2: ABC tuning runs", "body": "\n".join(body), "figures": figures,
+            "tables": tables}  # fmt: skip
+
+
+register_kind("table2", run=run, section=section, order=0)
