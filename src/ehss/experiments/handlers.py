@@ -4,7 +4,8 @@
 :class:`~ehss.experiments.runner.Reproduction` and returns what the report needs;
 ``section(rep, produced)`` turns everything produced (``{key: value}``) into report
 sections (a dict or a list of them) for the entries of its kind. ``order`` sets when a kind
-runs (lower first: Table 2 before the figures that use its gains). Adding an experiment
+runs and where its section stands in the report (lower first: Table 2 before the figures
+that use its gains). Adding an experiment
 kind is one module under ``experiments/kinds/`` plus one import line there.
 """
 

@@ -17,7 +17,18 @@ __all__ = ["ExperimentSpec", "REGISTRY", "resolve", "load_config", "QUICK"]
 
 
 # The controllers a figure can compare.
-COMPARED = ("ABC-BSC", "BSC", "SMC")
+# The controllers the figures compare: label -> (registered controller name, its settings,
+# where its gains come from). Gains: "table2" = the Table 2 best of each variant (one
+# entry per variant), "beyond" = the ABC tuning of the `beyond` experiment, None = the
+# controller's own defaults. ``controller_settings`` in a spec (or a TOML override)
+# changes the settings per label.
+COMPARED = {
+    "ABC-BSC": ("adaptive-backstepping", {}, "table2"),
+    "BSC": ("backstepping", {}, None),  # lambda = 10, gamma_a = 1e-8 (PAPER-SPEC 3)
+    "SMC": ("sliding-mode", {"sample_period": 1e-4}, None),  # ZOH 1e-4 s (PAPER-SPEC 4)
+    "PID": ("pid", {}, "beyond"),
+    "ARC": ("adaptive-robust", {}, "beyond"),
+}
 
 
 def _variants() -> tuple[str, ...]:
@@ -42,7 +53,7 @@ class ExperimentSpec:
     reference: str = "step:0.2"
     disturbance: float = 0.1  # d [m/s]
     variants: tuple[str, ...] = ("paper", "certainty-equivalence")
-    controllers: tuple[str, ...] = ("ABC-BSC", "BSC", "SMC")
+    controllers: tuple[str, ...] = ("ABC-BSC", "BSC", "SMC", "PID", "ARC")
     panel: str = "output"  # what the paper's figure shows: "output" or "control"
     # Table 2 / ABC settings.
     n_runs: int = 8
@@ -61,11 +72,10 @@ class ExperimentSpec:
     # Landscape grid.
     grid_lam: int = 15
     grid_gamma: int = 7
-    # Sliding-mode sample period for the comparisons [s] (PAPER-SPEC 4).
-    smc_sample_period: float = 1e-4
-    # Fixed-gain BSC of the figures.
-    bsc_lam: float = 10.0
-    bsc_gamma: float = 1e-8
+    # Settings per compared label (over COMPARED's), e.g. {"SMC": {"sample_period": 1e-3}}.
+    controller_settings: dict = field(default_factory=dict)
+    # Registered controllers the `beyond` experiment tunes by ABC on the Table 2 problem.
+    tune_controllers: tuple[str, ...] = ("pid", "adaptive-robust")
     t_final: float = 20.0
     paper_values: dict = field(default_factory=dict)
     expected_time_s: float = 10.0
@@ -80,7 +90,12 @@ class ExperimentSpec:
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"{self.key}.{name} must satisfy low < high, got ({lo}, {hi})")
-        for name, known in (("controllers", COMPARED), ("variants", _variants())):
+        from ..controllers import REGISTRY as CONTROLLERS
+
+        for name, known in (
+            ("controllers", tuple(COMPARED)), ("variants", _variants()),
+            ("tune_controllers", tuple(CONTROLLERS)),
+        ):  # fmt: skip
             unknown = [c for c in getattr(self, name) if c not in known]
             if unknown or not getattr(self, name):
                 raise ValueError(
@@ -111,6 +126,11 @@ REGISTRY: dict[str, ExperimentSpec] = {
             key="table2", kind="table2", paper_ref="Table 2",
             title="Minimum objective with optimal parameters, 8 independent ABC runs",
             paper_values=_TABLE2_PAPER, expected_time_s=300.0,
+        ),
+        ExperimentSpec(
+            key="beyond", kind="beyond", paper_ref="(beyond the paper)",
+            title="PID and adaptive robust control tuned by ABC on the Table 2 problem",
+            n_runs=2, expected_time_s=120.0,
         ),
         ExperimentSpec(
             key="fig5", kind="response", paper_ref="Fig. 5", reference="step:0.2",

@@ -106,8 +106,8 @@ def build_report(rep, produced: dict, provenance: dict):
         "figures": [], "tables": [_timing_table(rep, provenance)],
     }]  # fmt: skip
     kinds_run = {REGISTRY[k].kind for k in produced}
-    for kind, handler in HANDLERS.items():  # report order: the registration order
-        if kind in kinds_run:
+    for handler in sorted(HANDLERS.values(), key=lambda h: h.order):
+        if handler.kind in kinds_run:
             made = handler.section(rep, produced)
             sections += made if isinstance(made, list) else [made]
     sections.append({

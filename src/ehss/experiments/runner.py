@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import __version__
-from ..controllers import AdaptiveBackstepping, BacksteppingGains, SlidingMode
 from ..objective import Objective
 from ..references import parse_reference
 from ..simulate import SimulationResult, simulate
@@ -36,6 +35,7 @@ from .common import (
     _SIM_FIELDS,
     PAPER_OPTIMUM,
     _log,
+    _read_json,
     _write_json,
     fingerprint,
     git_revision,
@@ -163,28 +163,39 @@ class Reproduction:
             return (best["lam"], best["gamma_a"]), f"ABC, Table 2 ({variant})"
         return PAPER_OPTIMUM, "the paper's optimum (Table 2 not run here)"
 
+    def tuned_controller_gains(self, name: str) -> tuple[dict | None, str]:
+        """Best ABC gains of the `beyond` experiment for registered controller ``name``."""
+        path = self.out / "beyond" / name / "summary.json"
+        saved, _ = _read_json(path) if path.exists() else (None, None)
+        if isinstance(saved, dict) and "best" in saved:
+            return saved["best"]["gains"], "ABC on the Table 2 problem (beyond)"
+        return None, "its defaults (the beyond experiment not run here)"
+
     def controllers(self, spec: ExperimentSpec) -> list:
-        """(label, controller) pairs of the figures: ABC-BSC per variant, BSC, SMC."""
+        """(label, controller, note) of the compared controllers (registry.COMPARED)."""
+        from ..controllers import controller_from_name
+        from .registry import COMPARED
+
         items = []
-        for variant in spec.variants:
-            gains, _ = self.tuned_gains(variant)
-            short = "paper" if variant == "paper" else "CE"
-            items.append((
-                f"ABC-BSC ({short})",
-                AdaptiveBackstepping(
-                    gains=BacksteppingGains(*gains), variant=variant, label=f"ABC-BSC ({short})"
-                ),
-            ))  # fmt: skip
-        if "BSC" in spec.controllers:
-            items.append((
-                "BSC",
-                AdaptiveBackstepping(
-                    gains=BacksteppingGains(spec.bsc_lam, spec.bsc_gamma), variant="paper",
-                    label="BSC",
-                ),
-            ))  # fmt: skip
-        if "SMC" in spec.controllers:
-            items.append(("SMC", SlidingMode(sample_period=spec.smc_sample_period)))
+        for label in spec.controllers:
+            name, settings, source = COMPARED[label]
+            settings = {**settings, **spec.controller_settings.get(label, {})}
+            if source == "table2":
+                for variant in spec.variants:
+                    gains, note = self.tuned_gains(variant)
+                    short = "paper" if variant == "paper" else "CE"
+                    lb = f"{label} ({short})"
+                    ctrl = controller_from_name(
+                        name, **{**settings, "variant": variant, "label": lb,
+                                 "lam": gains[0], "gamma_a": gains[1]}
+                    )  # fmt: skip
+                    items.append((lb, ctrl, note))
+                continue
+            gains, note = (None, "its defaults")
+            if source == "beyond":
+                gains, note = self.tuned_controller_gains(name)
+            ctrl = controller_from_name(name, **{**settings, "label": label, **(gains or {})})
+            items.append((label, ctrl, note))
         return items
 
     def simulation(self, spec: ExperimentSpec, label: str, controller) -> SimulationResult:

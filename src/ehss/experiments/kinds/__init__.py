@@ -1,11 +1,12 @@
 """The experiment kinds: one module each (its run and its report section), one line each here.
 
-A module registers itself with :func:`ehss.experiments.handlers.register_kind`; the order
-of the lines below is the order of their sections in the report.
+A module registers itself with :func:`ehss.experiments.handlers.register_kind`; its
+``order`` sets when it runs and where its section appears in the report.
 """
 
 from . import (
     adaptation,  # noqa: F401
+    beyond,  # noqa: F401
     chattering,  # noqa: F401
     landscape,  # noqa: F401
     response,  # noqa: F401

@@ -23,7 +23,7 @@ from ..registry import REGISTRY
 def run(rep, key) -> dict:
     spec = rep.spec(key)
     results = {}
-    for label, ctrl in rep.controllers(spec):
+    for label, ctrl, _ in rep.controllers(spec):
         t0 = time.perf_counter()
         res = rep.simulation(spec, label, ctrl)
         results[label] = res
@@ -70,17 +70,17 @@ def section(rep, produced):
                 comparison.append([spec.reference, lb] + [
                     _fmt(m[name], 4) if res.success else "failed" for name, _ in COMPARE
                 ])  # fmt: skip
-        gains_note = "; ".join(
-            f"{v}: {rep.tuned_gains(v)[1]} lambda = {_fmt(rep.tuned_gains(v)[0][0])}, "
-            f"gamma_a = {_fmt(rep.tuned_gains(v)[0][1], 3)}"
-            for v in spec.variants
+        who = "; ".join(
+            f"{lb}: `{c.name}`, "
+            + ", ".join(f"{g} = {_fmt(v, 5)}" for g, v in c.gains.as_dict().items())
+            + f" ({note}"
+            + (f"; ZOH {c.sample_period:g} s" if c.sample_period else "; continuous")
+            + ")"
+            for lb, c, note in rep.controllers(spec)
         )
         body = (
             f"Reference {spec.reference} (m), disturbance d = {spec.disturbance} m/s, "
-            f"{spec.plant} plant. ABC-BSC gains — {gains_note}. BSC: lambda = {spec.bsc_lam}, "
-            f"gamma_a = {spec.bsc_gamma}. SMC runs through a zero-order hold of "
-            f"{spec.smc_sample_period:g} s; the backstepping laws run continuously.\n\n"
-            + "\n".join(lines)
+            f"{spec.plant} plant. Controllers — {who}.\n\n" + "\n".join(lines)
         )
         figures = [(png, f"{spec.paper_ref}: {spec.title}")]
         if not bound_done and key == "fig5" and "ABC-BSC (paper)" in results:
