@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from .. import report
 from ..io import dumps_strict
+from . import ledger
 from .handlers import HANDLERS
 from .registry import REGISTRY
 
@@ -98,10 +99,7 @@ def build_report(rep, produced: dict, provenance: dict):
                "the paper's full budget")
             + f". Experiments: {', '.join(provenance['experiments'])}. Total wall time "
             f"{provenance['wall_time_s'].get('total', float('nan')):.1f} s on this machine. "
-            "Recommendation: the *certainty-equivalence* variant is the one that matches the "
-            "paper's qualitative claims (a smooth control of a few mA); the *paper* variant, "
-            "as printed, saturates the load pressure and draws amperes in the first "
-            "milliseconds and chatters for lambda near 12-13."
+            "What holds of the paper's claims, per variant, is in the ledger at the end."
         ),
         "figures": [], "tables": [_timing_table(rep, provenance)],
     }]  # fmt: skip
@@ -110,6 +108,9 @@ def build_report(rep, produced: dict, provenance: dict):
         if handler.kind in kinds_run:
             made = handler.section(rep, produced)
             sections += made if isinstance(made, list) else [made]
+    ledger_section = ledger.section(rep, produced)
+    if ledger_section is not None:
+        sections.append(ledger_section)
     sections.append({
         "title": "Interpretations of the paper (PAPER-SPEC) behind every difference",
         "body": "Each row names a gap of the paper and how this package resolves it.",
