@@ -20,6 +20,7 @@ or, from a TOML file (docs/uncertainty.md, examples/uncertainty.toml)::
 """
 
 from . import plots
+from .robustness import RobustnessResult, peak_rss_mib, robustness_study
 from .run import COST_METRICS, ScenarioResults, run_scenarios
 from .samplers import NAMED_CORNERS, SAMPLERS, corner_values, sample, unit_points
 from .scenarios import ScenarioSet, read_json
@@ -47,6 +48,9 @@ __all__ = [
     "COST_METRICS",
     "ScenarioResults",
     "run_scenarios",
+    "RobustnessResult",
+    "robustness_study",
+    "peak_rss_mib",
     "Aggregate",
     "DISTRIBUTIONS",
     "Discrete",

@@ -17,7 +17,14 @@ import numpy as np
 
 from .stats import ecdf
 
-__all__ = ["Envelope", "envelope", "plot_ecdf", "plot_envelope", "plot_sensitivity"]
+__all__ = [
+    "Envelope",
+    "envelope",
+    "plot_ecdf",
+    "plot_envelope",
+    "plot_envelope_panels",
+    "plot_sensitivity",
+]
 
 
 def _figure(figsize):
@@ -154,6 +161,40 @@ def plot_envelope(
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
+    return _finish(fig, caption, path)
+
+
+def plot_envelope_panels(
+    t,
+    panels: Mapping[str, Envelope],
+    *,
+    title: str = "",
+    caption: str | None = None,
+    path=None,
+):
+    """One controller's envelopes, one panel per signal (e.g. e1 [m] above u [A]).
+
+    ``panels`` maps the axis label (signal and unit) to its :class:`Envelope`; each panel
+    shows the median, the 5-95 % band and the worst scenario over ``t`` [s].
+    """
+    from matplotlib.figure import Figure
+
+    t = np.asarray(t, dtype=float)
+    fig = Figure(figsize=(7.0, 2.0 + 2.0 * len(panels)))
+    axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+    for ax, (ylabel, env) in zip(axes, panels.items(), strict=True):
+        if env.median.shape != t.shape:
+            raise ValueError(f"panels[{ylabel!r}] has {env.median.size} samples, t has {t.size}")
+        ax.fill_between(t, env.low, env.high, color="C0", alpha=0.3, lw=0, label="5-95 %")
+        ax.plot(t, env.median, color="C0", lw=1.2, label="median")
+        ax.plot(t, env.worst, color="C3", lw=0.8, ls="--",
+                label=f"worst (scenario {env.worst_index})")  # fmt: skip
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    if title:
+        axes[0].set_title(title, fontsize=10)
     return _finish(fig, caption, path)
 
 
