@@ -200,8 +200,11 @@ def robustness_study(
         "controllers": {c: _controller_info(ctrl_objs[c]) for c in res.controllers},
         "references": list(res.references),
         "scenario_set": {
-            "sampler": scenario_set.sampler, "n": len(scenario_set), "seed": scenario_set.seed,
-            "names": list(scenario_set.names), "units": list(scenario_set.units),
+            "sampler": scenario_set.sampler,
+            "n": len(scenario_set),
+            "seed": scenario_set.seed,
+            "names": list(scenario_set.names),
+            "units": list(scenario_set.units),
             "nominal": scenario_set.nominal_values.tolist(),
             "min": scenario_set.values.min(axis=0).tolist(),
             "max": scenario_set.values.max(axis=0).tolist(),
@@ -210,8 +213,10 @@ def robustness_study(
         "integrator": _dataclass_dict(integrator),
         "summary": res.summary(COST_METRICS),
         "sensitivity": {
-            c: {r: {m: sens[(c, r, m)].to_dict() for m in SENSITIVITY_METRICS}
-                for r in res.references}
+            c: {
+                r: {m: sens[(c, r, m)].to_dict() for m in SENSITIVITY_METRICS}
+                for r in res.references
+            }
             for c in res.controllers
         },  # fmt: skip
         "n_runs": n_runs,
@@ -422,4 +427,3 @@ def _top(sr: SensitivityResult, k: int = 3) -> list[str]:
     """The first k parameters of the ranking that have a finite score."""
     score = dict(zip(sr.names, np.asarray(sr.score, dtype=float), strict=True))
     return [n for n in sr.ranking if np.isfinite(score[n])][:k]
-
