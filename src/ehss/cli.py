@@ -461,7 +461,7 @@ def _cmd_robustness(args) -> int:
     objective = Objective(t_final=args.t_final, t_late=min(10.0, args.t_final / 2))
     integrator = Integrator(max_steps=_int_option("--max-steps", args.max_steps, 1))
     progress = sys.stderr.isatty()
-    from .experiments.runner import _log, git_revision
+    from .experiments.common import _log, git_revision
 
     res = robustness_study(
         controllers, plant, scenarios, refs, objective=objective, integrator=integrator,
