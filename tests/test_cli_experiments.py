@@ -52,7 +52,22 @@ def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
             "beta_hat_paper.png",
         ]
         assert "theta_hat3(20)" in html.read_text()
+    elif spec.kind == "beyond":
+        from ehss.controllers import REGISTRY as CONTROLLERS
+
+        for name in spec.tune_controllers:
+            s = json.loads((tmp_path / "beyond" / name / "summary.json").read_text())
+            assert len(s["runs"]) == 2 and np.isfinite(s["best"]["objective"])
+            bounds = CONTROLLERS[name].gains_type.bounds()
+            for (lo, hi), v in zip(bounds, s["best"]["gains"].values(), strict=True):
+                assert lo <= v <= hi
+        assert "Beyond the paper" in html.read_text()
+    elif spec.kind == "robustness":
+        s = json.loads((tmp_path / "robustness" / "constant" / "summary.json").read_text())
+        assert s["n_scenarios"] >= 2
+        assert "Ledger of the paper" in html.read_text()
     else:
+        assert spec.kind == "landscape"
         grid = np.loadtxt(tmp_path / "landscape" / "paper.csv", delimiter=",", skiprows=1)
         assert grid.shape == (4, 4)
 
