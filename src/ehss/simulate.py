@@ -77,8 +77,10 @@ class Integrator:
     h_init, h_max : float
         First and largest step [s].
     max_steps : int
-        Step budget; a run past it fails with status 4 (bounds the cost of a chattering
-        candidate during tuning).
+        Step budget of the error-controlled methods and of fixed-step RK4; a run past it
+        fails with status MAX_STEPS (bounds the cost of a chattering candidate during
+        tuning). A digital controller (zero-order hold) takes exactly t_final /
+        sample_period steps and is not bounded by it.
     """
 
     method: str = "auto"

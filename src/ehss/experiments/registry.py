@@ -37,6 +37,19 @@ def _variants() -> tuple[str, ...]:
     return VARIANTS
 
 
+# +-20 % over m_t, B, P_s, the load coefficients and the leakage coefficients (the
+# friction offset is left out: its nominal bound 9 kg/s is already near F_max = 10 kg/s).
+ROBUSTNESS_UNCERTAINTY = {
+    "sampler": "lhs",
+    "parameter": [
+        {"name": n, "distribution": "uniform", "relative": 0.2}
+        for n in ("params.mass", "params.bulk_modulus", "params.supply_pressure",
+                  "load.theta[0]", "load.theta[1]", "load.theta[2]", "load.theta[3]",
+                  "params.leakage", "params.leakage_gain")
+    ],
+}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class ExperimentSpec:
     """One experiment of the paper (all times in s, amplitudes in m).
@@ -76,6 +89,12 @@ class ExperimentSpec:
     controller_settings: dict = field(default_factory=dict)
     # Registered controllers the `beyond` experiment tunes by ABC on the Table 2 problem.
     tune_controllers: tuple[str, ...] = ("pid", "adaptive-robust")
+    # Robustness: the [uncertainty] table (ehss.uncertainty.spec), its size, the references
+    # and the sample periods [s] of the digital study.
+    uncertainty: dict = field(default_factory=lambda: dict(ROBUSTNESS_UNCERTAINTY))
+    n_scenarios: int = 256
+    robust_references: tuple[str, ...] = ("step:0.2", "sum-of-sines:0.05")
+    digital_periods: tuple[float, ...] = (1e-4, 1e-3)
     t_final: float = 20.0
     paper_values: dict = field(default_factory=dict)
     expected_time_s: float = 10.0
@@ -169,6 +188,11 @@ REGISTRY: dict[str, ExperimentSpec] = {
             paper_values={"cases": [["sine:0.05", 13.5585], ["step:0.2", 12.0]]},
         ),
         ExperimentSpec(
+            key="robustness", kind="robustness", paper_ref="(Abstract, Sec. 3, 5)",
+            title="Parameter uncertainty, time-varying parameters and a digital loop",
+            expected_time_s=120.0,
+        ),
+        ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",
             title="Obj over the (lambda, gamma_a) box", variants=("paper", "certainty-equivalence"),
             expected_time_s=5.0,
@@ -185,6 +209,7 @@ QUICK = {
     "grid_gamma": 2,
     "t_final": 2.0,
     "tuning_max_steps": 5000,
+    "n_scenarios": 8,
 }
 
 

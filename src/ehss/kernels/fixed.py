@@ -52,7 +52,9 @@ def fixed_run(
     n_steps = int(round(t_final / dt))
     stride = int(round(dt_obj / refine / dt))
     nrhs = 0
-    if n_steps > max_steps:
+    # The budget bounds the continuous RK4 reference; a zero-order hold takes exactly one
+    # step per sample period, a cost known before the run, and is never cut short.
+    if n_steps > max_steps and not hold:
         m[M_STATUS] = ST_MAXSTEPS
         m[M_TFAIL] = 0.0
         return

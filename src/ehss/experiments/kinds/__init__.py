@@ -10,5 +10,6 @@ from . import (
     chattering,  # noqa: F401
     landscape,  # noqa: F401
     response,  # noqa: F401
+    robustness,  # noqa: F401
     table2,  # noqa: F401
 )
