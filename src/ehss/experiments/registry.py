@@ -13,6 +13,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..controllers.backstepping import BacksteppingGains
+
 __all__ = ["ExperimentSpec", "REGISTRY", "resolve", "load_config", "QUICK"]
 
 
@@ -72,8 +74,8 @@ class ExperimentSpec:
     n_runs: int = 8
     colony_size: int = 50
     max_cycles: int = 100
-    lam_bounds: tuple[float, float] = (9.0, 16.0)
-    gamma_bounds: tuple[float, float] = (1e-10, 1e-7)
+    lam_bounds: tuple[float, float] = BacksteppingGains.BOUNDS[0]
+    gamma_bounds: tuple[float, float] = BacksteppingGains.BOUNDS[1]
     seed: int = 20160524
     updating: str = "deferred"
     # Step budget per candidate during tuning: a candidate past it (a chattering loop)
@@ -149,7 +151,7 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="beyond", kind="beyond", paper_ref="(beyond the paper)",
             title="PID and adaptive robust control tuned by ABC on the Table 2 problem",
-            n_runs=2, expected_time_s=120.0,
+            n_runs=1, max_cycles=50, expected_time_s=300.0,
         ),
         ExperimentSpec(
             key="fig5", kind="response", paper_ref="Fig. 5", reference="step:0.2",
