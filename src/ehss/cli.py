@@ -1,4 +1,5 @@
-"""Command line: ``ehss simulate``, ``ehss reproduce``, ``ehss robustness``, ``ehss list``.
+"""Command line: ``ehss simulate``, ``ehss tune``, ``ehss reproduce``, ``ehss robustness``,
+``ehss list``, ...
 
 The CLI is a function of argv (``main(argv=None) -> int``) calling the library in-process.
 """
@@ -85,6 +86,10 @@ def check_out_dir(path, option: str = "--out") -> Path:
 
 
 def _cmd_simulate(args) -> int:
+    if args.problem is not None:
+        return _cmd_simulate_problem(args)
+    if args.gains is not None:
+        raise ValueError("--gains needs --problem (the problem the gains were tuned on)")
     from .io import OutputSet, dumps_strict
     from .plant import Disturbance, plant_from_name
     from .references import parse_reference
@@ -143,6 +148,88 @@ def _cmd_simulate(args) -> int:
         when = f" at t = {t_fail:.6g} s" if t_fail is not None else ""
         print(f"{head}FAILED{when}: {res.message}; no Obj (metrics up to the failure); {tail}")
     return 0 if res.success else 1
+
+
+def _cmd_simulate_problem(args) -> int:
+    """``simulate --problem P [--gains best.json]``: every reference of P on its nominal
+    plant (and, with an [uncertainty] table, the problem's aggregate over its scenarios)."""
+    import numpy as np
+
+    from .io import OutputSet, dumps_strict
+    from .report import plot_response
+    from .simulate import simulate
+    from .tuning import load_problem, read_gains
+    from .tuning.robust import RobustObjective
+
+    if args.set:
+        raise ValueError("--set does not combine with --problem: fixed settings come from the "
+                         "problem's [controller.settings], gains from --gains")  # fmt: skip
+    problem = load_problem(args.problem)
+    controller = read_gains(problem, args.gains) if args.gains else problem.controller
+    out = check_out_dir(args.out)
+    G = controller.gains.to_vector()[None, :]
+    tuned_x = G[:, [controller.gains_type.NAMES.index(n) for n in problem.names]]
+    nominal_cost = float(RobustObjective(problem, [problem.plant])(tuned_x)[0])
+    robust = None
+    if problem.uncertainty is not None:
+        sset = problem.uncertainty.sample()
+        plants = [problem.plant] if problem.aggregate.kind == "nominal" else sset.plants(
+            problem.plant)
+        robust = float(RobustObjective(problem, plants)(tuned_x)[0])
+    sims, per_ref = [], []
+    for ref in problem.references:
+        res = simulate(problem.plant, controller, ref.signal, objective=problem.objective,
+                       integrator=problem.integrator, refine=args.refine)  # fmt: skip
+        sims.append(res)
+        per_ref.append({"r": ref.r, "weight": ref.weight, **res.summary()})
+    summary = {
+        "controller": problem.controller_name, "gains": controller.gains.as_dict(),
+        "settings": controller.settings(), "problem": str(args.problem),
+        "gains_file": args.gains, "cost_nominal": nominal_cost,
+        "cost_aggregate": robust, "aggregate": problem.aggregate.label(),
+        "references": per_ref,
+    }  # fmt: skip
+    with OutputSet(out, last="summary.json") as files:
+        for k, (ref, res) in enumerate(zip(problem.references, sims, strict=True)):
+            plot_response([res], [controller.label], files.path(f"response_{k}.png"),
+                          title=f"{problem.controller_name}, {ref.r}")  # fmt: skip
+        files.path("summary.json").write_text(dumps_strict(summary) + "\n")
+    agg = f"; {problem.aggregate.label()} over the scenarios = {robust:.6g}" if robust else ""
+    ok = all(r.success for r in sims)
+    print(f"{problem.controller_name} on {problem.source}: nominal cost = {nominal_cost:.6g}"
+          f"{agg}; {sum(r.success for r in sims)}/{len(sims)} references ok -> {out}")
+    return 0 if ok and np.isfinite(nominal_cost) else 1
+
+
+def _cmd_tune(args) -> int:
+    from .tuning import EXAMPLE, load_problem, tune
+
+    if args.example:
+        print(EXAMPLE, end="")
+        return 0
+    if args.problem is None:
+        raise ValueError("tune needs a problem file (ehss tune problem.toml --out DIR), or "
+                         "--example to print one")  # fmt: skip
+    problem = load_problem(args.problem)
+    changes = {k: v for k, v in (("colony", args.colony), ("max_cycles", args.cycles),
+                                 ("seed", args.seed)) if v is not None}  # fmt: skip
+    if changes:
+        for k, v in changes.items():
+            if v < (4 if k == "colony" else 0) or (k == "colony" and v % 2):
+                raise ValueError(f"--{k.replace('max_', '')}: expected "
+                                 f"{'an even integer >= 4' if k == 'colony' else 'an integer >= 0'}"
+                                 f", got {v}")  # fmt: skip
+        problem = problem.with_optimizer(**changes)
+    if args.workers is not None and args.workers != 1 and problem.optimizer.updating != "deferred":
+        raise ValueError("--workers needs the problem's optimizer.updating = 'deferred'")
+    out = check_out_dir(args.out)
+    best = tune(problem, out, resume=args.resume, workers=args.workers,
+                scheduler=args.scheduler, progress=sys.stderr.isatty(),
+                log=lambda m: print(m, file=sys.stderr))  # fmt: skip
+    gains = ", ".join(f"{k} = {v:.6g}" for k, v in best["gains"].items() if k in best["tuned"])
+    print(f"best cost {best['objective']:.6g} at {gains} ({best['nfev']} evaluations, "
+          f"{best['wall_time_s']:.1f} s) -> {out}")
+    return 0 if math.isfinite(best["objective"]) else 1
 
 
 def _cmd_reproduce(args) -> int:
@@ -550,7 +637,32 @@ def build_parser() -> argparse.ArgumentParser:
         help="output directory; its files are replaced only once the new run is complete. "
         "Ctrl-C acts when the compiled integrator returns (up to the run's own duration)",
     )
+    s.add_argument("--problem", default=None, metavar="FILE",
+                   help="simulate and score a tuning problem (its plant, references, "
+                   "controller and cost) instead of --controller/--plant/--reference")
+    s.add_argument("--gains", default=None, metavar="FILE",
+                   help="with --problem: the gains of an `ehss tune` best.json")
     s.set_defaults(func=_cmd_simulate)
+
+    tu = sub.add_parser(
+        "tune",
+        help="tune a controller's gains for a problem file (nominally or robustly)",
+        description="Tune the gains of any registered controller for the plant, references, "
+        "cost, constraints and scenarios of a TOML problem file (docs/tuning.md); write "
+        "best.json, the resolved problem, convergence, responses, an out-of-sample check "
+        "and report.md/html to --out.",
+    )
+    tu.add_argument("problem", nargs="?", default=None, help="problem file (.toml or .json)")
+    tu.add_argument("--example", action="store_true", help="print a commented problem file")
+    tu.add_argument("--out", default="out-tune", help="output directory (default out-tune)")
+    tu.add_argument("--resume", action="store_true", help="continue from the checkpoints")
+    tu.add_argument("--workers", type=int, default=None,
+                    help="processes (-1 all cores); default the problem's [execution]")
+    tu.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler")
+    tu.add_argument("--colony", type=int, default=None, help="override optimizer.colony")
+    tu.add_argument("--cycles", type=int, default=None, help="override optimizer.max_cycles")
+    tu.add_argument("--seed", type=int, default=None, help="override optimizer.seed")
+    tu.set_defaults(func=_cmd_tune)
 
     r = sub.add_parser(
         "reproduce",

@@ -1,5 +1,20 @@
-"""Tuning: the optimizer adapter of a closed loop (and, with ``ehss tune``, problem files)."""
+"""Tuning: the optimizer adapter of a closed loop, problem files and ``ehss tune``."""
 
 from .adapter import ClosedLoopObjective
+from .problem import EXAMPLE, TuningProblem, load_problem, problem_from_dict, save_problem
+from .robust import RobustObjective, make_objective
+from .run import read_gains, solve, tune
 
-__all__ = ["ClosedLoopObjective"]
+__all__ = [
+    "ClosedLoopObjective",
+    "RobustObjective",
+    "TuningProblem",
+    "EXAMPLE",
+    "load_problem",
+    "problem_from_dict",
+    "save_problem",
+    "make_objective",
+    "read_gains",
+    "solve",
+    "tune",
+]

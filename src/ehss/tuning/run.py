@@ -1,0 +1,385 @@
+"""Run a tuning problem: the optimizer, the out-of-sample check and the files of ``ehss tune``.
+
+:func:`solve` runs the problem's optimizer on a list of plants and returns an
+``OptimizeResult``; :func:`tune` does everything ``ehss tune`` does and writes DIR:
+
+``best.json``            controller, every gain, its settings, the best cost (``ehss simulate
+                         --problem P --gains best.json`` reads it back)
+``problem.resolved.json`` the problem with every default filled in (``load_problem`` reads it)
+``convergence.csv/.png``  best-so-far cost per cycle (ABC) or generation (DE)
+``responses_K.png``       the tuned loop on reference K (nominal plant)
+``out_of_sample.csv/.json``, ``out_of_sample_ecdf.png``  (with an ``[uncertainty]`` table)
+``report.md``, ``report.html``
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..io import atomic_path, dumps_strict, write_json_atomic
+from .problem import TuningProblem, save_problem
+from .robust import RobustObjective, make_objective
+
+__all__ = ["solve", "tune", "abc_budget", "read_gains", "controller_with", "oos_costs"]
+
+
+def _rng(problem: TuningProblem) -> np.random.Generator:
+    """Child ``stream`` of ``SeedSequence(seed)``: the registry's Table 2 run k is stream k-1."""
+    o = problem.optimizer
+    return np.random.default_rng(np.random.SeedSequence(o.seed).spawn(o.stream + 1)[o.stream])
+
+
+def abc_budget(problem: TuningProblem) -> int:
+    """Evaluations the ABC spends at most without scouts: SN + cycles x 2 SN (or max_evals)."""
+    o = problem.optimizer
+    if o.max_evals is not None:
+        return int(o.max_evals)
+    return o.n_sources * (1 + 2 * int(o.max_cycles))
+
+
+def _eval_kwargs(workers, scheduler) -> dict:
+    if scheduler:
+        return {"workers": scheduler, "vectorized": False}
+    if not (isinstance(workers, int) and workers == 1):
+        return {"workers": workers, "vectorized": False}
+    return {"vectorized": True}
+
+
+def _de(func, problem: TuningProblem, workers, budget: int | None = None):
+    """scipy's differential evolution at the ABC's evaluation budget, log dims in log10."""
+    from scipy.optimize import OptimizeResult, differential_evolution
+
+    log = np.array([s == "log" for s in problem.scales])
+    lo = np.array([b[0] for b in problem.bounds])
+    hi = np.array([b[1] for b in problem.bounds])
+    lo_u, hi_u = np.where(log, np.log10(lo), lo), np.where(log, np.log10(hi), hi)
+    D = lo.size
+    budget = abc_budget(problem) if budget is None else int(budget)
+    popsize = max(1, math.ceil(problem.optimizer.n_sources / D))
+    n_pop = popsize * D
+    maxiter = max(0, budget // n_pop - 1)
+    best = [math.inf]
+    history = []
+    nfev = [0]
+
+    def to_x(U):
+        return np.where(log[:, None], 10.0 ** U, U).T  # (S, D)
+
+    def f(U):  # scipy vectorized: U (D, S) -> (S,)
+        U = np.asarray(U, dtype=float).reshape(D, -1)
+        vals = np.asarray(func(to_x(U)), dtype=float).ravel()
+        nfev[0] += vals.size
+        best[0] = min(best[0], float(np.min(np.where(np.isfinite(vals), vals, np.inf))))
+        return np.where(np.isfinite(vals), vals, 1e300)
+
+    def cb(*_a, **_k):
+        history.append(best[0])
+
+    t0 = time.perf_counter()
+    res = differential_evolution(
+        f, list(zip(lo_u, hi_u, strict=True)), popsize=popsize, maxiter=maxiter, tol=0.0,
+        atol=0.0, polish=False, vectorized=True, updating="deferred", init="latinhypercube",
+        rng=_rng(problem), callback=cb,
+    )  # fmt: skip
+    x = np.where(log, 10.0 ** res.x, res.x)
+    fun = float(res.fun) if res.fun < 1e300 else math.inf
+    return OptimizeResult(
+        x=x, fun=fun, nfev=nfev[0], nit=int(res.nit), success=bool(np.isfinite(fun)),
+        message=str(res.message), history=np.array(history), stop_reason="max_cycles",
+        n_failed=0, wall_time=time.perf_counter() - t0,
+    )  # fmt: skip
+
+
+def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoint=None,
+          resume=False, progress=False, budget=None):  # fmt: skip
+    """Minimise the problem's cost over ``plants`` with its optimizer.
+
+    Parameters
+    ----------
+    problem : TuningProblem
+    plants : list of Plant
+        Scenarios (the nominal plant alone for a nominal tuning).
+    workers : int, map-like or distributed.Client
+        ``1``: one vectorized batch per ABC phase; else a process pool, a map or Dask.
+    scheduler : str, optional
+        Dask scheduler address (overrides ``workers``).
+    checkpoint, resume, progress
+        As :func:`ehss.optimize.bee_colony` (ABC only).
+    budget : int, optional
+        Evaluations of differential evolution (default :func:`abc_budget`).
+
+    Returns
+    -------
+    scipy.optimize.OptimizeResult
+        ``x`` (tuned gains in ``problem.names`` order), ``fun`` (+inf if every candidate
+        failed), ``nfev``, ``nit``, ``history`` (best after each cycle / generation).
+    """
+    from ..optimize import bee_colony
+
+    func = make_objective(problem, plants)
+    o = problem.optimizer
+    if o.method == "differential_evolution":
+        w = scheduler or workers
+        return _de(func, problem, w, budget)
+    t0 = time.perf_counter()
+    res = bee_colony(
+        func, problem.bounds, colony_size=o.colony, limit=o.limit, max_cycles=o.max_cycles,
+        max_evals=o.max_evals, max_time=o.max_time, rng=_rng(problem), updating=o.updating,
+        scale=problem.scales, checkpoint=checkpoint, resume=bool(resume and checkpoint
+        and Path(checkpoint).exists()), progress=progress, **_eval_kwargs(workers, scheduler),
+    )  # fmt: skip
+    res.wall_time = time.perf_counter() - t0
+    return res
+
+
+def controller_with(problem: TuningProblem, x):
+    """The problem's controller with the tuned gains ``x`` (``problem.names`` order)."""
+    G = RobustObjective(problem, [problem.plant]).full_gains(x)[0]
+    return problem.controller.with_gains(G)
+
+
+def read_gains(problem: TuningProblem, path):
+    """The controller of ``problem`` with the gains of a ``best.json`` (checked against it)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the gains file: {exc.strerror}") from None
+    except ValueError as exc:
+        raise ValueError(f"{path}: not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("gains"), dict):
+        raise ValueError(f"{path}: expected a JSON object with 'controller' and 'gains'")
+    if data.get("controller") != problem.controller_name:
+        raise ValueError(
+            f"{path}: controller: the gains are for {data.get('controller')!r}, the problem "
+            f"{problem.source} tunes {problem.controller_name!r}"
+        )
+    names = problem.controller.gains_type.NAMES
+    gains = data["gains"]
+    unknown = sorted(set(gains) - set(names))
+    if unknown:
+        raise ValueError(f"{path}: gains: unknown gain(s) {unknown} (valid: {list(names)})")
+    vec = problem.controller.gains.to_vector()
+    for i, n in enumerate(names):
+        if n in gains:
+            v = gains[n]
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ValueError(f"{path}: gains.{n}: expected a finite number, got {v!r}")
+            vec[i] = float(v)
+    try:
+        return problem.controller.with_gains(vec)
+    except ValueError as exc:
+        raise ValueError(f"{path}: gains: {exc}") from None
+
+
+def oos_costs(problem: TuningProblem, X, plants) -> np.ndarray:
+    """(len(X), len(plants)) per-scenario cost of each gain row on ``plants``."""
+    return RobustObjective(problem, plants).scenario_costs(np.atleast_2d(X))
+
+
+def _scenarios(problem: TuningProblem):
+    """(tuning set or None, plants the tuning runs on)."""
+    if problem.uncertainty is None:
+        return None, [problem.plant]
+    sset = problem.uncertainty.sample()
+    if problem.aggregate.kind == "nominal":
+        return sset, [problem.plant]
+    return sset, sset.plants(problem.plant)
+
+
+def _best_record(problem: TuningProblem, res, label: str) -> dict:
+    ctrl = controller_with(problem, res.x)
+    settings = ctrl.settings()
+    return {
+        "controller": problem.controller_name,
+        "gains": ctrl.gains.as_dict(),
+        "settings": settings,
+        "tuned": list(problem.names),
+        "objective": float(res.fun),
+        "aggregate": label,
+        "optimizer": problem.optimizer.method,
+        "nfev": int(res.nfev),
+        "nit": int(res.nit),
+        "wall_time_s": float(res.wall_time),
+        "history": [float(v) for v in res.history],
+    }
+
+
+def _provenance(problem: TuningProblem) -> dict:
+    from .. import __version__
+    from ..experiments.runner import git_revision
+
+    o = problem.optimizer
+    return {"ehss version": __version__, "git revision": git_revision(),
+            "problem": problem.source, "optimizer": o.method, "seed": o.seed,
+            "stream": o.stream}  # fmt: skip
+
+
+def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=None,
+         progress=False, log=print) -> dict:  # fmt: skip
+    """Run ``problem`` and write DIR (see the module docstring). The problem is validated
+    already; ``out`` is created only now. ``workers``/``scheduler`` override the problem's
+    ``[execution]``. Returns the best record (what ``best.json`` holds)."""
+    from ..report import plot_convergence, plot_response, write_report
+    from ..simulate import simulate
+
+    out = Path(out)
+    workers = problem.workers if workers is None else workers
+    scheduler = problem.scheduler if scheduler is None else scheduler
+    resolved = json.loads(dumps_strict(problem.to_dict()))
+    saved = out / "problem.resolved.json"
+    if resume and saved.exists():
+        try:
+            old = json.loads(saved.read_text(encoding="utf-8"))
+        except ValueError:
+            old = None
+        if old != resolved:
+            raise ValueError(
+                f"--resume: {saved} holds another problem than {problem.source}; use another "
+                "--out or drop --resume"
+            )
+    sset, plants = _scenarios(problem)
+    out.mkdir(parents=True, exist_ok=True)
+    save_problem(problem, saved)
+    agg = problem.aggregate
+    log(f"tuning {problem.controller_name} ({', '.join(problem.names)}) with "
+        f"{problem.optimizer.method} on {len(plants)} plant(s), aggregate {agg.label()}")
+    res = solve(problem, plants, workers=workers, scheduler=scheduler,
+                checkpoint=out / "optimizer.ckpt.npz", resume=resume, progress=progress)
+    best = _best_record(problem, res, agg.label())
+    runs = {"tuned": res}
+    nominal_res = None
+    if sset is not None and agg.kind != "nominal":
+        log("tuning the nominal plant too (same optimizer) for the out-of-sample comparison")
+        nominal_res = solve(problem, [problem.plant], workers=workers, scheduler=scheduler,
+                            checkpoint=out / "optimizer_nominal.ckpt.npz", resume=resume,
+                            progress=progress)  # fmt: skip
+        runs["nominal-tuned"] = nominal_res
+        best["nominal_tuned"] = _best_record(problem, nominal_res, "nominal")
+    # Convergence
+    with atomic_path(out / "convergence.csv") as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["run", "cycle", "best_cost"])
+        for name, r in runs.items():
+            for k, v in enumerate(r.history):
+                w.writerow([name, k, repr(float(v)) if np.isfinite(v) else ""])
+    hist = [np.asarray(r.history, dtype=float) for r in runs.values()]
+    ok = all(np.isfinite(h).any() for h in hist)
+    figures = []
+    if ok:
+        plot_convergence(hist, out / "convergence.png", labels=list(runs),
+                         title=f"{problem.optimizer.method}: best-so-far cost")  # fmt: skip
+        figures.append((out / "convergence.png", "Best-so-far cost per cycle"))
+    # Responses on the nominal plant
+    ctrls = {"tuned": controller_with(problem, res.x)}
+    if nominal_res is not None:
+        ctrls["nominal-tuned"] = controller_with(problem, nominal_res.x)
+    resp_rows, resp_figs = [], []
+    for k, ref in enumerate(problem.references):
+        sims = [simulate(problem.plant, c, ref.signal, objective=problem.objective,
+                         integrator=problem.integrator, refine=5) for c in ctrls.values()]
+        png = out / f"responses_{k}.png"
+        plot_response(sims, list(ctrls), png, title=f"{problem.controller_name}, {ref.r}")
+        resp_figs.append((png, f"Nominal plant, r = {ref.r}"))
+        for name, s in zip(ctrls, sims, strict=True):
+            resp_rows.append([ref.r, name, s.objective, s.metrics["max_abs_u"],
+                              s.metrics["peak_pressure_ratio"], s.metrics["late_max_abs_e1"],
+                              s.message])  # fmt: skip
+    sections = [
+        {"title": "Problem and result", "body": _summary_text(problem, best, len(plants)),
+         "tables": [{"caption": "Tuned gains", "header": ["gain", "low", "high", "scale",
+                     "tuned", *(["nominal-tuned"] if nominal_res is not None else [])],
+                     "rows": [[g.name, g.low, g.high, g.scale, best["gains"][g.name],
+                               *([best["nominal_tuned"]["gains"][g.name]]
+                                 if nominal_res is not None else [])]
+                              for g in problem.tuned]}]},
+        {"title": "Convergence", "figures": figures},
+        {"title": "Tuned responses", "figures": resp_figs,
+         "tables": [{"caption": "Nominal plant", "header": ["reference", "gains", "Obj",
+                     "max |u| [A]", "max |xi3|/P_d", "late max |e1| [m]", "status"],
+                     "rows": resp_rows}]},
+    ]  # fmt: skip
+    # Out of sample
+    if sset is not None and problem.oos_seed is not None:
+        fresh = sset.fresh(problem.oos_seed, problem.oos_n)
+        if not sset.is_disjoint(fresh):  # pragma: no cover - a fresh seed of a random sampler
+            raise ValueError("the out-of-sample set shares a scenario with the tuning set")
+        X = np.array([res.x] + ([nominal_res.x] if nominal_res is not None else []))
+        labels = ["tuned"] + (["nominal-tuned"] if nominal_res is not None else [])
+        C = oos_costs(problem, X, fresh.plants(problem.plant))
+        oos = _oos_section(problem, out, fresh, C, labels)
+        best["out_of_sample"] = oos["summary"]
+        sections.append(oos["section"])
+    elif sset is not None:
+        sections.append({"title": "Out of sample", "body": "The corners sampler has no random "
+                         "draw: no out-of-sample set."})  # fmt: skip
+    else:
+        sections.append({"title": "Out of sample", "body": "No [uncertainty] table: the "
+                         "problem is nominal, there is no scenario set to check against."})
+    write_json_atomic(out / "best.json", best)
+    write_report(out, f"ehss tune: {problem.controller_name}", sections, _provenance(problem))
+    return best
+
+
+def _summary_text(problem, best, n_plants) -> str:
+    o = problem.optimizer
+    terms = " + ".join(f"{w:g} {n}" for n, w in problem.terms)
+    cons = "; ".join(f"{c.metric} <= {c.max:g} ({c.mode})" for c in problem.constraints)
+    return (
+        f"Controller **{problem.controller_name}**, tuned gains {', '.join(problem.names)}; "
+        f"cost per run {terms}{'; constraints ' + cons if cons else ''}; "
+        f"{len(problem.references)} reference(s); {n_plants} plant(s), aggregate "
+        f"{problem.aggregate.label()}. Optimizer {o.method} (colony {o.colony}, seed {o.seed}, "
+        f"stream {o.stream}): best cost {best['objective']:.6g} after {best['nfev']} "
+        f"evaluations in {best['wall_time_s']:.1f} s."
+    )
+
+
+def _oos_section(problem, out, fresh, C, labels) -> dict:
+    from ..uncertainty.plots import plot_ecdf
+    from ..uncertainty.stats import Aggregate
+
+    aggs = {"mean": Aggregate("mean"), "worst": Aggregate("worst"),
+            "CVaR_0.9": Aggregate("cvar", 0.9), problem.aggregate.label(): problem.aggregate}
+    aggs = {k: a for k, a in aggs.items() if a.kind != "nominal"}  # fmt: skip
+    rows, summary = [], {}
+    for i, lab in enumerate(labels):
+        c = C[i]
+        fin = c[np.isfinite(c)]
+        vals = {k: a(c) for k, a in aggs.items()}
+        summary[lab] = {**vals, "median": float(np.median(fin)) if fin.size else None,
+                        "n_failed": int(c.size - fin.size), "n": int(c.size)}  # fmt: skip
+        rows.append([lab, *vals.values(), summary[lab]["median"], f"{c.size - fin.size}/{c.size}"])
+    with atomic_path(out / "out_of_sample.csv") as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["scenario", *fresh.names, *(f"cost_{lab}" for lab in labels)])
+        for j in range(len(fresh)):
+            w.writerow([j, *(repr(float(v)) for v in fresh.values[j]),
+                        *(repr(float(C[i, j])) if np.isfinite(C[i, j]) else ""
+                          for i in range(len(labels)))])  # fmt: skip
+    write_json_atomic(out / "out_of_sample.json", {
+        "seed": fresh.seed, "n": len(fresh), "sampler": fresh.sampler, "summary": summary})
+    png = out / "out_of_sample_ecdf.png"
+    plot_ecdf({lab: C[i] for i, lab in enumerate(labels)}, xlabel="cost per scenario",
+              log=bool((C[np.isfinite(C)] > 0).all()), path=png)  # fmt: skip
+    better = ""
+    if len(labels) == 2:
+        a, b = summary["tuned"], summary["nominal-tuned"]
+        key = problem.aggregate.label()
+        if a.get(key) is not None and b.get(key) is not None:
+            rel = (b[key] - a[key]) / b[key] if b[key] else math.nan
+            better = (f" On the fresh set the robustly tuned gains score {key} = {a[key]:.6g} "
+                      f"against {b[key]:.6g} for the nominally tuned ones ({100 * rel:+.2f} % "
+                      "relative to nominal-tuned).")  # fmt: skip
+    body = (f"Fresh {fresh.sampler} set of {len(fresh)} scenarios (seed {fresh.seed}, disjoint "
+            f"from the tuning set).{better}")  # fmt: skip
+    return {"summary": summary, "section": {
+        "title": "Out of sample", "body": body, "figures": [(png, "ECDF of the cost per scenario")],
+        "tables": [{"caption": "Cost over the fresh scenarios",
+                    "header": ["gains", *aggs, "median", "failed"], "rows": rows}]}}
