@@ -62,7 +62,7 @@ def _de(func, problem: TuningProblem, workers, budget: int | None = None):
     D = lo.size
     budget = abc_budget(problem) if budget is None else int(budget)
     popsize = max(1, math.ceil(problem.optimizer.n_sources / D))
-    n_pop = popsize * D
+    n_pop = max(5, popsize * D)  # scipy's population is never below 5
     maxiter = max(0, budget // n_pop - 1)
     best = [math.inf]
     history = []
@@ -239,7 +239,13 @@ def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=N
             old = json.loads(saved.read_text(encoding="utf-8"))
         except ValueError:
             old = None
-        if old != resolved:
+        budget = ("max_cycles", "max_evals", "max_time")  # a longer budget may resume
+        if isinstance(old, dict) and isinstance(old.get("optimizer"), dict):
+            old = {**old, "optimizer": {k: v for k, v in old["optimizer"].items()
+                                        if k not in budget}}  # fmt: skip
+        now = {**resolved, "optimizer": {k: v for k, v in resolved["optimizer"].items()
+                                         if k not in budget}}  # fmt: skip
+        if old != now:
             raise ValueError(
                 f"--resume: {saved} holds another problem than {problem.source}; use another "
                 "--out or drop --resume"
