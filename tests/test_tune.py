@@ -16,7 +16,6 @@ import pytest
 from ehss.cli import main
 from ehss.objective import Objective
 from ehss.tuning import (
-    EXAMPLE,
     RobustObjective,
     load_problem,
     problem_from_dict,
@@ -26,7 +25,6 @@ from ehss.tuning import (
 )
 from ehss.tuning.robust import grid_metrics, run_costs
 from ehss.tuning.run import _scenarios
-from ehss.uncertainty.stats import Aggregate
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -48,8 +46,10 @@ def small(unc: bool = False, **opt) -> dict:
         "controller": {
             "name": "adaptive-backstepping",
             "settings": {"variant": "certainty-equivalence"},
-            "tune": {"lam": {"low": 9.0, "high": 16.0},
-                     "gamma_a": {"low": 1e-10, "high": 1e-7, "scale": "log"}},
+            "tune": {
+                "lam": {"low": 9.0, "high": 16.0},
+                "gamma_a": {"low": 1e-10, "high": 1e-7, "scale": "log"},
+            },
         },  # fmt: skip
         "objective": {"t_final": 1.0, "integrator": {"rtol": 1e-6, "max_steps": 20000}},
         "optimizer": {"colony": 6, "max_cycles": 3, "seed": 5, **opt},
@@ -95,8 +95,7 @@ def test_table2_example_matches_the_registry_spec():
     o = p.optimizer
     assert (o.colony, o.max_cycles, o.seed, o.updating) == (
         spec.colony_size, spec.max_cycles, spec.seed, spec.updating)  # fmt: skip
-    assert (p.integrator.rtol, p.integrator.max_steps) == (spec.tuning_rtol,
-                                                           spec.tuning_max_steps)
+    assert (p.integrator.rtol, p.integrator.max_steps) == (spec.tuning_rtol, spec.tuning_max_steps)
     assert p.plant.disturbance.offset == spec.disturbance
     # the design model is the plant's nominal constants
     assert p.controller.design == p.plant.params
@@ -238,7 +237,8 @@ def test_grid_metrics_against_hand_computed_values():
     x = np.array([[0.0, 0.1, 0.25, 0.21, 0.2], [0.0, 0.2, 0.2, 0.2, 0.2]])
     m = grid_metrics(t, x, r, 0.2)
     np.testing.assert_allclose(
-        m["itae"], [(0.5 * 0.1 + 1.0 * 0.05 + 1.5 * 0.01) * 0.5, 0.5 * 0.2 * 0.0 + 0.0])
+        m["itae"], [(0.5 * 0.1 + 1.0 * 0.05 + 1.5 * 0.01) * 0.5, 0.5 * 0.2 * 0.0 + 0.0]
+    )
     np.testing.assert_allclose(m["overshoot"], [0.25, 0.0])
     np.testing.assert_allclose(m["settling_time"], [1.5, 0.0])  # |e| > 2 % at t = 1.5 (0.01)
     x[0, 3] = np.nan
@@ -259,8 +259,15 @@ def test_costs_terms_penalties_and_rejects_from_the_batch():
     f = RobustObjective(p, [p.plant])
     got = f(X)
     ref = p.references[0]
-    res = simulate_batch(p.plant, p.controller, ref.signal, f.full_gains(X),
-                         objective=p.objective, integrator=p.integrator, grid=True)
+    res = simulate_batch(
+        p.plant,
+        p.controller,
+        ref.signal,
+        f.full_gains(X),
+        objective=p.objective,
+        integrator=p.integrator,
+        grid=True,
+    )
     r = ref.signal(res.t_grid)[0]
     gm = grid_metrics(res.t_grid, res.x_grid, r, 0.2)
     m = res.metrics

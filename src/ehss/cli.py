@@ -173,8 +173,9 @@ def _cmd_simulate_problem(args) -> int:
     robust = None
     if problem.uncertainty is not None:
         sset = problem.uncertainty.sample()
-        plants = [problem.plant] if problem.aggregate.kind == "nominal" else sset.plants(
-            problem.plant)
+        plants = (
+            [problem.plant] if problem.aggregate.kind == "nominal" else sset.plants(problem.plant)
+        )
         robust = float(RobustObjective(problem, plants)(tuned_x)[0])
     sims, per_ref = [], []
     for ref in problem.references:
@@ -196,8 +197,10 @@ def _cmd_simulate_problem(args) -> int:
         files.path("summary.json").write_text(dumps_strict(summary) + "\n")
     agg = f"; {problem.aggregate.label()} over the scenarios = {robust:.6g}" if robust else ""
     ok = all(r.success for r in sims)
-    print(f"{problem.controller_name} on {problem.source}: nominal cost = {nominal_cost:.6g}"
-          f"{agg}; {sum(r.success for r in sims)}/{len(sims)} references ok -> {out}")
+    print(
+        f"{problem.controller_name} on {problem.source}: nominal cost = {nominal_cost:.6g}"
+        f"{agg}; {sum(r.success for r in sims)}/{len(sims)} references ok -> {out}"
+    )
     return 0 if ok and np.isfinite(nominal_cost) else 1
 
 
@@ -227,8 +230,10 @@ def _cmd_tune(args) -> int:
                 scheduler=args.scheduler, progress=sys.stderr.isatty(),
                 log=lambda m: print(m, file=sys.stderr))  # fmt: skip
     gains = ", ".join(f"{k} = {v:.6g}" for k, v in best["gains"].items() if k in best["tuned"])
-    print(f"best cost {best['objective']:.6g} at {gains} ({best['nfev']} evaluations, "
-          f"{best['wall_time_s']:.1f} s) -> {out}")
+    print(
+        f"best cost {best['objective']:.6g} at {gains} ({best['nfev']} evaluations, "
+        f"{best['wall_time_s']:.1f} s) -> {out}"
+    )
     return 0 if math.isfinite(best["objective"]) else 1
 
 
@@ -637,11 +642,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="output directory; its files are replaced only once the new run is complete. "
         "Ctrl-C acts when the compiled integrator returns (up to the run's own duration)",
     )
-    s.add_argument("--problem", default=None, metavar="FILE",
-                   help="simulate and score a tuning problem (its plant, references, "
-                   "controller and cost) instead of --controller/--plant/--reference")
-    s.add_argument("--gains", default=None, metavar="FILE",
-                   help="with --problem: the gains of an `ehss tune` best.json")
+    s.add_argument(
+        "--problem",
+        default=None,
+        metavar="FILE",
+        help="simulate and score a tuning problem (its plant, references, "
+        "controller and cost) instead of --controller/--plant/--reference",
+    )
+    s.add_argument(
+        "--gains",
+        default=None,
+        metavar="FILE",
+        help="with --problem: the gains of an `ehss tune` best.json",
+    )
     s.set_defaults(func=_cmd_simulate)
 
     tu = sub.add_parser(
@@ -656,8 +669,12 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--example", action="store_true", help="print a commented problem file")
     tu.add_argument("--out", default="out-tune", help="output directory (default out-tune)")
     tu.add_argument("--resume", action="store_true", help="continue from the checkpoints")
-    tu.add_argument("--workers", type=int, default=None,
-                    help="processes (-1 all cores); default the problem's [execution]")
+    tu.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes (-1 all cores); default the problem's [execution]",
+    )
     tu.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler")
     tu.add_argument("--colony", type=int, default=None, help="override optimizer.colony")
     tu.add_argument("--cycles", type=int, default=None, help="override optimizer.max_cycles")

@@ -5,7 +5,8 @@ quantity is SI and the unit is given beside each key. Only ``[controller]`` with
 ``[controller.tune.NAME]`` is required; every other key has the default shown.
 
 ``[plant]``
-    ``load`` ("vibrator-ground" | "nominal": the load model), ``current_limit`` [A] (absent = none), ``x0`` [m, m/s, Pa];
+    ``load`` ("vibrator-ground" | "nominal": the load model), ``current_limit`` [A]
+    (absent = none), ``x0`` [m, m/s, Pa];
     ``[plant.params]`` any :class:`~ehss.plant.EHSSParams` field: ``bulk_modulus`` [Pa],
     ``total_volume`` [m^3], ``piston_area`` [m^2], ``mass`` [kg], ``damping`` [kg/s],
     ``valve_gain`` [m^3 s^-1 A^-1 Pa^-1/2], ``leakage`` [m^3 s^-1 Pa^-1], ``leakage_gain``
@@ -69,7 +70,7 @@ from pathlib import Path
 import numpy as np
 
 from ..objective import Objective
-from ..plant import EHSSParams, LoadModel, Plant, Sensors, Variation, Disturbance, nominal_load
+from ..plant import Disturbance, EHSSParams, LoadModel, Plant, Sensors, Variation, nominal_load
 
 __all__ = [
     "TuningProblem",
@@ -307,8 +308,9 @@ class TuningProblem:
                 "name": self.controller_name,
                 "settings": settings,
                 "design": design,
-                "tune": {g.name: {"low": g.low, "high": g.high, "scale": g.scale}
-                         for g in self.tuned},  # fmt: skip
+                "tune": {
+                    g.name: {"low": g.low, "high": g.high, "scale": g.scale} for g in self.tuned
+                },  # fmt: skip
             },
             "objective": {
                 **dataclasses.asdict(self.objective),
@@ -320,8 +322,9 @@ class TuningProblem:
                     "max_steps": self.integrator.max_steps,
                 },
             },
-            "optimizer": {k: v for k, v in dataclasses.asdict(self.optimizer).items()
-                          if v is not None},  # fmt: skip
+            "optimizer": {
+                k: v for k, v in dataclasses.asdict(self.optimizer).items() if v is not None
+            },  # fmt: skip
             "execution": {"workers": self.workers},
         }
         if self.scheduler is not None:
@@ -357,8 +360,7 @@ def _plant(ctx: _Ctx, data: Mapping, dist: Mapping) -> tuple[Plant, str]:
             lvals[k] = tuple(ctx.number(f"{key}[{i}]", x) for i, x in enumerate(v))
         else:
             lvals[k] = ctx.number(key, v)
-    load = ctx.build("plant.load_coefficients", lambda **kw: dataclasses.replace(base, **kw),
-                     lvals)
+    load = ctx.build("plant.load_coefficients", lambda **kw: dataclasses.replace(base, **kw), lvals)
     sub = {}
     for name, cls in (("variation", Variation), ("sensors", Sensors)):
         raw = data.get(name, {})
@@ -462,8 +464,11 @@ def _controller(ctx: _Ctx, data, plant: Plant):
         low = ctx.number(f"{key}.low", spec.get("low", gt.BOUNDS[i][0]), unit=unit)
         high = ctx.number(f"{key}.high", spec.get("high", gt.BOUNDS[i][1]), unit=unit)
         if not low < high:
-            raise ctx.error(key, f"expected low < high [{unit}], got low = {low!r}, "
-                            f"high = {high!r}" + (" (reversed)" if low > high else " (empty)"))
+            raise ctx.error(
+                key,
+                f"expected low < high [{unit}], got low = {low!r}, "
+                f"high = {high!r}" + (" (reversed)" if low > high else " (empty)"),
+            )
         scale = ctx.choice(f"{key}.scale", spec.get("scale", gt.SCALES[i]), ("linear", "log"))
         if scale == "log" and low <= 0:
             raise ctx.error(f"{key}.low", f"a log scale needs low > 0, got {low!r}")
@@ -514,7 +519,11 @@ def _objective(ctx: _Ctx, data, references):
     used = {k for k, _ in terms} | {c.metric for c in cons}
     for m in ("overshoot", "settling_time"):
         if m in used:
-            bad = [r.r for r in references if not r.is_step or float(r.signal(np.array([1.0]))[0][0]) == 0]
+            bad = [
+                r.r
+                for r in references
+                if not r.is_step or float(r.signal(np.array([1.0]))[0][0]) == 0
+            ]
             if bad:
                 raise ctx.error("objective.constraint", f"{m} needs step references with a "
                                 f"non-zero amplitude, got {bad}")  # fmt: skip
@@ -597,8 +606,10 @@ def problem_from_dict(data: Mapping, source: str = "<dict>") -> TuningProblem:
             oos_seed = ctx.integer("uncertainty.out_of_sample.seed",
                                    oos.get("seed", uncertainty.seed + 1), 0)  # fmt: skip
             if oos_seed == uncertainty.seed:
-                raise ctx.error("uncertainty.out_of_sample.seed", f"must differ from "
-                                f"uncertainty.seed = {uncertainty.seed}, got {oos_seed}")
+                raise ctx.error(
+                    "uncertainty.out_of_sample.seed",
+                    f"must differ from uncertainty.seed = {uncertainty.seed}, got {oos_seed}",
+                )
             oos_n = ctx.integer("uncertainty.out_of_sample.n", oos.get("n", 4 * uncertainty.n), 1)
     optimizer = _optimizer(ctx, data.get("optimizer"))
     ex = data.get("execution", {})
@@ -649,7 +660,7 @@ def save_problem(problem: TuningProblem, path) -> Path:
     return write_json_atomic(Path(path), problem.to_dict())
 
 
-EXAMPLE = '''\
+EXAMPLE = """\
 # A tuning problem for `ehss tune problem.toml --out DIR` (schema: docs/tuning.md).
 # Every quantity is SI; the unit is beside each key. Only [controller] is required.
 
@@ -730,4 +741,4 @@ updating = "deferred"
 [execution]
 workers = 1                     # processes (-1 = all cores)
 # scheduler = "tcp://host:8786" # Dask scheduler
-'''
+"""

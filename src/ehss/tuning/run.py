@@ -69,7 +69,7 @@ def _de(func, problem: TuningProblem, workers, budget: int | None = None):
     nfev = [0]
 
     def to_x(U):
-        return np.where(log[:, None], 10.0 ** U, U).T  # (S, D)
+        return np.where(log[:, None], 10.0**U, U).T  # (S, D)
 
     def f(U):  # scipy vectorized: U (D, S) -> (S,)
         U = np.asarray(U, dtype=float).reshape(D, -1)
@@ -87,7 +87,7 @@ def _de(func, problem: TuningProblem, workers, budget: int | None = None):
         atol=0.0, polish=False, vectorized=True, updating="deferred", init="latinhypercube",
         rng=_rng(problem), callback=cb,
     )  # fmt: skip
-    x = np.where(log, 10.0 ** res.x, res.x)
+    x = np.where(log, 10.0**res.x, res.x)
     fun = float(res.fun) if res.fun < 1e300 else math.inf
     return OptimizeResult(
         x=x, fun=fun, nfev=nfev[0], nit=int(res.nit), success=bool(np.isfinite(fun)),
@@ -254,10 +254,19 @@ def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=N
     out.mkdir(parents=True, exist_ok=True)
     save_problem(problem, saved)
     agg = problem.aggregate
-    log(f"tuning {problem.controller_name} ({', '.join(problem.names)}) with "
-        f"{problem.optimizer.method} on {len(plants)} plant(s), aggregate {agg.label()}")
-    res = solve(problem, plants, workers=workers, scheduler=scheduler,
-                checkpoint=out / "optimizer.ckpt.npz", resume=resume, progress=progress)
+    log(
+        f"tuning {problem.controller_name} ({', '.join(problem.names)}) with "
+        f"{problem.optimizer.method} on {len(plants)} plant(s), aggregate {agg.label()}"
+    )
+    res = solve(
+        problem,
+        plants,
+        workers=workers,
+        scheduler=scheduler,
+        checkpoint=out / "optimizer.ckpt.npz",
+        resume=resume,
+        progress=progress,
+    )
     best = _best_record(problem, res, agg.label())
     runs = {"tuned": res}
     nominal_res = None
@@ -288,8 +297,17 @@ def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=N
         ctrls["nominal-tuned"] = controller_with(problem, nominal_res.x)
     resp_rows, resp_figs = [], []
     for k, ref in enumerate(problem.references):
-        sims = [simulate(problem.plant, c, ref.signal, objective=problem.objective,
-                         integrator=problem.integrator, refine=5) for c in ctrls.values()]
+        sims = [
+            simulate(
+                problem.plant,
+                c,
+                ref.signal,
+                objective=problem.objective,
+                integrator=problem.integrator,
+                refine=5,
+            )
+            for c in ctrls.values()
+        ]
         png = out / f"responses_{k}.png"
         plot_response(sims, list(ctrls), png, title=f"{problem.controller_name}, {ref.r}")
         resp_figs.append((png, f"Nominal plant, r = {ref.r}"))
@@ -326,8 +344,13 @@ def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=N
         sections.append({"title": "Out of sample", "body": "The corners sampler has no random "
                          "draw: no out-of-sample set."})  # fmt: skip
     else:
-        sections.append({"title": "Out of sample", "body": "No [uncertainty] table: the "
-                         "problem is nominal, there is no scenario set to check against."})
+        sections.append(
+            {
+                "title": "Out of sample",
+                "body": "No [uncertainty] table: the "
+                "problem is nominal, there is no scenario set to check against.",
+            }
+        )
     write_json_atomic(out / "best.json", best)
     write_report(out, f"ehss tune: {problem.controller_name}", sections, _provenance(problem))
     return best
@@ -351,8 +374,12 @@ def _oos_section(problem, out, fresh, C, labels) -> dict:
     from ..uncertainty.plots import plot_ecdf
     from ..uncertainty.stats import Aggregate
 
-    aggs = {"mean": Aggregate("mean"), "worst": Aggregate("worst"),
-            "CVaR_0.9": Aggregate("cvar", 0.9), problem.aggregate.label(): problem.aggregate}
+    aggs = {
+        "mean": Aggregate("mean"),
+        "worst": Aggregate("worst"),
+        "CVaR_0.9": Aggregate("cvar", 0.9),
+        problem.aggregate.label(): problem.aggregate,
+    }
     aggs = {k: a for k, a in aggs.items() if a.kind != "nominal"}  # fmt: skip
     rows, summary = [], {}
     for i, lab in enumerate(labels):
@@ -369,8 +396,10 @@ def _oos_section(problem, out, fresh, C, labels) -> dict:
             w.writerow([j, *(repr(float(v)) for v in fresh.values[j]),
                         *(repr(float(C[i, j])) if np.isfinite(C[i, j]) else ""
                           for i in range(len(labels)))])  # fmt: skip
-    write_json_atomic(out / "out_of_sample.json", {
-        "seed": fresh.seed, "n": len(fresh), "sampler": fresh.sampler, "summary": summary})
+    write_json_atomic(
+        out / "out_of_sample.json",
+        {"seed": fresh.seed, "n": len(fresh), "sampler": fresh.sampler, "summary": summary},
+    )
     png = out / "out_of_sample_ecdf.png"
     plot_ecdf({lab: C[i] for i, lab in enumerate(labels)}, xlabel="cost per scenario",
               log=bool((C[np.isfinite(C)] > 0).all()), path=png)  # fmt: skip
@@ -385,7 +414,18 @@ def _oos_section(problem, out, fresh, C, labels) -> dict:
                       "relative to nominal-tuned).")  # fmt: skip
     body = (f"Fresh {fresh.sampler} set of {len(fresh)} scenarios (seed {fresh.seed}, disjoint "
             f"from the tuning set).{better}")  # fmt: skip
-    return {"summary": summary, "section": {
-        "title": "Out of sample", "body": body, "figures": [(png, "ECDF of the cost per scenario")],
-        "tables": [{"caption": "Cost over the fresh scenarios",
-                    "header": ["gains", *aggs, "median", "failed"], "rows": rows}]}}
+    return {
+        "summary": summary,
+        "section": {
+            "title": "Out of sample",
+            "body": body,
+            "figures": [(png, "ECDF of the cost per scenario")],
+            "tables": [
+                {
+                    "caption": "Cost over the fresh scenarios",
+                    "header": ["gains", *aggs, "median", "failed"],
+                    "rows": rows,
+                }
+            ],
+        },
+    }
