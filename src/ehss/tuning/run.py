@@ -51,6 +51,11 @@ def _eval_kwargs(workers, scheduler) -> dict:
     return {"vectorized": True}
 
 
+# What DE sees for a failed candidate: finite (scipy needs it) and small enough that the
+# spread of the population energies it computes does not overflow.
+_DE_FAILED = 1e100
+
+
 def _de(func, problem: TuningProblem, workers, budget: int | None = None):
     """scipy's differential evolution at the ABC's evaluation budget, log dims in log10."""
     from scipy.optimize import OptimizeResult, differential_evolution
@@ -76,7 +81,7 @@ def _de(func, problem: TuningProblem, workers, budget: int | None = None):
         vals = np.asarray(func(to_x(U)), dtype=float).ravel()
         nfev[0] += vals.size
         best[0] = min(best[0], float(np.min(np.where(np.isfinite(vals), vals, np.inf))))
-        return np.where(np.isfinite(vals), vals, 1e300)
+        return np.where(np.isfinite(vals), vals, _DE_FAILED)
 
     def cb(*_a, **_k):
         history.append(best[0])
@@ -88,7 +93,7 @@ def _de(func, problem: TuningProblem, workers, budget: int | None = None):
         rng=_rng(problem), callback=cb,
     )  # fmt: skip
     x = np.where(log, 10.0**res.x, res.x)
-    fun = float(res.fun) if res.fun < 1e300 else math.inf
+    fun = float(res.fun) if res.fun < _DE_FAILED else math.inf
     return OptimizeResult(
         x=x, fun=fun, nfev=nfev[0], nit=int(res.nit), success=bool(np.isfinite(fun)),
         message=str(res.message), history=np.array(history), stop_reason="max_cycles",
