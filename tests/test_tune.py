@@ -449,7 +449,7 @@ def test_table2_problem_through_ehss_tune_is_the_registry_run_bit_for_bit(tmp_pa
 def test_table2_problem_uses_the_registry_objective_and_stream():
     """Fast half of the key check: same adapter, same integrator, same seed stream."""
     from ehss.experiments.registry import REGISTRY
-    from ehss.experiments.runner import make_plant
+    from ehss.experiments.common import make_plant
     from ehss.tuning import ClosedLoopObjective, make_objective
     from ehss.tuning.run import _rng
 
@@ -462,3 +462,15 @@ def test_table2_problem_uses_the_registry_objective_and_stream():
     a = _rng(p).random(5)
     b = np.random.default_rng(np.random.SeedSequence(spec.seed).spawn(spec.n_runs)[0]).random(5)
     np.testing.assert_array_equal(a, b)
+
+
+def test_best_json_reads_back_through_the_robustness_gains_reader(tmp_path):
+    from ehss.cli import read_gains_file
+    from ehss.controllers import controller_from_name
+
+    p = problem_from_dict(small())
+    best = tune(p.with_optimizer(max_cycles=1), tmp_path, log=lambda m: None)
+    gains, settings = read_gains_file(tmp_path / "best.json", p.controller_name)
+    ctrl = controller_from_name(p.controller_name, **settings, **gains)
+    assert ctrl.gains.as_dict() == best["gains"]
+    assert ctrl.settings() == p.controller.settings()

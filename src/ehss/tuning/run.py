@@ -218,7 +218,7 @@ def _best_record(problem: TuningProblem, res, label: str) -> dict:
 
 def _provenance(problem: TuningProblem) -> dict:
     from .. import __version__
-    from ..experiments.runner import git_revision
+    from ..experiments.common import git_revision
 
     o = problem.optimizer
     return {"ehss version": __version__, "git revision": git_revision(),
