@@ -448,8 +448,8 @@ def test_table2_problem_through_ehss_tune_is_the_registry_run_bit_for_bit(tmp_pa
 
 def test_table2_problem_uses_the_registry_objective_and_stream():
     """Fast half of the key check: same adapter, same integrator, same seed stream."""
-    from ehss.experiments.registry import REGISTRY
     from ehss.experiments.common import make_plant
+    from ehss.experiments.registry import REGISTRY
     from ehss.tuning import ClosedLoopObjective, make_objective
     from ehss.tuning.run import _rng
 
