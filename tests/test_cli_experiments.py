@@ -63,8 +63,11 @@ def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
                 assert lo <= v <= hi
         assert "Beyond the paper" in html.read_text()
     elif spec.kind == "robustness":
-        s = json.loads((tmp_path / "robustness" / "constant" / "summary.json").read_text())
-        assert s["n_scenarios"] >= 2
+        s = json.loads((tmp_path / "robustness" / "robustness.json").read_text())
+        assert s["n_scenarios"] == 8  # the quick budget
+        labels = set(s["evidence"]["robustness"]["step:0.2"])
+        assert {"ABC-BSC (paper)", "ABC-BSC (CE)", "BSC", "SMC", "PID", "ARC"} == labels
+        assert len(s["evidence"]["varying"]) == 4 and len(s["digital"]) == 12
         assert "Ledger of the paper" in html.read_text()
     else:
         assert spec.kind == "landscape"

@@ -311,3 +311,20 @@ def test_batch_caps_abandon_with_a_lower_bound_and_leave_others_exact():
     assert cap[0] <= capped.objective[0] <= full.objective[0]
     assert capped.objective[1] == full.objective[1]
     assert capped.metrics[0, 10] < full.metrics[0, 10]  # fewer steps: the run stopped early
+
+
+def test_batch_columns_tune_settings_beside_the_gains():
+    """k_o and epsilon are tunable settings: a batch over (lam, k_o, epsilon) equals
+    single runs of controllers built with those values."""
+    ctrl = AdaptiveBackstepping(variant="certainty-equivalence")
+    assert ctrl.tunable_names() == ("lam", "gamma_a", "k_o", "epsilon")
+    rows = np.array([[12.0, 2.0, 1e-4], [15.0, 0.5, 1e-3]])
+    b = simulate_batch(PLANT, ctrl, STEP, rows, objective=SHORT, columns=("lam", "k_o", "epsilon"))
+    for row, obj in zip(rows, b.objective, strict=True):
+        single = ctrl.replace(gains=BacksteppingGains(row[0], ctrl.gains.gamma_a), k_o=row[1],
+                              epsilon=row[2])  # fmt: skip
+        assert simulate(PLANT, single, STEP, objective=SHORT).objective == obj
+    v = ctrl.tunable_vector()
+    assert ctrl.with_tunables(v) == ctrl
+    with pytest.raises(ValueError, match="no gain or tunable setting 'variant'"):
+        simulate_batch(PLANT, ctrl, STEP, rows[:, :1], columns=("variant",))

@@ -267,6 +267,7 @@ def test_costs_terms_penalties_and_rejects_from_the_batch():
         objective=p.objective,
         integrator=p.integrator,
         grid=True,
+        columns=p.controller.tunable_names(),
     )
     r = ref.signal(res.t_grid)[0]
     gm = grid_metrics(res.t_grid, res.x_grid, r, 0.2)
@@ -474,3 +475,29 @@ def test_best_json_reads_back_through_the_robustness_gains_reader(tmp_path):
     ctrl = controller_from_name(p.controller_name, **settings, **gains)
     assert ctrl.gains.as_dict() == best["gains"]
     assert ctrl.settings() == p.controller.settings()
+
+
+def test_tuning_k_o_and_epsilon_beside_the_gains(tmp_path, capsys):
+    """The issue's second problem: k_o and epsilon tuned with lambda and gamma_a; best.json
+    carries them and `ehss simulate --gains` scores the same cost."""
+    d = small()
+    d["controller"]["tune"]["k_o"] = {"low": 0.5, "high": 5.0}
+    d["controller"]["tune"]["epsilon"] = {}  # the documented default box, log scale
+    p = problem_from_dict(d)
+    assert p.names == ("lam", "gamma_a", "k_o", "epsilon")
+    assert p.bounds[3] == (1e-6, 1e-1) and p.scales[3] == "log"
+    prob = tmp_path / "p.json"
+    prob.write_text(json.dumps(d))
+    out = tmp_path / "out"
+    assert main(["tune", str(prob), "--out", str(out)]) == 0
+    best = strict_json(out / "best.json")
+    assert set(best["gains"]) == {"lam", "gamma_a", "k_o", "epsilon"}
+    assert 0.5 <= best["gains"]["k_o"] <= 5.0 and best["settings"]["k_o"] == best["gains"]["k_o"]
+    sim = tmp_path / "sim"
+    main(["simulate", "--problem", str(prob), "--gains", str(out / "best.json"),
+          "--out", str(sim), "--refine", "1"])  # fmt: skip
+    assert strict_json(sim / "summary.json")["cost_nominal"] == pytest.approx(
+        best["objective"], rel=1e-12)  # fmt: skip
+    with pytest.raises(ValueError, match="no gain 'k_0'.*did you mean 'k_o'"):
+        d["controller"]["tune"]["k_0"] = {}
+        problem_from_dict(d)

@@ -167,8 +167,8 @@ def _cmd_simulate_problem(args) -> int:
     problem = load_problem(args.problem)
     controller = read_gains(problem, args.gains) if args.gains else problem.controller
     out = check_out_dir(args.out)
-    G = controller.gains.to_vector()[None, :]
-    tuned_x = G[:, [controller.gains_type.NAMES.index(n) for n in problem.names]]
+    G = controller.tunable_vector()[None, :]
+    tuned_x = G[:, [controller.tunable_names().index(n) for n in problem.names]]
     nominal_cost = float(RobustObjective(problem, [problem.plant])(tuned_x)[0])
     robust = None
     if problem.uncertainty is not None:

@@ -534,6 +534,7 @@ def simulate_batch(
     integrator: Integrator | None = None,
     caps=None,
     grid: bool = False,
+    columns=None,
 ) -> BatchResult:
     """Score many gain vectors, on one plant or on each of many, in one compiled call.
 
@@ -557,6 +558,9 @@ def simulate_batch(
     grid : bool
         Also return position and applied current on the objective grid (for envelopes);
         no per-step state is kept.
+    columns : sequence of str, optional
+        What the columns of ``gains`` are: gains or tunable settings of the controller
+        (``controller.tunable_names()``, e.g. ``k_o``, ``epsilon``); default its gains.
 
     Candidates that fail score +inf; nothing raises for a candidate. The ``"radau"``
     method is not available here.
@@ -565,11 +569,12 @@ def simulate_batch(
     integrator = integrator or Integrator()
     reference = _as_reference(reference)
     gains = np.atleast_2d(np.asarray(gains, dtype=float))
-    names = controller.gains_type.NAMES
+    names = tuple(controller.gains_type.NAMES if columns is None else columns)
     if gains.ndim != 2 or gains.shape[1] != len(names):
         raise ValueError(
             f"gains must have shape (n, {len(names)}) with columns {names}, got {gains.shape}"
         )
+    slots = list(controller.slots_of(names))
     if integrator.method == "radau":
         raise ValueError("simulate_batch supports methods 'sdirk', 'rodas', 'rk4', not 'radau'")
     plants = [plant] if plants is None else list(plants)
@@ -582,7 +587,7 @@ def simulate_batch(
     PP = np.tile(np.stack([q[0] for q in prepared]), (n_g, 1))
     X0 = np.tile(np.stack([q[4] for q in prepared]), (n_g, 1))
     CP = np.tile(cp, (n_rows, 1))
-    CP[:, list(controller.gain_slots)] = np.repeat(gains, n_p, axis=0)
+    CP[:, slots] = np.repeat(gains, n_p, axis=0)
     DP = np.tile(dp, (n_rows, 1))
     if caps is None:
         caps = np.full(n_rows, math.inf)

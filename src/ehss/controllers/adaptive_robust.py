@@ -125,6 +125,10 @@ class AdaptiveRobust(Controller):
     title: ClassVar[str] = "adaptive robust control (Yao): projection adaptation + smooth robust"
     gains_type: ClassVar[type] = ARCGains
     gain_slots: ClassVar[tuple[int, ...]] = (A_K1, A_K2, A_K3, A_GAM)
+    SETTING_SLOTS: ClassVar[dict] = {
+        "eps2": (A_EPS2, (1e-2, 1e4), "log", "m^2/s^3"),
+        "eps3": (A_EPS3, (1.0, 1e8), "log", "m^2/s^5"),
+    }
 
     def __post_init__(self):
         if not isinstance(self.gains, ARCGains):

@@ -266,6 +266,10 @@ class AdaptiveBackstepping(Controller):
 
     # Slots of the tunable gains in the flat vector, in BacksteppingGains.NAMES order.
     gain_slots: ClassVar[tuple[int, ...]] = (C_LAM, C_GAMMA)
+    SETTING_SLOTS: ClassVar[dict] = {
+        "k_o": (C_KO, (0.1, 100.0), "log", "1"),
+        "epsilon": (C_EPS, (1e-6, 1e-1), "log", "unit of h"),
+    }
     gains_type: ClassVar[type] = BacksteppingGains
 
 

@@ -91,6 +91,58 @@ class Controller:
     #: True if the continuous law switches discontinuously (no error-controlled method can
     #: step across it; ``Integrator(method="auto")`` then uses fixed-step RK4).
     discontinuous: ClassVar[bool] = False
+    #: Settings an optimizer may tune beside the gains: name -> (slot in the vector,
+    #: default search bounds, scale "linear" | "log", unit).
+    SETTING_SLOTS: ClassVar[dict[str, tuple[int, tuple[float, float], str, str]]] = {}
+
+    @classmethod
+    def tunable_names(cls) -> tuple[str, ...]:
+        """The gains, then the tunable settings (``SETTING_SLOTS``)."""
+        return tuple(cls.gains_type.NAMES) + tuple(cls.SETTING_SLOTS)
+
+    @classmethod
+    def slots_of(cls, names) -> tuple[int, ...]:
+        """Vector slots of gains or tunable settings ``names``."""
+        out = []
+        for n in names:
+            if n in cls.gains_type.NAMES:
+                out.append(cls.gain_slots[cls.gains_type.NAMES.index(n)])
+            elif n in cls.SETTING_SLOTS:
+                out.append(cls.SETTING_SLOTS[n][0])
+            else:
+                raise ValueError(
+                    f"controller {cls.name!r} has no gain or tunable setting {n!r}; tunable: "
+                    f"{list(cls.tunable_names())}"
+                )
+        return tuple(out)
+
+    @classmethod
+    def tunable_info(cls, name: str) -> tuple[tuple[float, float], str, str]:
+        """(default bounds, scale, unit) of a gain or tunable setting."""
+        gt = cls.gains_type
+        if name in gt.NAMES:
+            i = gt.NAMES.index(name)
+            return tuple(gt.BOUNDS[i]), gt.SCALES[i], (gt.UNITS[i] if gt.UNITS else "")
+        if name in cls.SETTING_SLOTS:
+            _, bounds, scale, unit = cls.SETTING_SLOTS[name]
+            return tuple(bounds), scale, unit
+        cls.slots_of([name])  # raises with the list of tunable names
+        raise AssertionError
+
+    def tunable_vector(self) -> np.ndarray:
+        """Current values of :meth:`tunable_names`."""
+        extra = [float(getattr(self, n)) for n in self.SETTING_SLOTS]
+        return np.concatenate([self.gains.to_vector(), extra])
+
+    def with_tunables(self, vector):
+        """A copy with gains and tunable settings from ``vector`` (tunable_names order)."""
+        v = np.asarray(vector, dtype=float).ravel()
+        names = self.tunable_names()
+        if v.shape != (len(names),):
+            raise ValueError(f"vector must have {len(names)} entries {names}, got {v.shape}")
+        ng = len(self.gains_type.NAMES)
+        changes = {n: float(x) for n, x in zip(names[ng:], v[ng:], strict=True)}
+        return dataclasses.replace(self.with_gains(v[:ng]), **changes)
 
     @property
     def n_states(self) -> int:

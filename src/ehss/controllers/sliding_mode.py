@@ -79,6 +79,7 @@ class SlidingMode(Controller):
     name: ClassVar[str] = "sliding-mode"
     title: ClassVar[str] = "conventional sliding-mode control (the figures' SMC)"
     gain_slots: ClassVar[tuple[int, ...]] = (S_OMEGA, S_ETA)
+    SETTING_SLOTS: ClassVar[dict] = {"boundary_layer": (S_PHI, (1e-2, 1e3), "log", "m/s^2")}
     gains_type: ClassVar[type] = SlidingModeGains
 
     def __post_init__(self):

@@ -451,30 +451,33 @@ def _controller(ctx: _Ctx, data, plant: Plant):
         raise ctx.error("controller.tune", f"expected at least one [controller.tune.GAIN] table; "
                         f"{name} has gains {list(gt.NAMES)}")  # fmt: skip
     tuned = []
+    tunable = controller.tunable_names()
     for g, spec in tune.items():
         key = f"controller.tune.{g}"
-        if g not in gt.NAMES:
-            close = difflib.get_close_matches(g, list(gt.NAMES), n=1, cutoff=0.5)
+        if g not in tunable:
+            close = difflib.get_close_matches(g, list(tunable), n=1, cutoff=0.5)
             hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ctx.error(key, f"controller {name!r} has no gain {g!r}{hint} (gains: "
-                            f"{', '.join(gt.NAMES)})")  # fmt: skip
+            raise ctx.error(key, f"controller {name!r} has no gain {g!r}{hint} (gains and "
+                            f"tunable settings: {', '.join(tunable)})")  # fmt: skip
         ctx.keys(key, spec, ("low", "high", "scale"))
-        i = gt.NAMES.index(g)
-        unit = gt.UNITS[i] if gt.UNITS else ""
-        low = ctx.number(f"{key}.low", spec.get("low", gt.BOUNDS[i][0]), unit=unit)
-        high = ctx.number(f"{key}.high", spec.get("high", gt.BOUNDS[i][1]), unit=unit)
+        (blo, bhi), bscale, unit = type(controller).tunable_info(g)
+        low = ctx.number(f"{key}.low", spec.get("low", blo), unit=unit)
+        high = ctx.number(f"{key}.high", spec.get("high", bhi), unit=unit)
         if not low < high:
             raise ctx.error(
                 key,
                 f"expected low < high [{unit}], got low = {low!r}, "
                 f"high = {high!r}" + (" (reversed)" if low > high else " (empty)"),
             )
-        scale = ctx.choice(f"{key}.scale", spec.get("scale", gt.SCALES[i]), ("linear", "log"))
+        scale = ctx.choice(f"{key}.scale", spec.get("scale", bscale), ("linear", "log"))
         if scale == "log" and low <= 0:
             raise ctx.error(f"{key}.low", f"a log scale needs low > 0, got {low!r}")
-        try:  # each end of the box must be a valid gain of this controller
+        try:  # each end of the box must be a valid value for this controller
+            j = tunable.index(g)
             for v in (low, high):
-                controller.with_gains(dataclasses.replace(controller.gains, **{g: v}))
+                vec = controller.tunable_vector()
+                vec[j] = v
+                controller.with_tunables(vec)
         except ValueError as exc:
             raise ctx.error(key, str(exc)) from None
         tuned.append(TunedGain(g, low, high, scale))

@@ -108,15 +108,15 @@ class RobustObjective:
     def __init__(self, problem, plants):
         self.problem = problem
         self.plants = list(plants)
-        names = problem.controller.gains_type.NAMES
+        names = problem.controller.tunable_names()
         self._cols = [names.index(n) for n in problem.names]
-        self._base = problem.controller.gains.to_vector()
+        self._base = problem.controller.tunable_vector()
         self.n_calls = 0
         self.n_runs = 0
         self.n_failed_runs = 0
 
     def full_gains(self, X) -> np.ndarray:
-        """Every gain of the controller for each row of tuned gains ``X``."""
+        """Every gain and tunable setting (``tunable_names()`` order) for each row of ``X``."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         G = np.tile(self._base, (X.shape[0], 1))
         G[:, self._cols] = X
@@ -133,6 +133,7 @@ class RobustObjective:
             res = simulate_batch(
                 p.plant, p.controller, ref.signal, G, plants=self.plants,
                 objective=p.objective, integrator=p.integrator, grid=p.needs_grid,
+                columns=p.controller.tunable_names(),
             )  # fmt: skip
             cost, _ = run_costs(p, res, ref)
             self.n_runs += cost.size

@@ -146,7 +146,7 @@ def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoi
 def controller_with(problem: TuningProblem, x):
     """The problem's controller with the tuned gains ``x`` (``problem.names`` order)."""
     G = RobustObjective(problem, [problem.plant]).full_gains(x)[0]
-    return problem.controller.with_gains(G)
+    return problem.controller.with_tunables(G)
 
 
 def read_gains(problem: TuningProblem, path):
@@ -165,12 +165,12 @@ def read_gains(problem: TuningProblem, path):
             f"{path}: controller: the gains are for {data.get('controller')!r}, the problem "
             f"{problem.source} tunes {problem.controller_name!r}"
         )
-    names = problem.controller.gains_type.NAMES
+    names = problem.controller.tunable_names()
     gains = data["gains"]
     unknown = sorted(set(gains) - set(names))
     if unknown:
         raise ValueError(f"{path}: gains: unknown gain(s) {unknown} (valid: {list(names)})")
-    vec = problem.controller.gains.to_vector()
+    vec = problem.controller.tunable_vector()
     for i, n in enumerate(names):
         if n in gains:
             v = gains[n]
@@ -178,7 +178,7 @@ def read_gains(problem: TuningProblem, path):
                 raise ValueError(f"{path}: gains.{n}: expected a finite number, got {v!r}")
             vec[i] = float(v)
     try:
-        return problem.controller.with_gains(vec)
+        return problem.controller.with_tunables(vec)
     except ValueError as exc:
         raise ValueError(f"{path}: gains: {exc}") from None
 
@@ -203,7 +203,10 @@ def _best_record(problem: TuningProblem, res, label: str) -> dict:
     settings = ctrl.settings()
     return {
         "controller": problem.controller_name,
-        "gains": ctrl.gains.as_dict(),
+        # the gains, and the tuned settings (k_o, epsilon, ...) beside them
+        "gains": {**ctrl.gains.as_dict(),
+                  **{n: float(getattr(ctrl, n)) for n in problem.names
+                     if n in ctrl.SETTING_SLOTS}},  # fmt: skip
         "settings": settings,
         "tuned": list(problem.names),
         "objective": float(res.fun),
