@@ -58,9 +58,8 @@ def main() -> None:
         ra.append(ta)
         print(f"before {tb:7.2f} ms/candidate   after {ta:7.2f} ms/candidate   "
               f"ratio {ta / tb:5.3f}   same Obj sum: {sb == sa}")  # fmt: skip
-    print(
-        f"median ratio after/before: {statistics.median(a_ / b_ for a_, b_ in zip(ra, rb, strict=True)):.3f}"
-    )
+    ratios = [a_ / b_ for a_, b_ in zip(ra, rb, strict=True)]
+    print(f"median ratio after/before: {statistics.median(ratios):.3f}")
 
 
 if __name__ == "__main__":

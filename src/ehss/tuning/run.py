@@ -204,9 +204,10 @@ def _best_record(problem: TuningProblem, res, label: str) -> dict:
     return {
         "controller": problem.controller_name,
         # the gains, and the tuned settings (k_o, epsilon, ...) beside them
-        "gains": {**ctrl.gains.as_dict(),
-                  **{n: float(getattr(ctrl, n)) for n in problem.names
-                     if n in ctrl.SETTING_SLOTS}},  # fmt: skip
+        "gains": {
+            **ctrl.gains.as_dict(),
+            **{n: float(getattr(ctrl, n)) for n in problem.names if n in ctrl.SETTING_SLOTS},
+        },  # fmt: skip
         "settings": settings,
         "tuned": list(problem.names),
         "objective": float(res.fun),
