@@ -97,6 +97,9 @@ class ExperimentSpec:
     n_scenarios: int = 256
     robust_references: tuple[str, ...] = ("step:0.2", "sum-of-sines:0.05")
     digital_periods: tuple[float, ...] = (1e-4, 1e-3)
+    # Robust tuning: sample period [s] of the tuned digital loop, out-of-sample set size.
+    robust_sample_period: float = 1e-4
+    oos_scenarios: int = 64
     t_final: float = 20.0
     paper_values: dict = field(default_factory=dict)
     expected_time_s: float = 10.0
@@ -195,6 +198,11 @@ REGISTRY: dict[str, ExperimentSpec] = {
             expected_time_s=120.0,
         ),
         ExperimentSpec(
+            key="robust-tuning", kind="robust-tuning", paper_ref="(beyond the paper)",
+            title="The gains tuned for an uncertain plant and a digital controller",
+            colony_size=10, max_cycles=10, n_scenarios=8, expected_time_s=180.0,
+        ),
+        ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",
             title="Obj over the (lambda, gamma_a) box", variants=("paper", "certainty-equivalence"),
             expected_time_s=5.0,
@@ -212,6 +220,7 @@ QUICK = {
     "t_final": 2.0,
     "tuning_max_steps": 5000,
     "n_scenarios": 8,
+    "oos_scenarios": 8,
 }
 
 

@@ -10,6 +10,7 @@ from . import (
     chattering,  # noqa: F401
     landscape,  # noqa: F401
     response,  # noqa: F401
+    robust_tuning,  # noqa: F401
     robustness,  # noqa: F401
     table2,  # noqa: F401
 )
