@@ -69,6 +69,11 @@ def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
         assert {"ABC-BSC (paper)", "ABC-BSC (CE)", "BSC", "SMC", "PID", "ARC"} == labels
         assert len(s["evidence"]["varying"]) == 4 and len(s["digital"]) == 12
         assert "Ledger of the paper" in html.read_text()
+    elif spec.kind == "robust-tuning":
+        for name in ("gains", "gains_k_o_epsilon"):
+            best = json.loads((tmp_path / "robust_tuning" / name / "best.json").read_text())
+            assert 9 <= best["gains"]["lam"] <= 16 and "out_of_sample" in best
+        assert "Robust tuning" in html.read_text()
     else:
         assert spec.kind == "landscape"
         grid = np.loadtxt(tmp_path / "landscape" / "paper.csv", delimiter=",", skiprows=1)

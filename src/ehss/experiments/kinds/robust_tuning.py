@@ -145,7 +145,10 @@ def section(rep, produced):
             f"scored on {spec.oos_scenarios} fresh scenarios (another seed). " + verdict
             + " Full per-problem reports: robust_tuning/*/report.html."
         ),
-        "figures": [],
+        "figures": [
+            (f, f"Out of sample, {f.parent.name}: ECDF of the cost, robust vs nominal tuning")
+            for f in sorted((rep.out / "robust_tuning").glob("*/out_of_sample_ecdf.png"))
+        ],
         "tables": [
             {"caption": "Tuned gains and their out-of-sample cost",
              "header": ["problem", "tuned for", "gains", "lambda on its upper bound",
