@@ -102,6 +102,14 @@ def test_registered_toy_controller_shows_in_the_cli_and_simulates(tmp_path, caps
         rc = main(["simulate", "--controller", "toy-pid", "--set", "kp=0.1", "--t-final", "0.5",
                    "--out", str(out)])  # fmt: skip
         assert rc == 0 and (out / "summary.json").exists()
+        # ... and a tuning problem names it
+        from ehss.tuning import problem_from_dict
+
+        prob = problem_from_dict({
+            "controller": {"name": "toy-pid", "tune": {"kp": {}}},
+            "references": [{"r": "step:0.2"}], "objective": {"t_final": 0.5},
+        })  # fmt: skip
+        assert prob.controller_name == "toy-pid" and prob.names == ("kp",)
         ref = simulate(PLANT, PID(), STEP, objective=Objective(t_final=0.5))
         toy = simulate(PLANT, ToyPID(), STEP, objective=Objective(t_final=0.5))
         _same(ref.metrics, toy.metrics)

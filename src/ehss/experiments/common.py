@@ -15,9 +15,8 @@ import numpy as np
 from ..controllers.backstepping import coefficients
 from ..io import dumps_strict, write_json_atomic
 from ..plant import Disturbance, plant_from_name
+from ..report import PAPER_OPTIMUM  # noqa: F401  (one copy: (lambda, gamma_a) of Table 2)
 from .registry import ExperimentSpec
-
-PAPER_OPTIMUM = (13.5585, 1e-10)  # (lambda, gamma_a) of the paper's Table 2
 
 COMPARE = (
     ("ise", "ISE [m^2 s]"),
