@@ -198,7 +198,9 @@ def robust_to_uncertainty(ev, variant):
     for ref, r in runs:
         ok = r["failure_rate"] == 0 and r["q95_late"] <= 2 * r["nominal_late"]
         checks.append(ok)
-        nums.append(f"{ref}: {100 * r['failure_rate']:.1f} % failed, q95 late max|e1| "
+        why = "; ".join(f"{n} x {m}" for m, n in r.get("reasons", {}).items())
+        why = f" ({why})" if why else ""
+        nums.append(f"{ref}: {100 * r['failure_rate']:.1f} % failed{why}, q95 late max|e1| "
                     f"{_f(r['q95_late'])} vs nominal {_f(r['nominal_late'])} m, q95 Obj "
                     f"{_f(r['q95_objective'])} vs {_f(r['nominal_objective'])}")  # fmt: skip
     return Verdict(

@@ -96,6 +96,9 @@ class ExperimentSpec:
     uncertainty: dict = field(default_factory=lambda: dict(ROBUSTNESS_UNCERTAINTY))
     n_scenarios: int = 256
     robust_references: tuple[str, ...] = ("step:0.2", "sum-of-sines:0.05")
+    # Step budget of the robustness runs: a smooth loop on the sum of sines needs up to
+    # ~25 000 steps when the plant is perturbed; a chattering one is cut here (and says so).
+    robust_max_steps: int = 50000
     digital_periods: tuple[float, ...] = (1e-4, 1e-3)
     # Robust tuning: sample period [s] of the tuned digital loop, out-of-sample set size.
     robust_sample_period: float = 1e-4
