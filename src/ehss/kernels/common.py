@@ -11,6 +11,7 @@ import numpy as np
 from ..controllers.registry import control_law
 from ..plant import (
     N_PLANT_STATES,
+    P_PD,
     P_SDELAY,
     P_SNA,
     P_SNP,
@@ -152,3 +153,26 @@ def _check_state(t, y, u, pd, cap, m):
         m[M_TFAIL] = t
         return False
     return True
+
+
+@nb.njit(cache=True)
+def start_run(x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U,
+              m, f0):  # fmt: skip
+    """The first point of an error-controlled run, the same for every method: reset the
+    metrics, u(0) and x'(0) into ``f0``, record sample 0, check the state.
+
+    Returns (y, u, n_out, dt_store, ok); y is a copy of x0. When ``ok`` is False the run
+    has already ended (status set, one RHS evaluation counted).
+    """
+    _init_metrics(m)
+    y = x0.copy()
+    pd = pp[P_PD]
+    u = closed_loop(0.0, y, pp, rp, cp, dp, f0)
+    _record(0, 0.0, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+    _track_u(u, y, pd, m)
+    n_out = int(round(t_final / dt_obj)) * refine
+    dt_store = dt_obj / refine
+    ok = _check_state(0.0, y, u, pd, cap, m)
+    if not ok:
+        m[M_NRHS] = 1
+    return y, u, n_out, dt_store, ok

@@ -20,11 +20,11 @@ from .common import (
     M_STATUS,
     M_TFAIL,
     _check_state,
-    _init_metrics,
     _record,
     _track_u,
     closed_loop,
     control_only,
+    start_run,
 )
 from .linalg import _lu, _solve
 from .status import ST_MAXSTEPS, ST_UNDERFLOW
@@ -82,8 +82,6 @@ def rodas_run(
     """Integrate the closed loop with RODAS on [0, t_final]; metrics into ``m``."""
     n = x0.shape[0]
     pd = pp[P_PD]
-    _init_metrics(m)
-    y = x0.copy()
     f0 = np.empty(n)
     ft = np.empty(n)
     fp = np.empty(n)
@@ -100,13 +98,13 @@ def rodas_run(
     piv = np.empty(n, dtype=np.int64)
     sq = math.sqrt(2.220446049250313e-16)
 
+    y, u, n_out, dt_store, ok = start_run(
+        x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
+    )
+    if not ok:
+        return
     t = 0.0
-    u = closed_loop(t, y, pp, rp, cp, dp, f0)
     nrhs = 1
-    _record(0, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
-    _track_u(u, y, pd, m)
-    n_out = int(round(t_final / dt_obj)) * refine
-    dt_store = dt_obj / refine
     j_next = 1
     h = h_init
     h_old = h
@@ -115,9 +113,6 @@ def rodas_run(
     reject = False
     nstep = 0
     nrej = 0
-    if not _check_state(t, y, u, pd, cap, m):
-        m[M_NRHS] = nrhs
-        return
     while j_next <= n_out:
         if nstep >= max_steps:
             m[M_STATUS] = ST_MAXSTEPS

@@ -21,10 +21,10 @@ from .common import (
     M_STATUS,
     M_TFAIL,
     _check_state,
-    _init_metrics,
     _record,
     _track_u,
     closed_loop,
+    start_run,
 )
 from .linalg import _lu, _norm, _solve
 from .status import ST_MAXSTEPS, ST_UNDERFLOW
@@ -149,8 +149,6 @@ def sdirk_run(
     """
     n = x0.shape[0]
     pd = pp[P_PD]
-    _init_metrics(m)
-    y = x0.copy()
     f0 = np.empty(n)
     f1 = np.empty(n)
     fp = np.empty(n)
@@ -163,13 +161,13 @@ def sdirk_run(
     E = np.empty((n, n))
     piv = np.empty(n, dtype=np.int64)
 
+    y, u, n_out, dt_store, ok = start_run(
+        x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
+    )
+    if not ok:
+        return
     t = 0.0
-    u = closed_loop(t, y, pp, rp, cp, dp, f0)
     nrhs = 1
-    _record(0, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
-    _track_u(u, y, pd, m)
-    n_out = int(round(t_final / dt_obj)) * refine
-    dt_store = dt_obj / refine
     t_end = n_out * dt_store
     j_next = 1
     h = h_init
@@ -184,9 +182,6 @@ def sdirk_run(
     n_hist = 0
     u0 = u
     land = 0  # steps still forced to land on the grid after a failed interpolation check
-    if not _check_state(t, y, u, pd, cap, m):
-        m[M_NRHS] = nrhs
-        return
     while j_next <= n_out:
         if nstep >= max_steps:
             m[M_STATUS] = ST_MAXSTEPS
