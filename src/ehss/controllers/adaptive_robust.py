@@ -44,7 +44,7 @@ import numba as nb
 import numpy as np
 
 from ..plant import P_B, P_K, P_M, P_PD, P_S, P_VT, PAPER, EHSSParams
-from .base import Controller, Gains, check_design, check_sample_period
+from .base import Controller, Gains, check_design, check_sample_period, clip_to_box
 
 __all__ = ["ARCGains", "AdaptiveRobust"]
 
@@ -275,10 +275,4 @@ def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
 @nb.njit(cache=True)
 def project(z, cp):
     """Zero-order-hold analogue of Proj: keep theta_hat in its box."""
-    for i in range(3):
-        lo = cp[A_THMIN + i]
-        hi = cp[A_THMAX + i]
-        if z[i] < lo:
-            z[i] = lo
-        elif z[i] > hi:
-            z[i] = hi
+    clip_to_box(z, cp, A_THMIN, A_THMAX, 3)

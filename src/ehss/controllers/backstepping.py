@@ -34,7 +34,7 @@ import numba as nb
 import numpy as np
 
 from ..plant import P_ALPHA, P_B, P_B0, P_K, P_M, P_PD, P_S, P_VT, PAPER, EHSSParams, regressor
-from .base import Controller, Gains, check_design, check_sample_period
+from .base import Controller, Gains, check_design, check_sample_period, clip_to_box
 
 __all__ = [
     "BacksteppingGains",
@@ -420,10 +420,4 @@ def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
 def project(z, cp):
     """Zero-order-hold analogue of Proj: keep theta_hat in its box (projection law only)."""
     if cp[C_LAW] == 0.0:
-        for i in range(4):
-            lo = cp[C_THMIN + i]
-            hi = cp[C_THMAX + i]
-            if z[i] < lo:
-                z[i] = lo
-            elif z[i] > hi:
-                z[i] = hi
+        clip_to_box(z, cp, C_THMIN, C_THMAX, 4)

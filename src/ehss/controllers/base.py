@@ -32,9 +32,24 @@ import math
 from dataclasses import astuple, dataclass
 from typing import ClassVar
 
+import numba as nb
 import numpy as np
 
-__all__ = ["Gains", "Controller", "check_sample_period", "check_design"]
+__all__ = ["Gains", "Controller", "check_sample_period", "check_design", "clip_to_box"]
+
+
+@nb.njit(cache=True)
+def clip_to_box(z, cp, lo_slot, hi_slot, n):
+    """Clip z[0:n] into [cp[lo_slot + i], cp[hi_slot + i]]: the zero-order-hold analogue of
+    a projection (a sampled update may step over a bound that the continuous law would
+    stop at)."""
+    for i in range(n):
+        lo = cp[lo_slot + i]
+        hi = cp[hi_slot + i]
+        if z[i] < lo:
+            z[i] = lo
+        elif z[i] > hi:
+            z[i] = hi
 
 
 @dataclass(frozen=True)

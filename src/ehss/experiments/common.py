@@ -111,3 +111,17 @@ def _fmt(v, digits=6):
             return "inf" if v > 0 else str(v)
         return f"{v:.{digits}g}"
     return str(v)
+
+
+def reload_run(rep, done: Path, fp: str, label: str):
+    """A finished run saved at ``done`` if resuming and it is of this configuration
+    (fingerprint ``fp``), else None; says which in the log."""
+    if not (rep.resume and done.exists()):
+        return None
+    saved, why = _read_json(done)
+    if saved is not None and saved.get("fingerprint") == fp:
+        _log(f"{label}: reloaded")
+        return saved
+    why = why or "saved with another configuration (fingerprint differs)"
+    _log(f"{label}: {done} is not reusable ({why}); redoing this run")
+    return None

@@ -15,7 +15,15 @@ from ...optimize import bee_colony
 from ...references import parse_reference
 from ...simulate import Integrator
 from ...tuning import ClosedLoopObjective
-from ..common import _TUNING_FIELDS, _fmt, _log, _read_json, _write_json, fingerprint, make_plant
+from ..common import (
+    _TUNING_FIELDS,
+    _fmt,
+    _log,
+    _write_json,
+    fingerprint,
+    make_plant,
+    reload_run,
+)
 from ..handlers import register_kind
 from .table2 import _checkpoint_for
 
@@ -41,13 +49,10 @@ def _tune(rep, spec, name: str) -> dict:
         done = folder / f"run{k}.json"
         label = f"beyond[{name}] run {k}/{spec.n_runs}"
         fp = fingerprint(spec, _TUNING_FIELDS, controller=name, run=k)
-        if rep.resume and done.exists():
-            saved, why = _read_json(done)
-            if saved is not None and saved.get("fingerprint") == fp:
-                runs.append(saved)
-                _log(f"{label}: reloaded")
-                continue
-            _log(f"{label}: {done} is not reusable ({why or 'another configuration'}); redoing")
+        saved = reload_run(rep, done, fp, label)
+        if saved is not None:
+            runs.append(saved)
+            continue
         ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, label)
         eval_kw = (
             {"workers": rep.client or rep.scheduler or rep.workers, "vectorized": False}

@@ -23,6 +23,7 @@ from ..common import (
     _write_json,
     fingerprint,
     make_plant,
+    reload_run,
 )
 from ..handlers import register_kind
 from ..registry import REGISTRY, ExperimentSpec
@@ -53,14 +54,10 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
         done = folder / f"run{k}.json"
         name = f"table2[{variant}] run {k}/{spec.n_runs}"
         fp = fingerprint(spec, _TUNING_FIELDS, variant=variant, run=k)
-        if rep.resume and done.exists():
-            saved, why = _read_json(done)
-            if saved is not None and saved.get("fingerprint") == fp:
-                runs.append(saved)
-                _log(f"{name}: reloaded")
-                continue
-            why = why or "saved with another configuration (fingerprint differs)"
-            _log(f"{name}: {done} is not reusable ({why}); redoing this run")
+        saved = reload_run(rep, done, fp, name)
+        if saved is not None:
+            runs.append(saved)
+            continue
         ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, name)
         tr = time.perf_counter()
         if rep.scheduler or rep.workers != 1:
