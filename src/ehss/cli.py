@@ -255,9 +255,9 @@ def _cmd_reproduce(args) -> int:
 def _cmd_list(args) -> int:
     from .experiments import REGISTRY
 
-    print(f"{'key':<10} {'paper':<20} {'expected':>9}  title")
+    print(f"{'key':<13} {'paper':<22} {'expected':>9}  title")
     for key, spec in REGISTRY.items():
-        print(f"{key:<10} {spec.paper_ref:<20} {spec.expected_time_s:>8.0f}s  {spec.title}")
+        print(f"{key:<13} {spec.paper_ref:<22} {spec.expected_time_s:>8.0f}s  {spec.title}")
     return 0
 
 

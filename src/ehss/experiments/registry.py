@@ -145,7 +145,8 @@ _TABLE2_PAPER = {
 }
 
 # expected_time_s: wall time measured in one full `ehss reproduce` on the 2-core development
-# machine (total 331 s; Table 2 294 s), rounded up; compile time (first run only) excluded.
+# machine on 2026-12-15 (total 645 s; Table 2 300 s, beyond 80 s, robustness 142 s after its
+# budget change, robust-tuning 112 s), rounded up; compile time (first run only) excluded.
 REGISTRY: dict[str, ExperimentSpec] = {
     s.key: s
     for s in (
@@ -157,11 +158,11 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="beyond", kind="beyond", paper_ref="(beyond the paper)",
             title="PID and adaptive robust control tuned by ABC on the Table 2 problem",
-            n_runs=1, max_cycles=50, expected_time_s=300.0,
+            n_runs=1, max_cycles=50, expected_time_s=90.0,
         ),
         ExperimentSpec(
             key="fig5", kind="response", paper_ref="Fig. 5", reference="step:0.2",
-            title="Output, r = 0.2 m: ABC-BSC vs BSC vs SMC", expected_time_s=5.0,
+            title="Output, r = 0.2 m: ABC-BSC vs BSC vs SMC (and PID, ARC)", expected_time_s=15.0,
         ),
         ExperimentSpec(
             key="fig6", kind="response", paper_ref="Fig. 6", reference="step:0.2",
@@ -198,12 +199,12 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="robustness", kind="robustness", paper_ref="(Abstract, Sec. 3, 5)",
             title="Parameter uncertainty, time-varying parameters and a digital loop",
-            expected_time_s=120.0,
+            expected_time_s=150.0,
         ),
         ExperimentSpec(
             key="robust-tuning", kind="robust-tuning", paper_ref="(beyond the paper)",
             title="The gains tuned for an uncertain plant and a digital controller",
-            colony_size=10, max_cycles=10, n_scenarios=8, expected_time_s=180.0,
+            colony_size=10, max_cycles=10, n_scenarios=8, expected_time_s=120.0,
         ),
         ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",
