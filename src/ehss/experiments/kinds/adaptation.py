@@ -66,12 +66,9 @@ def section(rep, produced):
         rows.append([label, _fmt(res.objective), *[_fmt(v, 4) for v in th]])
     header = ["run", "Obj", "theta_hat0(20)", "theta_hat1(20)", "theta_hat2(20)", "theta_hat3(20)"]
     body = (
-        "With the paper's single scalar gain, the xi3^2 component of theta_hat "
-        "(phi_3 ~ (1e6 Pa)^2) hits its box bound within about a millisecond and the other "
-        "components barely move, so Obj is flat in gamma_a. The normalised regressor scales "
-        "component i of the rate by (range_i / range_0)^2, which makes the gain isotropic in "
-        "box-normalised coordinates. True theta = "
-        f"{list(plant.load.theta)}; theta_hat(0) = [12500, 0, 0, 0]."
+        _findings(results) + " The normalised regressor scales component i of the rate by "
+        "(range_i / range_0)^2, which makes the gain isotropic in box-normalised coordinates. "
+        f"True theta = {list(plant.load.theta)}; theta_hat(0) = [12500, 0, 0, 0]."
     )
     return {
         "title": "What adaptation does",
@@ -82,3 +79,28 @@ def section(rep, produced):
 
 
 register_kind("adaptation", run=run, section=section, order=20)
+
+
+def _findings(results) -> str:
+    """Per run of the paper's scalar gain: when theta_hat3 (the xi3^2 component) first
+    reaches its box bound, and how far the other components move (share of their box)."""
+    from ...controllers import AdaptiveBackstepping
+
+    box = AdaptiveBackstepping()
+    lo, hi = np.array(box.theta_min), np.array(box.theta_max)
+    parts = []
+    for label, res in results.items():
+        if ", raw," not in label or not res.success:
+            continue
+        th = res.x[:, 3:7]
+        at = np.nonzero(th[:, 3] >= hi[3] * (1 - 1e-6))[0]
+        when = (
+            f"reaches its bound at t = {res.t[at[0]]:.3g} s"
+            if at.size
+            else "never reaches its bound"
+        )
+        moved = np.max(np.abs(th[:, :3] - th[0, :3]) / (hi[:3] - lo[:3]))
+        parts.append(f"{label}: theta_hat3 {when}; the others move by at most "
+                     f"{100 * moved:.2g} % of their box")  # fmt: skip
+    return ("With the paper's single scalar gain (raw regressor): " + "; ".join(parts) + "."
+            if parts else "")  # fmt: skip

@@ -197,20 +197,50 @@ def section(rep, produced):
             f"(relative spread of Obj {spread:.2e}, threshold 1e-3). Wall time "
             f"{s['wall_time_s']:.1f} s."
         )
-    body.append(
-        "\nThe paper reports Obj = 2.1368 at lambda = 13.5585, gamma_1 = 1e-10. Under this "
-        "package's interpretation (PAPER-SPEC), Obj falls monotonically with lambda over "
-        "[9, 16] and is flat in gamma_a (the xi3^2 estimate saturates at its box bound in "
-        "about a millisecond for every gamma_a), so ABC lands on the upper bound lambda = 16; "
-        "the objective scale (0.17-0.37 for the paper variant) differs from the paper's 2.1368 "
-        "because the paper leaves the constants of Phi, the load coefficients and the friction "
-        "model undefined (see the interpretation table). The landscape below shows why. "
-        "Candidates that exceed the tuning step budget (chattering loops near lambda = 12-13 "
-        f"for the paper variant, {spec.tuning_max_steps} steps) score +inf; they are never "
-        "near the optimum."
-    )
+    body.append("\n" + _findings(rep, spec, summaries, produced))
     return {"title": "Table 2: ABC tuning runs", "body": "\n".join(body), "figures": figures,
             "tables": tables}  # fmt: skip
 
 
 register_kind("table2", run=run, section=section, order=0)
+
+
+def _findings(rep, spec, summaries, produced) -> str:
+    """What Table 2 shows, computed: where ABC lands, and (with the landscape) whether Obj
+    falls with lambda and is flat in gamma_a."""
+    hi = spec.lam_bounds[1]
+    parts = []
+    for variant, s in summaries.items():
+        at = np.isclose(s["best"]["lam"], hi, rtol=1e-6)
+        parts.append(
+            f"{variant}: ABC lands {'on the upper bound' if at else 'inside the box, at'} "
+            f"lambda = {_fmt(s['best']['lam'])}"
+        )
+    text = (
+        "The paper reports Obj = 2.1368 at lambda = 13.5585, gamma_1 = 1e-10. Here: "
+        + "; ".join(parts)
+        + "."
+    )
+    land = next((v for k, v in produced.items() if rep.spec(k).kind == "landscape"), None)
+    if land:
+        facts = []
+        for variant, (_lam, _gam, obj) in land.items():
+            ok = np.isfinite(obj)
+            falls = all(np.all(np.diff(row[np.isfinite(row)]) < 0) for row in obj)
+            cols = [obj[ok[:, j], j] for j in range(obj.shape[1]) if ok[:, j].sum() > 1]
+            spread = max(((c.max() - c.min()) / c.min() for c in cols), default=float("nan"))
+            trend = "falls monotonically" if falls else "does not fall monotonically"
+            facts.append(
+                f"{variant}: Obj {trend} with lambda on every gamma_a row of the landscape, "
+                f"and varies by at most "
+                f"{spread:.2g} (relative) with gamma_a at fixed lambda; "
+                f"{int((~ok).sum())} of {obj.size} cells failed or ran past the step budget"
+            )
+        text += " Landscape: " + "; ".join(facts) + "."
+    text += (
+        " The objective's scale differs from the paper's because the paper leaves the "
+        "constants of Phi, the load coefficients and the friction model undefined (see the "
+        f"interpretation table). Candidates past the tuning step budget "
+        f"({spec.tuning_max_steps} steps) score +inf; the failed counts are in the table."
+    )
+    return text
