@@ -99,3 +99,30 @@ def test_missing_experiments_give_no_verdict_and_numbers_are_quoted():
     assert "(8)" not in _verdicts(ev)
     v = next(x for x in judge(_evidence(), ("paper",)) if x.claim.startswith("(6)"))
     assert "13.5585" in v.numbers and "2.1368" in v.numbers
+
+
+def test_table2_findings_follow_the_numbers():
+    """The report's Table 2 sentence is computed: it flips with where ABC lands and with
+    the landscape's shape."""
+    import numpy as np
+
+    from ehss.experiments import resolve
+    from ehss.experiments.kinds.table2 import _findings
+
+    class Rep:
+        def spec(self, key):
+            return resolve(key)
+
+    spec = resolve("table2")
+    on = {"paper": {"best": {"lam": 16.0, "gamma_a": 1e-10, "objective": 0.17}}}
+    inside = {"paper": {"best": {"lam": 13.6, "gamma_a": 1e-10, "objective": 0.2}}}
+    lam, gam = np.linspace(9, 16, 4), np.geomspace(1e-10, 1e-7, 3)
+    falling = np.tile(np.linspace(0.4, 0.2, 4), (3, 1))
+    assert "on the upper bound" in _findings(Rep(), spec, on, {})
+    assert "inside the box, at lambda = 13.6" in _findings(Rep(), spec, inside, {})
+    text = _findings(Rep(), spec, on, {"landscape": {"paper": (lam, gam, falling)}})
+    assert "falls monotonically" in text and "varies by at most 0 " in text
+    bumpy = falling.copy()
+    bumpy[1, 2] = 0.5
+    text = _findings(Rep(), spec, on, {"landscape": {"paper": (lam, gam, bumpy)}})
+    assert "does not fall monotonically" in text and "varies by at most 0.88" in text
