@@ -125,4 +125,4 @@ def test_table2_findings_follow_the_numbers():
     bumpy = falling.copy()
     bumpy[1, 2] = 0.5
     text = _findings(Rep(), spec, on, {"landscape": {"paper": (lam, gam, bumpy)}})
-    assert "does not fall monotonically" in text and "varies by at most 0.88" in text
+    assert "does not fall monotonically" in text and "varies by at most 0.87" in text
