@@ -28,7 +28,12 @@ METRICS = (
     ("steps", "1", "accepted integrator steps"),
     ("rejected_steps", "1", "rejected integrator steps"),
     ("rhs_evaluations", "1", "right-hand-side evaluations"),
-    ("status", "1", "0 ok, 1 pressure limit, 2 non-finite, 3 underflow, 4 step budget"),
+    (
+        "status",
+        "1",
+        "ehss.kernels.Status: 0 ok, 1 pressure limit, 2 non-finite, 3 underflow, "
+        "4 step budget, 5 scipy solver failed, 6 abandoned at its cap",
+    ),
     ("failure_time", "s", "time of failure (NaN if none)"),
     ("last_u", "A", "u at the last accepted step"),
 )
