@@ -336,3 +336,13 @@ def test_batch_columns_tune_settings_beside_the_gains():
     assert ctrl.with_tunables(v) == ctrl
     with pytest.raises(ValueError, match="no gain or tunable setting 'variant'"):
         simulate_batch(PLANT, ctrl, STEP, rows[:, :1], columns=("variant",))
+
+
+def test_one_status_enum_names_every_code_and_message():
+    from ehss.kernels import MESSAGES
+    from ehss.objective import METRICS
+    from ehss.simulate import STATUS_MESSAGES
+
+    desc = dict((n, d) for n, _, d in METRICS)["status"]
+    for st in Status:
+        assert f"{int(st)} " in desc and STATUS_MESSAGES[int(st)] == MESSAGES[st]
