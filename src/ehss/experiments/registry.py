@@ -145,15 +145,15 @@ _TABLE2_PAPER = {
 }
 
 # expected_time_s: wall time measured in one full `ehss reproduce` on the 2-core development
-# machine on 2026-12-15 (total 645 s; Table 2 300 s, beyond 80 s, robustness 142 s after its
-# budget change, robust-tuning 112 s), rounded up; compile time (first run only) excluded.
+# machine on 2026-12-15 (total 722 s; Table 2 316 s, beyond 82 s, robustness 154 s,
+# robust-tuning 112 s), rounded up; compile time (first run only) excluded.
 REGISTRY: dict[str, ExperimentSpec] = {
     s.key: s
     for s in (
         ExperimentSpec(
             key="table2", kind="table2", paper_ref="Table 2",
             title="Minimum objective with optimal parameters, 8 independent ABC runs",
-            paper_values=_TABLE2_PAPER, expected_time_s=300.0,
+            paper_values=_TABLE2_PAPER, expected_time_s=320.0,
         ),
         ExperimentSpec(
             key="beyond", kind="beyond", paper_ref="(beyond the paper)",
@@ -199,7 +199,7 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="robustness", kind="robustness", paper_ref="(Abstract, Sec. 3, 5)",
             title="Parameter uncertainty, time-varying parameters and a digital loop",
-            expected_time_s=150.0,
+            expected_time_s=160.0,
         ),
         ExperimentSpec(
             key="robust-tuning", kind="robust-tuning", paper_ref="(beyond the paper)",
