@@ -151,6 +151,13 @@ class Reproduction:
     def objective(self, spec: ExperimentSpec) -> Objective:
         return Objective(t_final=spec.t_final)
 
+    def eval_kwargs(self) -> dict:
+        """How bee_colony evaluates candidates here: one compiled, thread-parallel batch per
+        phase by default; a process pool or Dask with ``workers``/``scheduler``."""
+        if self.scheduler or self.workers != 1:
+            return {"workers": self.client or self.scheduler or self.workers, "vectorized": False}
+        return {"vectorized": True}
+
     def run(self, key: str):
         """Run registry entry ``key`` through its kind's handler; returns what it produced."""
         return HANDLERS[self.spec(key).kind].run(self, key)

@@ -54,17 +54,12 @@ def _tune(rep, spec, name: str) -> dict:
             runs.append(saved)
             continue
         ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, label)
-        eval_kw = (
-            {"workers": rep.client or rep.scheduler or rep.workers, "vectorized": False}
-            if rep.scheduler or rep.workers != 1
-            else {"vectorized": True}
-        )
         tr = time.perf_counter()
         res = bee_colony(
             func, gt.bounds(), colony_size=spec.colony_size, max_cycles=spec.max_cycles,
             rng=np.random.default_rng(seed), updating=spec.updating, scale=gt.SCALES,
             checkpoint=ckpt, resume=rep.resume and ckpt.exists(), progress=rep.progress,
-            **eval_kw,
+            **rep.eval_kwargs(),
         )  # fmt: skip
         run = {
             "run": k, "fingerprint": fp, "controller": name,

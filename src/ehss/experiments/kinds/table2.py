@@ -60,17 +60,12 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
             continue
         ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, name)
         tr = time.perf_counter()
-        if rep.scheduler or rep.workers != 1:
-            eval_kw = {"workers": rep.client or rep.scheduler or rep.workers,
-                       "vectorized": False}  # fmt: skip
-        else:
-            eval_kw = {"vectorized": True}
         res = bee_colony(
             func, [spec.lam_bounds, spec.gamma_bounds],
             colony_size=spec.colony_size, max_cycles=spec.max_cycles,
             rng=np.random.default_rng(seed), updating=spec.updating,
             scale=("linear", "log"), checkpoint=ckpt,
-            resume=rep.resume and ckpt.exists(), progress=rep.progress, **eval_kw,
+            resume=rep.resume and ckpt.exists(), progress=rep.progress, **rep.eval_kwargs(),
         )  # fmt: skip
         run = {
             "run": k,
