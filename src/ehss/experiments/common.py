@@ -125,3 +125,16 @@ def reload_run(rep, done: Path, fp: str, label: str):
     why = why or "saved with another configuration (fingerprint differs)"
     _log(f"{label}: {done} is not reusable ({why}); redoing this run")
     return None
+
+
+def write_convergence(path: Path, runs: list) -> None:
+    """convergence.csv of ABC runs: one row per cycle, one column of best Obj per run."""
+    from ..io import atomic_path
+
+    with atomic_path(path) as tmp:
+        np.savetxt(
+            tmp, np.column_stack([np.arange(len(runs[0]["history"]))]
+                                 + [r["history"] for r in runs]),
+            delimiter=",", header="cycle," + ",".join(f"run{r['run']}" for r in runs),
+            comments="",
+        )  # fmt: skip

@@ -10,7 +10,6 @@ import numpy as np
 
 from ...controllers import REGISTRY as CONTROLLERS
 from ...controllers import controller_from_name
-from ...io import atomic_path
 from ...optimize import bee_colony
 from ...references import parse_reference
 from ...simulate import Integrator
@@ -23,6 +22,7 @@ from ..common import (
     fingerprint,
     make_plant,
     reload_run,
+    write_convergence,
 )
 from ..handlers import register_kind
 from .table2 import _checkpoint_for
@@ -84,13 +84,7 @@ def _tune(rep, spec, name: str) -> dict:
         "bounds": dict(zip(gt.NAMES, gt.bounds(), strict=True)),
         "wall_time_s": time.perf_counter() - t0,
     }
-    with atomic_path(folder / "convergence.csv") as tmp:
-        np.savetxt(
-            tmp, np.column_stack([np.arange(len(runs[0]["history"]))]
-                                 + [r["history"] for r in runs]),
-            delimiter=",", header="cycle," + ",".join(f"run{r['run']}" for r in runs),
-            comments="",
-        )  # fmt: skip
+    write_convergence(folder / "convergence.csv", runs)
     _write_json(folder / "summary.json", summary)
     return summary
 

@@ -10,7 +10,6 @@ import numpy as np
 
 from ... import report
 from ...controllers import AdaptiveBackstepping
-from ...io import atomic_path
 from ...optimize import bee_colony
 from ...references import parse_reference
 from ...simulate import Integrator
@@ -24,6 +23,7 @@ from ..common import (
     fingerprint,
     make_plant,
     reload_run,
+    write_convergence,
 )
 from ..handlers import register_kind
 from ..registry import REGISTRY, ExperimentSpec
@@ -108,14 +108,7 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
         "paper": spec.paper_values,
         "wall_time_s": time.perf_counter() - t0,
     }
-    with atomic_path(folder / "convergence.csv") as tmp:
-        np.savetxt(
-            tmp,
-            np.column_stack([np.arange(len(runs[0]["history"]))]
-                            + [r["history"] for r in runs]),
-            delimiter=",", header="cycle," + ",".join(f"run{r['run']}" for r in runs),
-            comments="",
-        )  # fmt: skip
+    write_convergence(folder / "convergence.csv", runs)
     _write_json(folder / "summary.json", summary)  # last: the variant is complete
     return summary
 
