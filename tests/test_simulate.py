@@ -21,6 +21,7 @@ from ehss.controllers import (
     fixed_gain_backstepping,
 )
 from ehss.controllers.backstepping import coefficients
+from ehss.controllers.pid import PID
 from ehss.objective import Objective
 from ehss.plant import EHSSParams, plant_from_name
 from ehss.simulate import (
@@ -121,7 +122,7 @@ def test_objective_falls_with_lambda_and_is_flat_in_gamma():
         ("smc boundary layer 50", SlidingMode(boundary_layer=50.0)),
     ],
 )
-def test_sdirk_matches_scipy_radau(label, ctrl):
+def test_error_controlled_methods_match_scipy_radau(label, ctrl):
     # The boundary-layer SMC law has a kink where |s| meets the layer; across it the local
     # error estimate of a Runge-Kutta method is unreliable, and at the default rtol 1e-7 e1
     # is off by up to 2e-6 m (layer 50 and 100). It runs at rtol 3e-8 here (measured 8.4e-8
@@ -129,14 +130,20 @@ def test_sdirk_matches_scipy_radau(label, ctrl):
     # measured (steps cross grid points, u interpolated): relative Obj differences 7.4e-8,
     # 3.1e-8, 3.9e-9, 1.9e-8, 6.6e-8, 3.5e-8, 6.3e-8; max |e1| differences 1.5e-8, 5.7e-9,
     # 1.2e-9, 3.3e-9, 7.8e-9, 5.8e-8, 8.4e-8 m
-    integ = Integrator(rtol=3e-8) if isinstance(ctrl, SlidingMode) else Integrator()
-    a = simulate(PLANT, ctrl, STEP, integrator=integ)
+    # BDF (the auto method of every case here but the paper variant and BSC, whose |g|
+    # gain needs SDIRK where it chatters) agrees on all of them; measured relative Obj
+    # differences 4.3e-8, 1.1e-7, 8.9e-8, 3.2e-8, 1.0e-8, 1.3e-7, 4.2e-8.
     b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
-    assert a.stats["method"] == "sdirk" and b.stats["method"] == "radau"
-    assert a.success and b.success
-    assert abs(a.objective - b.objective) <= 1e-6 * b.objective
-    assert np.max(np.abs(a.e1 - b.e1)) < 1e-6
-    assert a.metrics["steady_state_e1"] == pytest.approx(b.metrics["steady_state_e1"], abs=1e-7)
+    assert b.stats["method"] == "radau" and b.success
+    for method in ("sdirk", "bdf"):
+        rtol = 3e-8 if isinstance(ctrl, SlidingMode) else 1e-7
+        a = simulate(PLANT, ctrl, STEP, integrator=Integrator(method, rtol=rtol))
+        assert a.stats["method"] == method and a.success
+        assert abs(a.objective - b.objective) <= 1e-6 * b.objective, method
+        assert np.max(np.abs(a.e1 - b.e1)) < 1e-6, method
+        assert a.metrics["steady_state_e1"] == pytest.approx(
+            b.metrics["steady_state_e1"], abs=1e-7
+        ), method
 
 
 def test_steps_cross_the_output_grid_where_u_is_smooth():
@@ -144,7 +151,7 @@ def test_steps_cross_the_output_grid_where_u_is_smooth():
     them (measured 847 steps for 2000 points, certainty-equivalence at (16, 1e-7)), and the
     stored grid u agrees with u evaluated at the stored states there."""
     ctrl = ce(16.0, 1e-7)
-    a = simulate(PLANT, ctrl, STEP)
+    a = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk"))
     assert a.success and a.stats["steps"] < len(a.t) / 2
     pp, rp, cp, dp, _, _ = _prepare(PLANT, ctrl, STEP, Objective(), Integrator())
     scratch = np.empty(a.x.shape[1])
@@ -434,9 +441,16 @@ def test_input_errors_raise():
 def test_auto_method_selection():
     auto = Integrator()
     assert resolve_method(SlidingMode(), auto) == "rk4"
-    assert resolve_method(SlidingMode(boundary_layer=1.0), auto) == "sdirk"
-    assert resolve_method(SlidingMode(sample_period=1e-4), auto) == "sdirk"  # ZOH path anyway
+    assert resolve_method(SlidingMode(boundary_layer=1.0), auto) == "bdf"
+    assert resolve_method(SlidingMode(sample_period=1e-4), auto) == "bdf"  # ZOH path anyway
+    # the |g| robust gain chatters through a Hopf pair that BDF would damp: SDIRK
     assert resolve_method(paper(9.0), auto) == "sdirk"
+    assert resolve_method(fixed_gain_backstepping(), auto) == "sdirk"
+    for gb in ("smooth", "none"):
+        assert resolve_method(paper(9.0, g_bound=gb), auto) == "bdf"
+    assert resolve_method(ce(9.0), auto) == "bdf"
+    assert resolve_method(PID(), auto) == "sdirk"  # lightly damped resonance
+    assert resolve_method(paper(9.0), Integrator("bdf")) == "bdf"
     assert resolve_method(paper(9.0), Integrator("rodas")) == "rodas"
 
 

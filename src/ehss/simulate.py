@@ -50,7 +50,7 @@ __all__ = [
     "STATUS_MESSAGES",
 ]
 
-METHODS = ("auto", "sdirk", "rodas", "rk4", "radau")
+METHODS = ("auto", "sdirk", "bdf", "rodas", "rk4", "radau")
 
 STATUS_MESSAGES = {int(k): v for k, v in MESSAGES.items()}
 
@@ -115,7 +115,7 @@ def resolve_method(controller, integrator: Integrator) -> str:
         return integrator.method
     if controller.discontinuous and controller.sample_period is None:
         return "rk4"
-    return "sdirk"
+    return controller.auto_method
 
 
 def default_atol(controller, integrator: Integrator) -> np.ndarray:
@@ -432,7 +432,7 @@ def simulate(
         method = "radau"
     else:
         method = resolve_method(controller, integrator)
-        kernel = _k.sdirk_run if method == "sdirk" else _k.rodas_run
+        kernel = {"sdirk": _k.sdirk_run, "bdf": _k.bdf_run, "rodas": _k.rodas_run}[method]
         kernel(
             x0, objective.t_final, pp, rp, cp, dp, integrator.rtol, atol, integrator.h_init,
             integrator.h_max, int(integrator.max_steps), objective.sample_dt, refine,
@@ -599,9 +599,8 @@ def simulate_batch(
             )
     fixed = _fixed_step(controller, integrator, objective, 1)
     if fixed is None:
-        method, dt, hold = _k.METHOD_SDIRK, 1.0, False
-        if resolve_method(controller, integrator) == "rodas":
-            method = _k.METHOD_RODAS
+        method = _k.ADAPTIVE_METHODS[resolve_method(controller, integrator)]
+        dt, hold = 1.0, False
     else:
         method, (dt, hold) = _k.METHOD_FIXED, fixed
     n_grid = objective.n_samples + 1 if grid else 1

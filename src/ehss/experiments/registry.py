@@ -84,6 +84,9 @@ class ExperimentSpec:
     # Integrator tolerance during tuning. 1e-6 is not enough for the paper variant near
     # lambda = 16: Obj errors of 3e-5 and false pressure-limit failures (measured).
     tuning_rtol: float = 1e-7
+    # Integrator of every closed-loop run of the experiment (ehss.simulate.Integrator.method;
+    # "auto" is the variable-order BDF, "sdirk" the method of the 2026-12-15 results).
+    tuning_method: str = "auto"
     # Landscape grid.
     grid_lam: int = 15
     grid_gamma: int = 7
@@ -131,8 +134,23 @@ class ExperimentSpec:
                     if unknown
                     else f"{self.key}.{name} must not be empty"
                 )
+        from ..simulate import METHODS
+
+        if self.tuning_method not in METHODS:
+            raise ValueError(
+                f"{self.key}.tuning_method must be one of {list(METHODS)}, got "
+                f"{self.tuning_method!r}"
+            )
         if self.panel not in ("output", "control"):
             raise ValueError(f"{self.key}.panel must be output|control, got {self.panel!r}")
+
+    def integrator(self, max_steps: int | None = None):
+        """The Integrator of this experiment's runs: ``tuning_method`` at ``tuning_rtol``,
+        with the step budget ``max_steps`` (default ``tuning_max_steps``)."""
+        from ..simulate import Integrator
+
+        steps = self.tuning_max_steps if max_steps is None else max_steps
+        return Integrator(method=self.tuning_method, rtol=self.tuning_rtol, max_steps=steps)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -14,7 +14,8 @@ that straddles a kink has a large error estimate and is rejected and shortened.
 
 from __future__ import annotations
 
-from .batch import METHOD_FIXED, METHOD_RODAS, METHOD_SDIRK, batch_run
+from .batch import ADAPTIVE_METHODS, METHOD_BDF, METHOD_FIXED, METHOD_RODAS, METHOD_SDIRK, batch_run
+from .bdf import bdf_run
 from .common import (
     M_IAE,
     M_ISE,
@@ -47,9 +48,9 @@ from .sdirk import sdirk_run
 from .status import MESSAGES, Status
 
 __all__ = [
-    "batch_run", "sdirk_run", "rodas_run", "fixed_run", "closed_loop", "control_only",
+    "batch_run", "sdirk_run", "bdf_run", "rodas_run", "fixed_run", "closed_loop", "control_only",
     "Status", "MESSAGES", "N_METRICS", "PRESSURE_MARGIN",
-    "METHOD_SDIRK", "METHOD_FIXED", "METHOD_RODAS",
+    "METHOD_SDIRK", "METHOD_FIXED", "METHOD_RODAS", "METHOD_BDF", "ADAPTIVE_METHODS",
     "M_OBJ", "M_SE1", "M_SU2", "M_ISE", "M_IAE", "M_LATE", "M_SS", "M_UMAX", "M_TV", "M_PMAX",
     "M_NSTEP", "M_NREJ", "M_NRHS", "M_STATUS", "M_TFAIL", "M_UPREV",
     "_check_state", "_init_metrics", "_record", "_track_u",

@@ -6,11 +6,14 @@ import numba as nb
 import numpy as np
 
 from .common import N_METRICS
+from .bdf import bdf_run
 from .fixed import fixed_run
 from .rodas import rodas_run
 from .sdirk import sdirk_run
 
-METHOD_SDIRK, METHOD_FIXED, METHOD_RODAS = 0, 1, 2
+METHOD_SDIRK, METHOD_FIXED, METHOD_RODAS, METHOD_BDF = 0, 1, 2, 3
+# The error-controlled methods of ``Integrator.method`` and their codes here.
+ADAPTIVE_METHODS = {"sdirk": METHOD_SDIRK, "rodas": METHOD_RODAS, "bdf": METHOD_BDF}
 
 
 @nb.njit(cache=True, parallel=True)
@@ -34,6 +37,11 @@ def batch_run(
         m = np.empty(N_METRICS)
         if method == METHOD_SDIRK:
             sdirk_run(
+                X0[i], t_final, PP[i], rp, CP[i], DP[i], rtol, atol, h_init, h_max, max_steps,
+                dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
+            )  # fmt: skip
+        elif method == METHOD_BDF:
+            bdf_run(
                 X0[i], t_final, PP[i], rp, CP[i], DP[i], rtol, atol, h_init, h_max, max_steps,
                 dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
             )  # fmt: skip

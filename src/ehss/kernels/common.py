@@ -55,6 +55,20 @@ def closed_loop(t, x, pp, rp, cp, dp, out):
 
 
 @nb.njit(cache=True)
+def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
+    """Forward-difference Jacobian of the closed loop at (t, y), f0 = f(t, y)."""
+    n = y.shape[0]
+    sq = 1.4901161193847656e-08
+    for c in range(n):
+        yt[:] = y
+        d = sq * max(abs(y[c]), atol[c] / rtol)
+        yt[c] += d
+        closed_loop(t, yt, pp, rp, cp, dp, fp)
+        for i in range(n):
+            J[i, c] = (fp[i] - f0[i]) / d
+
+
+@nb.njit(cache=True)
 def control_only(t, x, pp, rp, cp, dp, scratch):
     """The applied u [A] at (t, x) without the plant's rates (scratch receives z')."""
     r, r1, r2, r3 = reference_eval(t, rp)

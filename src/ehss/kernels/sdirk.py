@@ -24,6 +24,7 @@ from .common import (
     _record,
     _track_u,
     closed_loop,
+    fd_jacobian,
     start_run,
 )
 from .linalg import _lu, _norm, _solve
@@ -53,20 +54,6 @@ _SE = (  # b - b_hat
 JAC_THETA = 0.1
 # Newton stops when its estimated remaining error is below this fraction of the tolerance.
 NEWTON_KAPPA = 0.01
-
-
-@nb.njit(cache=True)
-def _fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
-    """Forward-difference Jacobian of the closed loop at (t, y), f0 = f(t, y)."""
-    n = y.shape[0]
-    sq = 1.4901161193847656e-08
-    for c in range(n):
-        yt[:] = y
-        d = sq * max(abs(y[c]), atol[c] / rtol)
-        yt[c] += d
-        closed_loop(t, yt, pp, rp, cp, dp, fp)
-        for i in range(n):
-            J[i, c] = (fp[i] - f0[i]) / d
 
 
 # After an interpolation check fails, this many steps land on the grid before crossing again.
@@ -188,7 +175,7 @@ def sdirk_run(
             m[M_TFAIL] = t
             break
         if need_jac:
-            _fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+            fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
             nrhs += n
             fresh = True
             need_jac = False
@@ -261,7 +248,7 @@ def sdirk_run(
                 nrej += 1
                 if not fresh:
                     # A stale Jacobian may be to blame: refresh it before shortening h.
-                    _fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+                    fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
                     nrhs += n
                     fresh = True
                 else:

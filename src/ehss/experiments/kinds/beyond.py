@@ -41,7 +41,7 @@ def _tune(rep, spec, name: str) -> dict:
     func = ClosedLoopObjective(
         make_plant(spec), controller_from_name(name), parse_reference(spec.reference),
         objective=rep.objective(spec),
-        integrator=Integrator(rtol=spec.tuning_rtol, max_steps=spec.tuning_max_steps),
+        integrator=spec.integrator(),
     )  # fmt: skip
     runs = []
     t0 = time.perf_counter()

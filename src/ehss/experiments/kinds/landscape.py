@@ -48,7 +48,7 @@ def run(rep, key) -> dict:
             make_plant(spec), AdaptiveBackstepping(variant=variant),
             parse_reference(spec.reference), np.column_stack([L.ravel(), G.ravel()]),
             objective=rep.objective(spec),
-            integrator=Integrator(rtol=spec.tuning_rtol, max_steps=spec.tuning_max_steps),
+            integrator=spec.integrator(),
         )  # fmt: skip
         obj = res.objective.reshape(G.shape)
         with atomic_path(path) as tmp:

@@ -65,8 +65,7 @@ def _digital_check(spec) -> dict:
         for period in spec.digital_periods:
             ctrl = AdaptiveBackstepping(variant=variant, sample_period=period)
             b = simulate_batch(plant, ctrl, spec.reference, G,
-                               integrator=Integrator(rtol=spec.tuning_rtol,
-                                                     max_steps=spec.tuning_max_steps))  # fmt: skip
+                               integrator=spec.integrator())  # fmt: skip
             out[f"{variant} @ {period:g} s"] = {
                 "lam": lam.tolist(),
                 "ok": b.success.tolist(),

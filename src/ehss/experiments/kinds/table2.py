@@ -45,7 +45,7 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
     func = ClosedLoopObjective(
         plant, controller, parse_reference(spec.reference),
         objective=rep.objective(spec),
-        integrator=Integrator(rtol=spec.tuning_rtol, max_steps=spec.tuning_max_steps),
+        integrator=spec.integrator(),
     )  # fmt: skip
     seeds = np.random.SeedSequence(spec.seed).spawn(spec.n_runs)
     runs = []

@@ -1,0 +1,330 @@
+"""Variable-order BDF (numerical differentiation formulas, orders 1-5) with a quasi-constant
+step size and simplified Newton: the method of SUNDIALS CVODE and of scipy's ``BDF``
+(Shampine & Reichelt, "The MATLAB ODE suite", SIAM J. Sci. Comput. 18, 1997), compiled.
+
+Why: one step costs one to three RHS evaluations (the Newton iterations of a single stage)
+and a Jacobian is formed only when Newton fails with a stale one, so a smooth 20 s run of
+the closed loop needs a few thousand RHS evaluations where SDIRK4's five stages need
+14 000 to 26 000 (docs/numerics.md). The step history is kept as the backward differences
+D of the interpolating polynomial, which is also the dense output: a step crosses the
+output grid freely and the state at a grid point is that polynomial, of the order the error
+control runs at (unlike a cubic Hermite between SDIRK's endpoints, it is as accurate as the
+step itself, so u may be re-evaluated there; tests compare Obj with Radau at 1e-6).
+u at each accepted step endpoint (peak current, total variation) is that of the last Newton
+iterate, whose state is within the Newton tolerance of the endpoint.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ..plant import P_PD
+from .common import (
+    M_NREJ,
+    M_NRHS,
+    M_NSTEP,
+    M_STATUS,
+    M_TFAIL,
+    _check_state,
+    _record,
+    _track_u,
+    closed_loop,
+    control_only,
+    fd_jacobian,
+    start_run,
+)
+from .linalg import _lu, _norm, _solve
+from .status import ST_MAXSTEPS, ST_UNDERFLOW
+
+MAX_ORDER = 5
+NEWTON_MAXITER = 4
+MIN_FACTOR = 0.2
+MAX_FACTOR = 10.0
+ETA_MIN = 0.3
+# NDF coefficients (Shampine & Reichelt, Table 1; kappa = 0 at order 5 is plain BDF5).
+_KAPPA = np.array([0.0, -0.1850, -1.0 / 9.0, -0.0823, -0.0415, 0.0])
+_GAMMA = np.concatenate((np.zeros(1), np.cumsum(1.0 / np.arange(1, MAX_ORDER + 1))))
+_ALPHA = (1.0 - _KAPPA) * _GAMMA
+_ERRC = _KAPPA * _GAMMA + 1.0 / np.arange(1, MAX_ORDER + 2)
+
+
+@nb.njit(cache=True)
+def _compute_r(order, factor, out):
+    """The (order+1)^2 matrix that maps differences at step h to differences at factor*h."""
+    for j in range(order + 1):
+        out[0, j] = 1.0
+    for i in range(1, order + 1):
+        for j in range(order + 1):
+            if j == 0:
+                out[i, j] = 0.0
+            else:
+                out[i, j] = out[i - 1, j] * (i - 1 - factor * j) / i
+
+
+@nb.njit(cache=True)
+def _change_d(D, order, factor, R, U, RU, tmp):
+    """Rescale the difference array D to a new step size h * factor (in place)."""
+    _compute_r(order, factor, R)
+    _compute_r(order, 1.0, U)
+    k = order + 1
+    for i in range(k):
+        for j in range(k):
+            s = 0.0
+            for q in range(k):
+                s += R[i, q] * U[q, j]
+            RU[i, j] = s
+    n = D.shape[1]
+    for j in range(k):  # D[:k] <- RU^T D[:k]
+        for c in range(n):
+            s = 0.0
+            for i in range(k):
+                s += RU[i, j] * D[i, c]
+            tmp[j, c] = s
+    for j in range(k):
+        for c in range(n):
+            D[j, c] = tmp[j, c]
+
+
+@nb.njit(cache=True)
+def _dense(tj, t_new, h, order, D, out):
+    """The interpolating polynomial of the last accepted step (t_new - h, t_new] at tj."""
+    n = D.shape[1]
+    for c in range(n):
+        out[c] = D[0, c]
+    p = 1.0
+    for i in range(order):
+        p *= (tj - (t_new - h * i)) / (h * (1 + i))
+        for c in range(n):
+            out[c] += D[i + 1, c] * p
+
+
+@nb.njit(cache=True)
+def bdf_run(
+    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps,
+    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
+):  # fmt: skip
+    """Integrate the closed loop with variable-order NDF/BDF; metrics into ``m``.
+
+    Same arguments and outputs as :func:`ehss.kernels.sdirk.sdirk_run`. Grid points inside
+    an accepted step get the state of the step's interpolating polynomial and u from the
+    law at that state.
+    """
+    n = x0.shape[0]
+    pd = pp[P_PD]
+    f0 = np.empty(n)
+    fp = np.empty(n)
+    yt = np.empty(n)
+    y_new = np.empty(n)
+    y_pred = np.empty(n)
+    psi = np.empty(n)
+    d = np.empty(n)
+    dy = np.empty(n)
+    J = np.empty((n, n))
+    E = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+    D = np.zeros((MAX_ORDER + 3, n))
+    R = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
+    Ru = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
+    RU = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
+    tmp = np.empty((MAX_ORDER + 1, n))
+    newton_tol = max(10.0 * 2.220446049250313e-16 / rtol, min(0.03, math.sqrt(rtol)))
+
+    y, u, n_out, dt_store, ok = start_run(
+        x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
+    )
+    if not ok:
+        return
+    t = 0.0
+    nrhs = 1
+    t_end = n_out * dt_store
+    j_next = 1
+    h_abs = min(h_init, h_max, t_end)
+    for c in range(n):
+        D[0, c] = y[c]
+        D[1, c] = f0[c] * h_abs
+    order = 1
+    n_equal = 0
+    fd_jacobian(0.0, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+    nrhs += n
+    need_lu = True
+    u_it = u
+    eta = 1.0  # Newton contraction rate of the last steps (1: unknown)
+    nstep = 0
+    nrej = 0
+    while j_next <= n_out:
+        if nstep >= max_steps:
+            m[M_STATUS] = ST_MAXSTEPS
+            m[M_TFAIL] = t
+            break
+        if h_abs > h_max:
+            _change_d(D, order, h_max / h_abs, R, Ru, RU, tmp)
+            h_abs = h_max
+            n_equal = 0
+            need_lu = True
+        current_jac = False
+        while True:  # until a step is accepted
+            if h_abs < 1e-14 * max(1.0, t):
+                m[M_STATUS] = ST_UNDERFLOW
+                m[M_TFAIL] = t
+                m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
+                return
+            if t + h_abs > t_end:
+                _change_d(D, order, (t_end - t) / h_abs, R, Ru, RU, tmp)
+                h_abs = t_end - t
+                n_equal = 0
+                need_lu = True
+            t_new = t + h_abs
+            if t_end - t_new <= 1e-12 * max(1.0, t_end):
+                t_new = t_end
+            for c in range(n):
+                s = 0.0
+                for i in range(order + 1):
+                    s += D[i, c]
+                y_pred[c] = s
+                s = 0.0
+                for i in range(1, order + 1):
+                    s += D[i, c] * _GAMMA[i]
+                psi[c] = s / _ALPHA[order]
+            cc = h_abs / _ALPHA[order]
+            # Hairer & Wanner IV.8 (RADAU5): the first iteration may stop on the previous
+            # steps' contraction rate, relaxed towards 1
+            eta = max(eta, ETA_MIN) ** 0.8
+            converged = False
+            n_iter = 0
+            while True:  # Newton, refreshing a stale Jacobian once
+                if need_lu:
+                    for i in range(n):
+                        for c in range(n):
+                            E[i, c] = -cc * J[i, c]
+                        E[i, i] += 1.0
+                    if not _lu(E, piv):
+                        break
+                    need_lu = False
+                for c in range(n):
+                    y_new[c] = y_pred[c]
+                    d[c] = 0.0
+                dn_old = -1.0
+                for k in range(NEWTON_MAXITER):
+                    u_it = closed_loop(t_new, y_new, pp, rp, cp, dp, fp)
+                    nrhs += 1
+                    n_iter = k + 1
+                    finite = True
+                    for c in range(n):
+                        dy[c] = cc * fp[c] - psi[c] - d[c]
+                        if not math.isfinite(dy[c]):
+                            finite = False
+                    if not finite:
+                        break
+                    _solve(E, piv, dy)
+                    dn = _norm(dy, y_pred, atol, rtol)
+                    if not math.isfinite(dn):
+                        break
+                    rate = dn / dn_old if dn_old > 0.0 else -1.0
+                    if rate >= 0.0 and (
+                        rate >= 1.0
+                        or rate ** (NEWTON_MAXITER - k) / (1.0 - rate) * dn > newton_tol
+                    ):
+                        break
+                    for c in range(n):
+                        y_new[c] += dy[c]
+                        d[c] += dy[c]
+                    if rate >= 0.0:
+                        eta = rate
+                    else:  # first iteration: the contraction of the previous steps
+                        rate = eta
+                    if dn == 0.0 or (rate < 1.0 and rate / (1.0 - rate) * dn < newton_tol):
+                        converged = True
+                        break
+                    dn_old = dn
+                if converged or current_jac:
+                    break
+                closed_loop(t_new, y_pred, pp, rp, cp, dp, f0)
+                fd_jacobian(t_new, y_pred, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+                nrhs += n + 1
+                current_jac = True
+                need_lu = True
+            if not converged:
+                nrej += 1
+                _change_d(D, order, 0.5, R, Ru, RU, tmp)
+                h_abs *= 0.5
+                n_equal = 0
+                need_lu = True
+                continue
+            safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
+            for c in range(n):
+                dy[c] = _ERRC[order] * d[c]
+            err = _norm(dy, y_new, atol, rtol)
+            if err > 1.0:
+                nrej += 1
+                factor = max(MIN_FACTOR, safety * err ** (-1.0 / (order + 1)))
+                _change_d(D, order, factor, R, Ru, RU, tmp)
+                h_abs *= factor
+                n_equal = 0
+                need_lu = True  # the iteration matrix depends on h
+                continue
+            break
+        # accepted: update the differences (D^{j+1} y_n = D^j y_n - D^j y_{n-1})
+        n_equal += 1
+        for c in range(n):
+            D[order + 2, c] = d[c] - D[order + 1, c]
+            D[order + 1, c] = d[c]
+        for i in range(order, -1, -1):
+            for c in range(n):
+                D[i, c] += D[i + 1, c]
+        # grid points inside (t, t_new]: the step's polynomial, u from the law there
+        while j_next <= n_out and j_next * dt_store <= t_new + 1e-12 * max(1.0, t_new):
+            tj = j_next * dt_store
+            if abs(tj - t_new) <= 1e-12 * max(1.0, t_new):
+                for c in range(n):
+                    yt[c] = y_new[c]
+            else:
+                _dense(tj, t_new, h_abs, order, D, yt)
+            uj = control_only(tj, yt, pp, rp, cp, dp, fp)
+            _record(j_next, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+            j_next += 1
+        # u at the endpoint: that of the last Newton iterate, whose state is within the
+        # Newton tolerance (a small fraction of the local error tolerance) of y_new
+        u = u_it
+        t = t_new
+        for c in range(n):
+            y[c] = y_new[c]
+        nstep += 1
+        _track_u(u, y, pd, m)
+        if not _check_state(t, y, u, pd, cap, m):
+            break
+        if n_equal < order + 1:
+            continue
+        # order and step size for the next steps (orders k-1, k, k+1)
+        if order > 1:
+            for c in range(n):
+                dy[c] = _ERRC[order - 1] * D[order, c]
+            e_m = _norm(dy, y, atol, rtol)
+        else:
+            e_m = math.inf
+        if order < MAX_ORDER:
+            for c in range(n):
+                dy[c] = _ERRC[order + 1] * D[order + 2, c]
+            e_p = _norm(dy, y, atol, rtol)
+        else:
+            e_p = math.inf
+        f_m = e_m ** (-1.0 / order) if e_m > 0.0 else math.inf
+        f_0 = err ** (-1.0 / (order + 1)) if err > 0.0 else math.inf
+        f_p = e_p ** (-1.0 / (order + 2)) if e_p > 0.0 else math.inf
+        best = f_0
+        delta = 0
+        if f_m > best:
+            best = f_m
+            delta = -1
+        if f_p > best:
+            best = f_p
+            delta = 1
+        order += delta
+        factor = min(MAX_FACTOR, safety * best)
+        _change_d(D, order, factor, R, Ru, RU, tmp)
+        h_abs *= factor
+        n_equal = 0
+        need_lu = True
+    m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
