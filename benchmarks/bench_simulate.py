@@ -6,14 +6,17 @@ the kernels are cached on disk):
 1. At fixed points of the Table 2 box (both corners and the paper's optimum; at some random
    points scipy Radau takes minutes): scipy Radau (rtol 1e-8, the reference), SUNDIALS CVODE
    (BDF, through scikit-sundae, the same compiled closed loop) at rtol 1e-7 and 1e-8, and ehss
-   (compiled SDIRK, rtol 1e-7): wall time per run, RHS evaluations, Obj error relative to
-   Radau.
-2. At 50 random candidates over the box, one core each: CVODE (rtol 1e-7) and ehss (with the
-   tuning step budget), per candidate; ehss split into the start-up (the same run stopped at
-   10 ms), the steady part (the rest) and the chattering candidates (those that run into the
-   step budget).
+   (compiled SDIRK4 and compiled variable-order BDF, rtol 1e-7): wall time per run, RHS
+   evaluations, Obj error relative to Radau.
+2. At 50 random candidates over the box, one core each: CVODE (rtol 1e-7) and ehss SDIRK
+   (with the tuning step budget), per candidate; SDIRK split into the start-up (the same run
+   stopped at 10 ms), the steady part (the rest) and the chattering candidates (those that
+   run into the step budget); ehss BDF at the same candidates, as a ratio to SDIRK.
+   ``--variant`` picks the controller variant; ``auto`` runs the paper variant by SDIRK
+   and the certainty-equivalence variant by BDF (simulate.resolve_method).
 3. The batch path (all cores) with its settings, and a chattering candidate alone.
-4. Peak resident memory (``resource.getrusage``) after each section.
+4. Memory: a batch of ``--memory-rows`` (10 000) rows; peak resident memory
+   (``resource.getrusage``) after each section.
 
 How CVODE gets the right-hand side: scikit-sundae (1.2) accepts only a Python callable (its
 Cython wrapper calls ``rhsfn(t, y, yp, userdata)`` as a Python object; there is no C function
@@ -41,6 +44,8 @@ from ehss.references import step
 from ehss.simulate import Integrator, simulate, simulate_batch
 
 I0 = ".0f"  # format of counts
+SDIRK = Integrator(method="sdirk")
+BDF = Integrator(method="bdf")
 TUNING_MAX_STEPS = 20_000  # the experiments' tuning step budget (registry: tuning_max_steps)
 START_UP = 0.01  # s: what counts as the start-up of a run
 
@@ -158,6 +163,8 @@ def main(argv=None):
     ap.add_argument("--radau-points", type=int, default=3)
     ap.add_argument("--skip-batch", action="store_true")
     ap.add_argument("--skip-chatter", action="store_true")
+    ap.add_argument("--memory-rows", type=int, default=10_000,
+                    help="rows of the memory check (0: skip)")
     args = ap.parse_args(argv)
     plant = plant_from_name("vibrator-ground")
     ref = step(0.2)
@@ -165,7 +172,8 @@ def main(argv=None):
     objective = Objective()
     start_obj = Objective(t_final=START_UP, sample_dt=START_UP)
     default = Integrator()
-    tuning = Integrator(max_steps=TUNING_MAX_STEPS)
+    tuning = Integrator(method="sdirk", max_steps=TUNING_MAX_STEPS)
+    tuning_bdf = Integrator(method="bdf", max_steps=TUNING_MAX_STEPS)
     # warm-up / compile
     simulate(plant, ctrl, ref, integrator=Integrator(rtol=1e-5))
     simulate_batch(plant, ctrl, ref, [[13.0, 1e-9], [14.0, 1e-8]])
@@ -186,10 +194,10 @@ def main(argv=None):
     # -- 1. fixed points against Radau -----------------------------------------------------
     print("\n1. one run per point; rel. err = |Obj - Obj_radau| / Obj_radau")
     head = (f"{'point':>22} | {'radau s':>7} {'rhs':>6} | {'cvode7 ms':>9} {'rhs':>6} "
-            f"{'err':>7} | {'cvode8 ms':>9} {'rhs':>6} {'err':>7} | {'ehss ms':>7} {'rhs':>6} "
-            f"{'err':>7}")  # fmt: skip
+            f"{'err':>7} | {'cvode8 ms':>9} {'rhs':>6} {'err':>7} | {'sdirk ms':>7} {'rhs':>6} "
+            f"{'err':>7} | {'bdf ms':>7} {'rhs':>6} {'err':>7}")  # fmt: skip
     print(head)
-    ratio = {"radau": [], "cvode7": [], "cvode8": []}
+    ratio = {"radau": [], "cvode7": [], "cvode8": [], "bdf": []}
     for lam, gam in G[: args.radau_points]:
         c = ctrl.with_gains([lam, gam])
         t0 = time.perf_counter()
@@ -200,30 +208,35 @@ def main(argv=None):
         for key, rtol in (("cvode7", 1e-7), ("cvode8", 1e-8)):
             runs = [cvode_run(plant, c, ref, objective, default, rtol) for _ in range(3)]
             cv[key] = (runs[0][0], runs[0][1], min(r[2] for r in runs))
-        t_e, res = ehss_run(plant, c, ref, objective, default)
+        t_e, res = ehss_run(plant, c, ref, objective, SDIRK)
+        t_b, rb = ehss_run(plant, c, ref, objective, BDF)
         row = f"({lam:6.3f}, {gam:8.2e}) | {t_radau:7.3f} {rr.stats['rhs_evaluations']:6d}"
         for key in ("cvode7", "cvode8"):
             o, nr, w = cv[key]
             row += f" | {w * 1e3:9.2f} {nr:6d} {abs(o - o_ref) / o_ref:7.1e}"
             ratio[key].append(w / t_e)
-        row += (f" | {t_e * 1e3:7.2f} {res.stats['rhs_evaluations']:6d} "
-                f"{abs(res.objective - o_ref) / o_ref:7.1e}")  # fmt: skip
+        for t_x, rx in ((t_e, res), (t_b, rb)):
+            row += (f" | {t_x * 1e3:7.2f} {rx.stats['rhs_evaluations']:6d} "
+                    f"{abs(rx.objective - o_ref) / o_ref:7.1e}")  # fmt: skip
         ratio["radau"].append(t_radau / t_e)
+        ratio["bdf"].append(t_b / t_e)
         print(row)
     if ratio["radau"]:
-        print("wall time relative to ehss (same point): " + ", ".join(
+        print("wall time relative to ehss SDIRK (same point): " + ", ".join(
             f"{k} {min(v):.2f}-{max(v):.2f}x" for k, v in ratio.items()))  # fmt: skip
     print(f"peak RSS {peak_rss_mib():.0f} MiB")
 
     # -- 2. every candidate, one core ------------------------------------------------------
     print(f"\n2. {len(G)} candidates over the box, one core each; ehss with the tuning budget "
           f"({TUNING_MAX_STEPS} steps), start-up = first {START_UP * 1e3:.0f} ms")  # fmt: skip
-    rows = []
+    rows, bdf_rows = [], []
     for lam, gam in G:
         c = ctrl.with_gains([lam, gam])
         o_cv, n_cv, w_cv, ok_cv = cvode_run(plant, c, ref, objective, default, 1e-7)
         w_e, res = ehss_run(plant, c, ref, objective, tuning, repeat=2)
         w_s, rs = ehss_run(plant, c, ref, start_obj, tuning, repeat=2)
+        w_b, rb = ehss_run(plant, c, ref, objective, tuning_bdf, repeat=2)
+        bdf_rows.append((w_b, rb.stats["rhs_evaluations"], rb.objective, rb.status))
         rows.append((lam, gam, w_cv, n_cv, o_cv, ok_cv, w_e, res.stats["rhs_evaluations"],
                      res.objective, res.status, w_s, rs.stats["rhs_evaluations"]))  # fmt: skip
     A = np.array([r[:9] + (float(r[9]),) + r[10:] for r in rows], dtype=float)
@@ -265,6 +278,18 @@ def main(argv=None):
             cv = f"{A[i, 2] * 1e3:.1f} ms, {A[i, 3]:.0f} rhs" + ("" if A[i, 5] else " (failed)")
             print(f"  ({lam:6.3f}, {gam:8.2e}): ehss {A[i, 6] * 1e3:.1f} ms, {A[i, 7]:.0f} rhs, "
                   f"status {A[i, 9]:.0f}; CVODE {cv}")  # fmt: skip
+    B = np.array(bdf_rows, dtype=float)
+    ok = smooth & (B[:, 3] == 0)
+    if ok.any():
+        d = np.abs(B[ok, 2] - A[ok, 8]) / A[ok, 8]
+        print(f"BDF ({tuning_bdf.method}) at the candidates SDIRK completes ({int(ok.sum())}): "
+              f"ms {stats(B[ok, 0] * 1e3)};  rhs {stats(B[ok, 1], '.0f')}")  # fmt: skip
+        r = B[ok, 0] / A[ok, 6]
+        print(f"  BDF wall / SDIRK wall: median {np.median(r):.2f}, {r.min():.2f}-{r.max():.2f};"
+              f" |Obj_bdf - Obj_sdirk| / Obj_sdirk: median {np.median(d):.1e}, "
+              f"max {d.max():.1e}")  # fmt: skip
+    print(f"  BDF status per candidate where SDIRK's is not 0: " + ", ".join(
+        f"{A[i, 0]:.3f}: sdirk {A[i, 9]:.0f} / bdf {B[i, 3]:.0f}" for i in np.flatnonzero(~smooth)))
     print(f"mean over all {len(G)} candidates (what a tuning run pays): ehss "
           f"{A[:, 6].mean() * 1e3:.2f} ms, {A[:, 7].mean():.0f} rhs; CVODE "
           f"{A[:, 2].mean() * 1e3:.2f} ms, {A[:, 3].mean():.0f} rhs")  # fmt: skip
@@ -292,6 +317,17 @@ def main(argv=None):
                     f"TV(u) {b.metrics[i, 8]:.2f}, status {b.status[i]}"
                 )
         print(f"peak RSS {peak_rss_mib():.0f} MiB")
+    if args.memory_rows:
+        # 4. memory: a large batch keeps no per-step state (grid=False), so its peak RSS is
+        # the imports plus n_rows x N_METRICS floats, whatever the number of steps.
+        n = args.memory_rows
+        Gm = np.column_stack([rng.uniform(13, 16, n), 10 ** rng.uniform(-10, -7, n)])
+        before = peak_rss_mib()
+        cm = AdaptiveBackstepping(variant="certainty-equivalence")
+        b = simulate_batch(plant, cm, ref, Gm, integrator=tuning_bdf)
+        print(f"\n4. memory: batch of {n} rows (certainty-equivalence, {b.metrics[:, 10].sum():.0f}"
+              f" steps in all) in {b.wall_time:.1f} s = {b.wall_time / n * 1e3:.2f} ms per row "
+              f"on all cores; peak RSS {before:.0f} MiB before, {peak_rss_mib():.0f} MiB after")
     if not args.skip_chatter:
         c = ctrl.with_gains([12.0, 1e-10])
         for rtol in (1e-6, 1e-7):

@@ -112,6 +112,12 @@ def test_config_errors_name_the_unknown_thing(tmp_path):
     good.write_text("[table2]\nn_runs = 3\nlam_bounds = [10.0, 12.0]\n")
     spec = resolve("table2", config=tomllib.loads(good.read_text()))
     assert spec.n_runs == 3 and spec.lam_bounds == (10.0, 12.0)
+    good.write_text('[table2]\ntuning_method = "euler"\n')
+    with pytest.raises(ValueError, match=r"table2.tuning_method.*'euler'"):
+        resolve("table2", config=load_config(good))
+    good.write_text('[table2]\ntuning_method = "sdirk"\n')
+    integ = resolve("table2", config=load_config(good)).integrator()
+    assert (integ.method, integ.rtol, integ.max_steps) == ("sdirk", 1e-7, 20000)
     good.write_text("[table2]\nlam_bounds = [12.0, 10.0]\n")
     with pytest.raises(ValueError, match="lam_bounds.*low < high"):
         resolve("table2", config=load_config(good))

@@ -22,6 +22,7 @@ from ehss.controllers import (
 )
 from ehss.controllers.backstepping import coefficients
 from ehss.controllers.pid import PID
+from ehss.kernels import Status
 from ehss.objective import Objective
 from ehss.plant import EHSSParams, plant_from_name
 from ehss.simulate import (
@@ -130,9 +131,8 @@ def test_error_controlled_methods_match_scipy_radau(label, ctrl):
     # measured (steps cross grid points, u interpolated): relative Obj differences 7.4e-8,
     # 3.1e-8, 3.9e-9, 1.9e-8, 6.6e-8, 3.5e-8, 6.3e-8; max |e1| differences 1.5e-8, 5.7e-9,
     # 1.2e-9, 3.3e-9, 7.8e-9, 5.8e-8, 8.4e-8 m
-    # BDF (the auto method of every case here but the paper variant and BSC, whose |g|
-    # gain needs SDIRK where it chatters) agrees on all of them; measured relative Obj
-    # differences 4.3e-8, 1.1e-7, 8.9e-8, 3.2e-8, 1.0e-8, 1.3e-7, 4.2e-8.
+    # BDF (opt-in) agrees on all of them too; measured relative Obj differences 4.3e-8,
+    # 1.1e-7, 8.9e-8, 3.2e-8, 1.0e-8, 1.3e-7, 4.2e-8 (with the scipy-style Newton test).
     b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
     assert b.stats["method"] == "radau" and b.success
     for method in ("sdirk", "bdf"):
@@ -372,6 +372,65 @@ def test_failed_run_is_a_result(plant, ctrl, status):
     assert res.summary()["objective"] == math.inf
 
 
+@pytest.mark.parametrize("method", ["sdirk", "bdf"])
+def test_batch_equals_single_run_for_each_error_controlled_method(method):
+    g = np.array([[9.0, 1e-10], [16.0, 1e-7]])
+    for ctrl in (ce(9.0), paper(9.0)):
+        integ = Integrator(method)
+        b = simulate_batch(PLANT, ctrl, STEP, g, integrator=integ)
+        assert b.success.all()
+        for i in range(len(g)):
+            s = simulate(PLANT, ctrl.with_gains(g[i]), STEP, integrator=integ)
+            assert s.stats["method"] == method
+            assert s.objective == b.objective[i]
+            assert s.metrics["steps"] == b.metrics[i, 10]
+
+
+@pytest.mark.slow
+def test_bdf_would_miss_the_hopf_chattering_that_sdirk_and_rk4_resolve():
+    """One reason ``auto`` keeps SDIRK for the |g| law: at (12.401, 1.36e-8) the sliding point of
+    the step is a Hopf pair and the loop chatters. RK4 at 1e-7 s (the reference) and SDIRK
+    agree; BDF, at rtol 1e-7 and 1e-9 alike, damps the unresolved pair and converges to the
+    smooth branch (measured over 1 s: Obj 0.1328991 RK4, 0.1329010 SDIRK, 0.1328927 BDF;
+    TV 8.87 SDIRK, 6.44 BDF, e1 1.8e-6 m off)."""
+    ob = Objective(t_final=1.0)
+    ctrl = paper(12.401, 1.36e-8)
+    rk4 = simulate(PLANT, ctrl, STEP, objective=ob,
+                   integrator=Integrator("rk4", dt=1e-7, max_steps=10**8))  # fmt: skip
+    sd = simulate(PLANT, ctrl, STEP, objective=ob)
+    bdf = [simulate(PLANT, ctrl, STEP, objective=ob, integrator=Integrator("bdf", rtol=rt))
+           for rt in (1e-7, 1e-9)]  # fmt: skip
+    assert sd.stats["method"] == "sdirk" and rk4.success and sd.success
+    assert sd.objective == pytest.approx(rk4.objective, rel=3e-5)
+    assert np.max(np.abs(sd.e1 - rk4.e1)) < 1e-6
+    for b in bdf:
+        assert b.success and abs(b.objective - rk4.objective) > 3e-5 * rk4.objective
+        assert b.metrics["total_variation_u"] < sd.metrics["total_variation_u"] - 1.0
+    # converged, to the wrong branch: tightening the tolerance does not bring it back
+    assert bdf[0].objective == pytest.approx(bdf[1].objective, rel=1e-6)
+
+
+def test_step_rate_recogniser_cuts_chattering_and_leaves_smooth_runs_alone():
+    """Integrator.max_step_rate: the chattering candidate (12, 1e-10) is recognised after
+    ~1 500 steps at t = 0.35 s (the 20 000-step budget took ~15x longer); a smooth run, and
+    the hard start (9.3, 3e-8) whose ~8 800 steps fall in the first 10 ms, are unchanged
+    bit for bit (measured)."""
+    on = Integrator(max_steps=20000, max_step_rate=20000.0)
+    off = Integrator(max_steps=20000)
+    c = simulate(PLANT, paper(12.0, 1e-10), STEP, integrator=on)
+    assert c.status == int(Status.CHATTER) and "chattering" in c.message
+    assert c.stats["steps"] < 3000 and 0.05 < c.stats["failure_time_s"] < 0.5
+    for lam, g in ((16.0, 1e-7), (9.3, 3e-8)):
+        a = simulate(PLANT, paper(lam, g), STEP, integrator=on)
+        b = simulate(PLANT, paper(lam, g), STEP, integrator=off)
+        assert a.success and a.objective == b.objective and a.stats == {
+            **b.stats, "wall_time_s": a.stats["wall_time_s"]}  # fmt: skip
+    bt = simulate_batch(PLANT, paper(9.0), STEP, [[12.0, 1e-10], [16.0, 1e-7]], integrator=on)
+    assert list(bt.status) == [int(Status.CHATTER), 0]
+    with pytest.raises(ValueError, match=r"Integrator.max_step_rate.*-1"):
+        Integrator(max_step_rate=-1.0)
+
+
 def test_failed_zoh_run_reports_steps_taken():
     res = simulate(PLANT, paper(13.5585, sample_period=1e-5), STEP)
     assert not res.success
@@ -441,15 +500,12 @@ def test_input_errors_raise():
 def test_auto_method_selection():
     auto = Integrator()
     assert resolve_method(SlidingMode(), auto) == "rk4"
-    assert resolve_method(SlidingMode(boundary_layer=1.0), auto) == "bdf"
-    assert resolve_method(SlidingMode(sample_period=1e-4), auto) == "bdf"  # ZOH path anyway
-    # the |g| robust gain chatters through a Hopf pair that BDF would damp: SDIRK
-    assert resolve_method(paper(9.0), auto) == "sdirk"
-    assert resolve_method(fixed_gain_backstepping(), auto) == "sdirk"
-    for gb in ("smooth", "none"):
-        assert resolve_method(paper(9.0, g_bound=gb), auto) == "bdf"
-    assert resolve_method(ce(9.0), auto) == "bdf"
-    assert resolve_method(PID(), auto) == "sdirk"  # lightly damped resonance
+    assert resolve_method(SlidingMode(boundary_layer=1.0), auto) == "sdirk"
+    assert resolve_method(SlidingMode(sample_period=1e-4), auto) == "sdirk"  # ZOH path anyway
+    # BDF is opt-in (docs/numerics.md: it damps the Hopf chattering and its error estimate
+    # fails at some points of the box), SDIRK everywhere by default
+    for ctrl in (paper(9.0), ce(9.0), fixed_gain_backstepping(), PID()):
+        assert resolve_method(ctrl, auto) == "sdirk"
     assert resolve_method(paper(9.0), Integrator("bdf")) == "bdf"
     assert resolve_method(paper(9.0), Integrator("rodas")) == "rodas"
 

@@ -81,6 +81,14 @@ class Integrator:
         fails with status MAX_STEPS (bounds the cost of a chattering candidate during
         tuning). A digital controller (zero-order hold) takes exactly t_final /
         sample_period steps and is not bounded by it.
+    max_step_rate : float
+        Chattering recogniser of the compiled error-controlled methods [accepted steps per
+        s of simulated time]: a run that takes more than ``max_step_rate * 0.05`` steps
+        inside one 0.05 s window after the first (the start-up, whose short steps are
+        physics) fails with status CHATTER. A loop chattering at 1-3 kHz needs 20 000 to
+        60 000 steps per second; a smooth one after its start-up, tens to hundreds.
+        Default inf (off); the experiments' tuning runs use
+        ``ExperimentSpec.tuning_max_step_rate``.
     """
 
     method: str = "auto"
@@ -91,6 +99,7 @@ class Integrator:
     h_init: float = 1e-6
     h_max: float = 0.05
     max_steps: int = 5_000_000
+    max_step_rate: float = math.inf
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -105,6 +114,11 @@ class Integrator:
             raise ValueError(
                 f"Integrator.atol_scale must be 3 positive magnitudes, got {self.atol_scale!r}"
             )
+        if not (self.max_step_rate > 0):
+            raise ValueError(
+                f"Integrator.max_step_rate must be > 0 steps/s (inf: off), got "
+                f"{self.max_step_rate!r}"
+            )
         if int(self.zoh_substeps) < 1 or int(self.max_steps) < 1:
             raise ValueError("Integrator.zoh_substeps and max_steps must be integers >= 1")
 
@@ -115,7 +129,7 @@ def resolve_method(controller, integrator: Integrator) -> str:
         return integrator.method
     if controller.discontinuous and controller.sample_period is None:
         return "rk4"
-    return controller.auto_method
+    return "sdirk"
 
 
 def default_atol(controller, integrator: Integrator) -> np.ndarray:
@@ -435,7 +449,8 @@ def simulate(
         kernel = {"sdirk": _k.sdirk_run, "bdf": _k.bdf_run, "rodas": _k.rodas_run}[method]
         kernel(
             x0, objective.t_final, pp, rp, cp, dp, integrator.rtol, atol, integrator.h_init,
-            integrator.h_max, int(integrator.max_steps), objective.sample_dt, refine,
+            integrator.h_max, int(integrator.max_steps), float(integrator.max_step_rate),
+            objective.sample_dt, refine,
             objective.t_late, objective.weight_error, objective.weight_control, math.inf, True,
             X, U, m,
         )  # fmt: skip
@@ -618,7 +633,8 @@ def simulate_batch(
             np.ascontiguousarray(X0[run]), objective.t_final, np.ascontiguousarray(PP[run]), rp,
             np.ascontiguousarray(CP[run]), np.ascontiguousarray(DP[run]),
             np.ascontiguousarray(caps[run]), method, integrator.rtol, atol, integrator.h_init,
-            integrator.h_max, int(integrator.max_steps), dt, hold, int(integrator.zoh_substeps),
+            integrator.h_max, int(integrator.max_steps), float(integrator.max_step_rate), dt, hold,
+            int(integrator.zoh_substeps),
             objective.sample_dt, objective.t_late, objective.weight_error,
             objective.weight_control, bool(grid), xg, ug, sub,
         )  # fmt: skip

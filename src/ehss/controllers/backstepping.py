@@ -218,18 +218,6 @@ class AdaptiveBackstepping(Controller):
         check_design(self.design)
 
     @property
-    def auto_method(self) -> str:
-        """SDIRK4 for the robust gain with |g| (paper variant, ``g_bound="abs"``), BDF
-        otherwise. That law turns its sliding point into a Hopf pair (about 8e3 + 2e4j 1/s)
-        over windows of the run; BDF's damping of unresolved modes then integrates the pair
-        as stable and the chattering is missed (measured at (12.401, 1.36e-8), 1 s of the
-        step: BDF at rtol 1e-7 and 1e-9 gives the smooth branch, Obj 0.1328927, TV 6.44;
-        RK4 at 1e-7 s 0.1328991, SDIRK 0.1329010, TV 8.87; docs/numerics.md)."""
-        if self.variant == "paper" and self.g_bound == "abs":
-            return "sdirk"
-        return "bdf"
-
-    @property
     def n_states(self) -> int:
         """theta_hat (4), plus theta_d_hat (4) for the paper-literal laws."""
         return 8 if self.adaptation == "paper-literal" else 4

@@ -106,11 +106,6 @@ class Controller:
     #: True if the continuous law switches discontinuously (no error-controlled method can
     #: step across it; ``Integrator(method="auto")`` then uses fixed-step RK4).
     discontinuous: ClassVar[bool] = False
-    #: The error-controlled method ``Integrator(method="auto")`` uses for this loop:
-    #: "bdf" (variable-order BDF, 3-4x fewer RHS evaluations on well-damped loops) or
-    #: "sdirk" (L-stable SDIRK4) for a loop that leaves a mode lightly damped, where BDF of
-    #: order 3-5 (not A-stable) steps at its stability limit (docs/numerics.md).
-    auto_method: ClassVar[str] = "bdf"
     #: Settings an optimizer may tune beside the gains: name -> (slot in the vector,
     #: default search bounds, scale "linear" | "log", unit).
     SETTING_SLOTS: ClassVar[dict[str, tuple[int, tuple[float, float], str, str]]] = {}

@@ -111,9 +111,6 @@ class PID(Controller):
     name: ClassVar[str] = "pid"
     title: ClassVar[str] = "position PID with filtered derivative and anti-windup"
     gains_type: ClassVar[type] = PIDGains
-    # PID leaves the hydraulic resonance (about 530 rad/s) lightly damped: BDF steps at its
-    # stability limit there (measured, step 0.2 m: 17 315 steps against SDIRK's 1 756).
-    auto_method: ClassVar[str] = "sdirk"
     gain_slots: ClassVar[tuple[int, ...]] = (I_KP, I_KI, I_KD, I_TAU)
 
     def __post_init__(self):

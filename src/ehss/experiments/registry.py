@@ -81,6 +81,9 @@ class ExperimentSpec:
     # Step budget per candidate during tuning: a candidate past it (a chattering loop)
     # scores +inf instead of stalling the run.
     tuning_max_steps: int = 20000
+    # Chattering recogniser of the tuning runs (Integrator.max_step_rate) [steps per s of
+    # simulated time, after the start-up]; inf: off.
+    tuning_max_step_rate: float = 20000.0
     # Integrator tolerance during tuning. 1e-6 is not enough for the paper variant near
     # lambda = 16: Obj errors of 3e-5 and false pressure-limit failures (measured).
     tuning_rtol: float = 1e-7
@@ -146,11 +149,13 @@ class ExperimentSpec:
 
     def integrator(self, max_steps: int | None = None):
         """The Integrator of this experiment's runs: ``tuning_method`` at ``tuning_rtol``,
-        with the step budget ``max_steps`` (default ``tuning_max_steps``)."""
+        with the step budget ``max_steps`` (default ``tuning_max_steps``) and the chattering
+        recogniser ``tuning_max_step_rate``."""
         from ..simulate import Integrator
 
         steps = self.tuning_max_steps if max_steps is None else max_steps
-        return Integrator(method=self.tuning_method, rtol=self.tuning_rtol, max_steps=steps)
+        return Integrator(method=self.tuning_method, rtol=self.tuning_rtol, max_steps=steps,
+                          max_step_rate=self.tuning_max_step_rate)  # fmt: skip
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -29,6 +29,7 @@ from .common import (
     M_STATUS,
     M_TFAIL,
     _check_state,
+    _rate_ok,
     _record,
     _track_u,
     closed_loop,
@@ -43,7 +44,6 @@ MAX_ORDER = 5
 NEWTON_MAXITER = 4
 MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
-ETA_MIN = 0.3
 # NDF coefficients (Shampine & Reichelt, Table 1; kappa = 0 at order 5 is plain BDF5).
 _KAPPA = np.array([0.0, -0.1850, -1.0 / 9.0, -0.0823, -0.0415, 0.0])
 _GAMMA = np.concatenate((np.zeros(1), np.cumsum(1.0 / np.arange(1, MAX_ORDER + 1))))
@@ -103,7 +103,7 @@ def _dense(tj, t_new, h, order, D, out):
 
 @nb.njit(cache=True)
 def bdf_run(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps,
+    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
 ):  # fmt: skip
     """Integrate the closed loop with variable-order NDF/BDF; metrics into ``m``.
@@ -137,6 +137,7 @@ def bdf_run(
     )
     if not ok:
         return
+    win = np.array([-1.0, 0.0])
     t = 0.0
     nrhs = 1
     t_end = n_out * dt_store
@@ -151,7 +152,6 @@ def bdf_run(
     nrhs += n
     need_lu = True
     u_it = u
-    eta = 1.0  # Newton contraction rate of the last steps (1: unknown)
     nstep = 0
     nrej = 0
     while j_next <= n_out:
@@ -189,9 +189,6 @@ def bdf_run(
                     s += D[i, c] * _GAMMA[i]
                 psi[c] = s / _ALPHA[order]
             cc = h_abs / _ALPHA[order]
-            # Hairer & Wanner IV.8 (RADAU5): the first iteration may stop on the previous
-            # steps' contraction rate, relaxed towards 1
-            eta = max(eta, ETA_MIN) ** 0.8
             converged = False
             n_iter = 0
             while True:  # Newton, refreshing a stale Jacobian once
@@ -231,11 +228,7 @@ def bdf_run(
                     for c in range(n):
                         y_new[c] += dy[c]
                         d[c] += dy[c]
-                    if rate >= 0.0:
-                        eta = rate
-                    else:  # first iteration: the contraction of the previous steps
-                        rate = eta
-                    if dn == 0.0 or (rate < 1.0 and rate / (1.0 - rate) * dn < newton_tol):
+                    if dn == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dn < newton_tol):
                         converged = True
                         break
                     dn_old = dn
@@ -293,7 +286,7 @@ def bdf_run(
             y[c] = y_new[c]
         nstep += 1
         _track_u(u, y, pd, m)
-        if not _check_state(t, y, u, pd, cap, m):
+        if not (_check_state(t, y, u, pd, cap, m) and _rate_ok(t, nstep, win, max_rate, m)):
             break
         if n_equal < order + 1:
             continue

@@ -25,7 +25,7 @@ from ..plant import (
     saturate_current,
 )
 from ..references import reference_eval
-from .status import ST_ABANDONED, ST_NONFINITE, ST_PRESSURE
+from .status import ST_ABANDONED, ST_CHATTER, ST_NONFINITE, ST_PRESSURE
 
 NP = N_PLANT_STATES  # controller states start at x[NP]
 
@@ -164,6 +164,29 @@ def _check_state(t, y, u, pd, cap, m):
         return False
     if m[M_OBJ] >= cap:
         m[M_STATUS] = ST_ABANDONED
+        m[M_TFAIL] = t
+        return False
+    return True
+
+
+# The step-rate check (Integrator.max_step_rate) counts accepted steps over windows of this
+# length [s], from the end of the first one (the start-up, whose short steps are physics).
+RATE_WINDOW = 0.05
+
+
+@nb.njit(cache=True)
+def _rate_ok(t, nstep, win, max_rate, m):
+    """Per accepted step: False (status CHATTER) once more than ``max_rate * RATE_WINDOW``
+    steps fall inside one window after the start-up. ``win`` = (window start [s], steps
+    then), initially (-1, 0)."""
+    if t < RATE_WINDOW or math.isinf(max_rate):
+        return True
+    if win[0] < 0.0 or t - win[0] >= RATE_WINDOW:
+        win[0] = t
+        win[1] = nstep
+        return True
+    if nstep - win[1] > max_rate * RATE_WINDOW:
+        m[M_STATUS] = ST_CHATTER
         m[M_TFAIL] = t
         return False
     return True

@@ -20,6 +20,7 @@ from .common import (
     M_STATUS,
     M_TFAIL,
     _check_state,
+    _rate_ok,
     _record,
     _track_u,
     closed_loop,
@@ -76,7 +77,7 @@ _D31, _D32, _D33, _D34, _D35 = (
 
 @nb.njit(cache=True)
 def rodas_run(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps,
+    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
 ):  # fmt: skip
     """Integrate the closed loop with RODAS on [0, t_final]; metrics into ``m``."""
@@ -103,6 +104,7 @@ def rodas_run(
     )
     if not ok:
         return
+    win = np.array([-1.0, 0.0])
     t = 0.0
     nrhs = 1
     j_next = 1
@@ -237,7 +239,7 @@ def rodas_run(
         u = closed_loop(t, y, pp, rp, cp, dp, f0)
         nrhs += 1
         _track_u(u, y, pd, m)
-        if not _check_state(t, y, u, pd, cap, m):
+        if not (_check_state(t, y, u, pd, cap, m) and _rate_ok(t, nstep, win, max_rate, m)):
             break
         h = h_new
     m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs

@@ -21,6 +21,7 @@ from .common import (
     M_STATUS,
     M_TFAIL,
     _check_state,
+    _rate_ok,
     _record,
     _track_u,
     closed_loop,
@@ -123,7 +124,7 @@ def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
 
 @nb.njit(cache=True)
 def sdirk_run(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps,
+    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
 ):  # fmt: skip
     """Integrate the closed loop with SDIRK4 + simplified Newton; metrics into ``m``.
@@ -153,6 +154,7 @@ def sdirk_run(
     )
     if not ok:
         return
+    win = np.array([-1.0, 0.0])
     t = 0.0
     nrhs = 1
     t_end = n_out * dt_store
@@ -320,7 +322,7 @@ def sdirk_run(
         f0[:] = f1
         nstep += 1
         _track_u(u, y, pd, m)
-        if not _check_state(t, y, u, pd, cap, m):
+        if not (_check_state(t, y, u, pd, cap, m) and _rate_ok(t, nstep, win, max_rate, m)):
             break
         h = h_new
     m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs

@@ -17,6 +17,7 @@ class Status(IntEnum):
     MAX_STEPS = 4
     SOLVER = 5
     ABANDONED = 6
+    CHATTER = 7
 
 
 MESSAGES = {
@@ -27,6 +28,9 @@ MESSAGES = {
     Status.MAX_STEPS: "step budget (Integrator.max_steps) exhausted",
     Status.SOLVER: "scipy solver failed",
     Status.ABANDONED: "abandoned: the partial objective reached its cap (a lower bound)",
+    Status.CHATTER: (
+        "chattering: the step rate after the start-up exceeded Integrator.max_step_rate"
+    ),
 }
 
 # Plain ints for the compiled kernels.
@@ -37,3 +41,4 @@ ST_UNDERFLOW = int(Status.UNDERFLOW)
 ST_MAXSTEPS = int(Status.MAX_STEPS)
 ST_SOLVER = int(Status.SOLVER)
 ST_ABANDONED = int(Status.ABANDONED)
+ST_CHATTER = int(Status.CHATTER)

@@ -38,7 +38,7 @@ quantity is SI and the unit is given beside each key. Only ``[controller]`` with
     [1/A] (default 0); ``[[objective.constraint]]`` ``metric`` (one of
     :data:`CONSTRAINT_METRICS`), ``max`` (in the metric's unit), ``mode`` ("penalty" |
     "reject"), ``weight`` (penalty per unit of excess, default 1); ``[objective.integrator]``
-    ``method``, ``rtol``, ``max_steps`` of :class:`~ehss.simulate.Integrator`.
+    ``method``, ``rtol``, ``max_steps``, ``max_step_rate`` of :class:`~ehss.simulate.Integrator`.
 ``[uncertainty]``
     The table of :mod:`ehss.uncertainty.spec` (sampler, n, seed, parameters, ``aggregate``:
     nominal | mean | worst | cvar with alpha | mean+kstd with k) plus
@@ -320,6 +320,11 @@ class TuningProblem:
                     "method": self.integrator.method,
                     "rtol": self.integrator.rtol,
                     "max_steps": self.integrator.max_steps,
+                    **(
+                        {"max_step_rate": self.integrator.max_step_rate}
+                        if math.isfinite(self.integrator.max_step_rate)
+                        else {}
+                    ),
                 },
             },
             "optimizer": {
@@ -531,7 +536,7 @@ def _objective(ctx: _Ctx, data, references):
                 raise ctx.error("objective.constraint", f"{m} needs step references with a "
                                 f"non-zero amplitude, got {bad}")  # fmt: skip
     raw = data.get("integrator", {})
-    ctx.keys("objective.integrator", raw, ("method", "rtol", "max_steps"))
+    ctx.keys("objective.integrator", raw, ("method", "rtol", "max_steps", "max_step_rate"))
     ivals = {}
     if "method" in raw:
         ivals["method"] = raw["method"]
@@ -539,6 +544,10 @@ def _objective(ctx: _Ctx, data, references):
         ivals["rtol"] = ctx.number("objective.integrator.rtol", raw["rtol"], low=0, strict=True)
     if "max_steps" in raw:
         ivals["max_steps"] = ctx.integer("objective.integrator.max_steps", raw["max_steps"], 1)
+    if "max_step_rate" in raw:
+        ivals["max_step_rate"] = ctx.number(
+            "objective.integrator.max_step_rate", raw["max_step_rate"], low=0, strict=True
+        )
     integrator = ctx.build("objective.integrator", Integrator, ivals)
     if integrator.method == "radau":
         raise ctx.error("objective.integrator.method", "radau cannot run batches; use sdirk, "
@@ -722,6 +731,7 @@ obj = 1.0
 [objective.integrator]
 rtol = 1e-7
 max_steps = 20000               # a candidate past this step budget is a recorded failure
+max_step_rate = 20000.0         # [steps/s] after the start-up; above it: chattering, failed
 
 # [uncertainty]                 # robust tuning: scenarios of the true plant
 # sampler = "lhs"

@@ -39,8 +39,9 @@ def _problem(spec, tuned: dict, robust: bool) -> dict:
             "tune": tuned,
         },
         "objective": {"t_final": spec.t_final,
-                      "integrator": {"rtol": spec.tuning_rtol,
-                                     "max_steps": spec.tuning_max_steps}},
+                      "integrator": {"method": spec.tuning_method, "rtol": spec.tuning_rtol,
+                                     "max_steps": spec.tuning_max_steps,
+                                     "max_step_rate": spec.tuning_max_step_rate}},
         "optimizer": {"colony": spec.colony_size, "max_cycles": spec.max_cycles,
                       "seed": spec.seed, "updating": spec.updating},
     }  # fmt: skip
