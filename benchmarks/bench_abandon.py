@@ -22,7 +22,6 @@ from ehss.experiments.registry import resolve
 from ehss.experiments.runner import make_plant, parse_reference
 from ehss.objective import Objective
 from ehss.optimize import bee_colony
-from ehss.simulate import Integrator
 from ehss.tuning import ClosedLoopObjective
 
 SAME = ("population", "population_energies", "trials", "x", "history", "history_evals")
@@ -57,7 +56,7 @@ def main(argv=None):
     for variant in variants:
         func_kw = dict(
             objective=Objective(t_final=spec.t_final),
-            integrator=Integrator(rtol=spec.tuning_rtol, max_steps=spec.tuning_max_steps),
+            integrator=spec.integrator(),
         )
         plant, ref = make_plant(spec), parse_reference(spec.reference)
         ctrl = AdaptiveBackstepping(variant=variant)

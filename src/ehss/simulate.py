@@ -8,6 +8,10 @@ Integrators (``Integrator.method``):
   interpolated states: the high-gain law would amplify their error). The Newton iteration
   is what copes with the strongly nonlinear boundary layer of the paper variant's v and the
   orifice law at supply pressure, where a linearly implicit method crawls.
+- ``"bdf"`` (opt-in): compiled variable-order BDF/NDF (orders 1-5), 3-10x fewer RHS
+  evaluations on smooth, well-damped loops; not the default, because it damps the paper
+  variant's Hopf chattering, steps at its stability limit on lightly damped loops (PID) and
+  its error estimate misses some kinks (docs/numerics.md, 2026-12-17).
 - ``"rodas"``: compiled Rosenbrock RODAS 4(3); fast on smooth loops (the
   certainty-equivalence variant), very slow on the paper variant (kept for comparison).
 - ``"rk4"``: compiled classical RK4 at the fixed step ``dt``, the law re-evaluated in every
@@ -61,7 +65,7 @@ class Integrator:
 
     Parameters
     ----------
-    method : {"auto", "sdirk", "rodas", "rk4", "radau"}
+    method : {"auto", "sdirk", "bdf", "rodas", "rk4", "radau"}
         ``auto`` (default) is ``sdirk``, except for a continuous sliding-mode law with pure
         sign switching, whose discontinuous right-hand side no error-controlled method can
         step across: that one runs ``rk4`` at ``dt``.
