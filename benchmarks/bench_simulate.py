@@ -29,6 +29,7 @@ finite-difference Jacobians (scikit-sundae's ``nfev`` does not).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import resource
 import time
 
@@ -47,6 +48,7 @@ I0 = ".0f"  # format of counts
 SDIRK = Integrator(method="sdirk")
 BDF = Integrator(method="bdf")
 TUNING_MAX_STEPS = 20_000  # the experiments' tuning step budget (registry: tuning_max_steps)
+TUNING_MAX_STEP_RATE = 20_000.0  # their chattering recogniser (registry: tuning_max_step_rate)
 START_UP = 0.01  # s: what counts as the start-up of a run
 
 
@@ -300,6 +302,8 @@ def main(argv=None):
         for title, c, integ in (
             ("default settings", ctrl, default),
             (f"tuning step budget {TUNING_MAX_STEPS}", ctrl, tuning),
+            (f"tuning budget + step-rate check {TUNING_MAX_STEP_RATE:g}/s (the experiments')",
+             ctrl, dataclasses.replace(tuning, max_step_rate=TUNING_MAX_STEP_RATE)),
             ("g_bound='smooth' (chattering fix)", ctrl.replace(g_bound="smooth"), default),
         ):
             b = simulate_batch(plant, c, ref, G, integrator=integ)

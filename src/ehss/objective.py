@@ -32,7 +32,8 @@ METRICS = (
         "status",
         "1",
         "ehss.kernels.Status: 0 ok, 1 pressure limit, 2 non-finite, 3 underflow, "
-        "4 step budget, 5 scipy solver failed, 6 abandoned at its cap",
+        "4 step budget, 5 scipy solver failed, 6 abandoned at its cap, 7 chattering (step "
+        "rate above Integrator.max_step_rate)",
     ),
     ("failure_time", "s", "time of failure (NaN if none)"),
     ("last_u", "A", "u at the last accepted step"),

@@ -128,6 +128,12 @@ def reload_run(rep, done: Path, fp: str, label: str):
     return None
 
 
+def _history(run: dict) -> np.ndarray:
+    """Best-so-far Obj per cycle of a run; a reloaded run has null (None) where it was
+    +inf (no candidate had finished yet: strict JSON has no infinity)."""
+    return np.array([np.inf if v is None else v for v in run["history"]], dtype=float)
+
+
 def write_convergence(path: Path, runs: list) -> None:
     """convergence.csv of ABC runs: one row per cycle, one column of best Obj per run."""
     from ..io import atomic_path
@@ -135,7 +141,7 @@ def write_convergence(path: Path, runs: list) -> None:
     with atomic_path(path) as tmp:
         np.savetxt(
             tmp, np.column_stack([np.arange(len(runs[0]["history"]))]
-                                 + [r["history"] for r in runs]),
+                                 + [_history(r) for r in runs]),
             delimiter=",", header="cycle," + ",".join(f"run{r['run']}" for r in runs),
             comments="",
         )  # fmt: skip

@@ -9,6 +9,7 @@ them. Every output records the resolved spec.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -105,6 +106,10 @@ class ExperimentSpec:
     # Step budget of the robustness runs: a smooth loop on the sum of sines needs up to
     # ~25 000 steps when the plant is perturbed; a chattering one is cut here (and says so).
     robust_max_steps: int = 50000
+    # The chattering recogniser is off there (inf): a loop that chatters for a while and
+    # settles is a completed run of the study, as it was before the recogniser (with it at
+    # 20 000/s one ABC-BSC (paper) step scenario of 256 is cut, measured 2026-12-17).
+    robust_max_step_rate: float = math.inf
     digital_periods: tuple[float, ...] = (1e-4, 1e-3)
     # Robust tuning: sample period [s] of the tuned digital loop, out-of-sample set size.
     robust_sample_period: float = 1e-4
@@ -147,15 +152,16 @@ class ExperimentSpec:
         if self.panel not in ("output", "control"):
             raise ValueError(f"{self.key}.panel must be output|control, got {self.panel!r}")
 
-    def integrator(self, max_steps: int | None = None):
+    def integrator(self, max_steps: int | None = None, max_step_rate: float | None = None):
         """The Integrator of this experiment's runs: ``tuning_method`` at ``tuning_rtol``,
         with the step budget ``max_steps`` (default ``tuning_max_steps``) and the chattering
-        recogniser ``tuning_max_step_rate``."""
+        recogniser ``max_step_rate`` (default ``tuning_max_step_rate``)."""
         from ..simulate import Integrator
 
         steps = self.tuning_max_steps if max_steps is None else max_steps
+        rate = self.tuning_max_step_rate if max_step_rate is None else max_step_rate
         return Integrator(method=self.tuning_method, rtol=self.tuning_rtol, max_steps=steps,
-                          max_step_rate=self.tuning_max_step_rate)  # fmt: skip
+                          max_step_rate=rate)  # fmt: skip
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -79,7 +79,7 @@ def run(rep, key) -> dict:
     prov = {"controllers": ", ".join(ctrls), "scenarios": f"{len(scenarios)} {uspec.sampler}"}
     # a chattering continuous loop is cut at the budget (recorded as a failure with that
     # reason); a digital loop takes t_final / sample_period steps and is not bounded
-    integ = spec.integrator(spec.robust_max_steps)
+    integ = spec.integrator(spec.robust_max_steps, spec.robust_max_step_rate)
     study = robustness_study(
         ctrls, plant, scenarios, refs, objective=objective, integrator=integ,
         out=folder / "constant", progress=rep.progress, log=_log,
