@@ -595,7 +595,9 @@ def simulate_batch(
         )
     slots = list(controller.slots_of(names))
     if integrator.method == "radau":
-        raise ValueError("simulate_batch supports methods 'sdirk', 'rodas', 'rk4', not 'radau'")
+        raise ValueError(
+            "simulate_batch supports methods 'sdirk', 'bdf', 'rodas', 'rk4', not 'radau'"
+        )
     plants = [plant] if plants is None else list(plants)
     if not plants:
         raise ValueError("plants must hold at least one Plant, got an empty list")

@@ -551,7 +551,7 @@ def _objective(ctx: _Ctx, data, references):
     integrator = ctx.build("objective.integrator", Integrator, ivals)
     if integrator.method == "radau":
         raise ctx.error("objective.integrator.method", "radau cannot run batches; use sdirk, "
-                        "rodas, rk4 or auto")  # fmt: skip
+                        "bdf, rodas, rk4 or auto")  # fmt: skip
     return objective, terms, tuple(cons), integrator
 
 
