@@ -165,8 +165,9 @@ def main(argv=None):
     ap.add_argument("--radau-points", type=int, default=3)
     ap.add_argument("--skip-batch", action="store_true")
     ap.add_argument("--skip-chatter", action="store_true")
-    ap.add_argument("--memory-rows", type=int, default=10_000,
-                    help="rows of the memory check (0: skip)")
+    ap.add_argument(
+        "--memory-rows", type=int, default=10_000, help="rows of the memory check (0: skip)"
+    )
     args = ap.parse_args(argv)
     plant = plant_from_name("vibrator-ground")
     ref = step(0.2)
@@ -290,8 +291,13 @@ def main(argv=None):
         print(f"  BDF wall / SDIRK wall: median {np.median(r):.2f}, {r.min():.2f}-{r.max():.2f};"
               f" |Obj_bdf - Obj_sdirk| / Obj_sdirk: median {np.median(d):.1e}, "
               f"max {d.max():.1e}")  # fmt: skip
-    print(f"  BDF status per candidate where SDIRK's is not 0: " + ", ".join(
-        f"{A[i, 0]:.3f}: sdirk {A[i, 9]:.0f} / bdf {B[i, 3]:.0f}" for i in np.flatnonzero(~smooth)))
+    print(
+        "  BDF status per candidate where SDIRK's is not 0: "
+        + ", ".join(
+            f"{A[i, 0]:.3f}: sdirk {A[i, 9]:.0f} / bdf {B[i, 3]:.0f}"
+            for i in np.flatnonzero(~smooth)
+        )
+    )
     print(f"mean over all {len(G)} candidates (what a tuning run pays): ehss "
           f"{A[:, 6].mean() * 1e3:.2f} ms, {A[:, 7].mean():.0f} rhs; CVODE "
           f"{A[:, 2].mean() * 1e3:.2f} ms, {A[:, 3].mean():.0f} rhs")  # fmt: skip
@@ -302,8 +308,11 @@ def main(argv=None):
         for title, c, integ in (
             ("default settings", ctrl, default),
             (f"tuning step budget {TUNING_MAX_STEPS}", ctrl, tuning),
-            (f"tuning budget + step-rate check {TUNING_MAX_STEP_RATE:g}/s (the experiments')",
-             ctrl, dataclasses.replace(tuning, max_step_rate=TUNING_MAX_STEP_RATE)),
+            (
+                f"tuning budget + step-rate check {TUNING_MAX_STEP_RATE:g}/s (the experiments')",
+                ctrl,
+                dataclasses.replace(tuning, max_step_rate=TUNING_MAX_STEP_RATE),
+            ),
             ("g_bound='smooth' (chattering fix)", ctrl.replace(g_bound="smooth"), default),
         ):
             b = simulate_batch(plant, c, ref, G, integrator=integ)
@@ -329,9 +338,11 @@ def main(argv=None):
         before = peak_rss_mib()
         cm = AdaptiveBackstepping(variant="certainty-equivalence")
         b = simulate_batch(plant, cm, ref, Gm, integrator=tuning_bdf)
-        print(f"\n4. memory: batch of {n} rows (certainty-equivalence, {b.metrics[:, 10].sum():.0f}"
-              f" steps in all) in {b.wall_time:.1f} s = {b.wall_time / n * 1e3:.2f} ms per row "
-              f"on all cores; peak RSS {before:.0f} MiB before, {peak_rss_mib():.0f} MiB after")
+        print(
+            f"\n4. memory: batch of {n} rows (certainty-equivalence, {b.metrics[:, 10].sum():.0f}"
+            f" steps in all) in {b.wall_time:.1f} s = {b.wall_time / n * 1e3:.2f} ms per row "
+            f"on all cores; peak RSS {before:.0f} MiB before, {peak_rss_mib():.0f} MiB after"
+        )
     if not args.skip_chatter:
         c = ctrl.with_gains([12.0, 1e-10])
         for rtol in (1e-6, 1e-7):

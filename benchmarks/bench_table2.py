@@ -55,14 +55,17 @@ def main(argv=None):
     n_runs = spec.n_runs if args.runs is None else args.runs
     variants = spec.variants if args.variants is None else tuple(args.variants)
     integ = integrators(spec)
-    print(f"Table 2: {n_runs} of {spec.n_runs} runs x colony {spec.colony_size} x "
-          f"{spec.max_cycles} cycles, variants {variants}; configurations {args.configs}")
+    print(
+        f"Table 2: {n_runs} of {spec.n_runs} runs x colony {spec.colony_size} x "
+        f"{spec.max_cycles} cycles, variants {variants}; configurations {args.configs}"
+    )
     seeds = np.random.SeedSequence(spec.seed).spawn(spec.n_runs)[:n_runs]
     plant, ref = make_plant(spec), parse_reference(spec.reference)
     # compile every kernel first (cached on disk; not part of any timing)
     for c in args.configs:
         ClosedLoopObjective(plant, AdaptiveBackstepping(), ref, integrator=integ[c])(
-            np.array([13.0, 1e-9]))
+            np.array([13.0, 1e-9])
+        )
     wall = {c: 0.0 for c in args.configs}
     worst = {c: 0.0 for c in args.configs}
     for variant in variants:
@@ -87,13 +90,17 @@ def main(argv=None):
                 r, w = out[c]
                 d = abs(r.fun - first) / first
                 worst[c] = max(worst[c], d)
-                row += (f" | {c} {w:6.1f} s Obj {r.fun:.10f} lambda {r.x[0]:.4f} "
-                        f"failed {r.n_failed:3d} (rel. diff {d:.1e})")
+                row += (
+                    f" | {c} {w:6.1f} s Obj {r.fun:.10f} lambda {r.x[0]:.4f} "
+                    f"failed {r.n_failed:3d} (rel. diff {d:.1e})"
+                )
             print(row, flush=True)
     base = wall[args.configs[0]]
     for c in args.configs:
-        print(f"{c:>6}: {wall[c]:7.1f} s in all, ratio to {args.configs[0]} {wall[c] / base:.3f}; "
-              f"largest relative difference of a run's best Obj {worst[c]:.1e}")
+        print(
+            f"{c:>6}: {wall[c]:7.1f} s in all, ratio to {args.configs[0]} {wall[c] / base:.3f}; "
+            f"largest relative difference of a run's best Obj {worst[c]:.1e}"
+        )
 
 
 if __name__ == "__main__":

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .common import N_METRICS
 from .bdf import bdf_run
+from .common import N_METRICS
 from .fixed import fixed_run
 from .rodas import rodas_run
 from .sdirk import sdirk_run

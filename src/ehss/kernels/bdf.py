@@ -221,8 +221,7 @@ def bdf_run(
                         break
                     rate = dn / dn_old if dn_old > 0.0 else -1.0
                     if rate >= 0.0 and (
-                        rate >= 1.0
-                        or rate ** (NEWTON_MAXITER - k) / (1.0 - rate) * dn > newton_tol
+                        rate >= 1.0 or rate ** (NEWTON_MAXITER - k) / (1.0 - rate) * dn > newton_tol
                     ):
                         break
                     for c in range(n):

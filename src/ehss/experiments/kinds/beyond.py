@@ -12,7 +12,6 @@ from ...controllers import REGISTRY as CONTROLLERS
 from ...controllers import controller_from_name
 from ...optimize import bee_colony
 from ...references import parse_reference
-from ...simulate import Integrator
 from ...tuning import ClosedLoopObjective
 from ..common import (
     _TUNING_FIELDS,

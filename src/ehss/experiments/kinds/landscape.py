@@ -8,7 +8,7 @@ from ... import report
 from ...controllers import AdaptiveBackstepping
 from ...io import atomic_path
 from ...references import parse_reference
-from ...simulate import Integrator, simulate_batch
+from ...simulate import simulate_batch
 from ..common import (
     _GRID_FIELDS,
     _fmt,

@@ -20,7 +20,7 @@ import dataclasses
 import numpy as np
 
 from ...controllers import AdaptiveBackstepping
-from ...simulate import Integrator, simulate_batch
+from ...simulate import simulate_batch
 from ...tuning import problem_from_dict, tune
 from ..common import _fmt, _log, make_plant
 from ..handlers import register_kind

@@ -24,7 +24,7 @@ import numpy as np
 from ...io import write_json_atomic
 from ...plant import Disturbance, Sensors, Variation
 from ...references import parse_reference
-from ...simulate import Integrator, simulate_batch
+from ...simulate import simulate_batch
 from ...uncertainty import robustness_study, uncertainty_from_dict
 from ..common import _fmt, _log, make_plant
 from ..handlers import register_kind

@@ -12,7 +12,6 @@ from ... import report
 from ...controllers import AdaptiveBackstepping
 from ...optimize import bee_colony
 from ...references import parse_reference
-from ...simulate import Integrator
 from ...tuning import ClosedLoopObjective
 from ..common import (
     _TUNING_FIELDS,
