@@ -25,6 +25,7 @@ from .common import (
     _track_u,
     closed_loop,
     control_only,
+    fd_jacobian,
     start_run,
 )
 from .linalg import _lu, _solve
@@ -121,13 +122,7 @@ def rodas_run(
             m[M_TFAIL] = t
             break
         # Jacobian by forward differences, and df/dt for the non-autonomous reference.
-        for c in range(n):
-            yt[:] = y
-            d = sq * max(abs(y[c]), atol[c] / rtol)
-            yt[c] += d
-            closed_loop(t, yt, pp, rp, cp, dp, fp)
-            for i in range(n):
-                J[i, c] = (fp[i] - f0[i]) / d
+        fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
         dtt = sq * max(t, 1.0)
         closed_loop(t + dtt, y, pp, rp, cp, dp, fp)
         for i in range(n):
