@@ -12,8 +12,7 @@ the kernels are cached on disk):
    (with the tuning step budget), per candidate; SDIRK split into the start-up (the same run
    stopped at 10 ms), the steady part (the rest) and the chattering candidates (those that
    run into the step budget); ehss BDF at the same candidates, as a ratio to SDIRK.
-   ``--variant`` picks the controller variant; ``auto`` runs the paper variant by SDIRK
-   and the certainty-equivalence variant by BDF (simulate.resolve_method).
+   ``--variant`` picks the controller variant (``auto`` is SDIRK for both).
 3. The batch path (all cores) with its settings, and a chattering candidate alone.
 4. Memory: a batch of ``--memory-rows`` (10 000) rows; peak resident memory
    (``resource.getrusage``) after each section.
@@ -176,7 +175,7 @@ def main(argv=None):
     start_obj = Objective(t_final=START_UP, sample_dt=START_UP)
     default = Integrator()
     tuning = Integrator(method="sdirk", max_steps=TUNING_MAX_STEPS)
-    tuning_bdf = Integrator(method="bdf", max_steps=TUNING_MAX_STEPS)
+    tuning_bdf = dataclasses.replace(tuning, method="bdf")
     # warm-up / compile
     simulate(plant, ctrl, ref, integrator=Integrator(rtol=1e-5))
     simulate_batch(plant, ctrl, ref, [[13.0, 1e-9], [14.0, 1e-8]])

@@ -89,7 +89,8 @@ class ExperimentSpec:
     # lambda = 16: Obj errors of 3e-5 and false pressure-limit failures (measured).
     tuning_rtol: float = 1e-7
     # Integrator of every closed-loop run of the experiment (ehss.simulate.Integrator.method;
-    # "auto" is the variable-order BDF, "sdirk" the method of the 2026-12-15 results).
+    # "auto" is SDIRK4, as in every result so far; "bdf" is faster but opt-in, see
+    # docs/numerics.md, 2026-12-17).
     tuning_method: str = "auto"
     # Landscape grid.
     grid_lam: int = 15
