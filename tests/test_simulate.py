@@ -20,6 +20,7 @@ from ehss.controllers import (
     SlidingMode,
     fixed_gain_backstepping,
 )
+from ehss.controllers.adaptive_robust import AdaptiveRobust
 from ehss.controllers.backstepping import coefficients
 from ehss.controllers.pid import PID
 from ehss.kernels import Status
@@ -386,6 +387,27 @@ def test_batch_equals_single_run_for_each_error_controlled_method(method):
             assert s.metrics["steps"] == b.metrics[i, 10]
 
 
+@pytest.mark.parametrize(
+    "lam, gamma_a",
+    [(13.7830083420228, 5.896609960071147e-10), (10.963, 2.92e-9), (16.0, 1.8857153064886337e-08)],
+)
+def test_bdf_box_constrained_newton_on_the_former_outliers(lam, gamma_a):
+    """Certainty-equivalence points where BDF's Obj was off by 5.6e-6, 2.5e-4 (at a nearby
+    seed's point) and 2e-3 (with a Newton shortcut since removed) before its Newton
+    corrections were kept inside the estimate box; ``auto`` runs BDF here now. Reference:
+    SDIRK at rtol 1e-9 (measured after the change: 2.0e-8, 2.2e-8, 3.5e-8)."""
+    ctrl = ce(lam, gamma_a)
+    ref = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk", rtol=1e-9))
+    a = simulate(PLANT, ctrl, STEP)
+    assert a.stats["method"] == "bdf" and a.success and ref.success
+    assert abs(a.objective - ref.objective) <= 1e-6 * ref.objective
+    assert np.max(np.abs(a.e1 - ref.e1)) < 1e-6
+    # the estimates stay in their box (the continuous solution does)
+    lo, hi = np.array(ctrl.theta_min), np.array(ctrl.theta_max)
+    slack = 1e-6 * (hi - lo)
+    assert np.all(a.estimates >= lo - slack) and np.all(a.estimates <= hi + slack)
+
+
 @pytest.mark.slow
 def test_bdf_would_miss_the_hopf_chattering_that_sdirk_and_rk4_resolve():
     """One reason ``auto`` keeps SDIRK for the |g| law: at (12.401, 1.36e-8) the sliding point of
@@ -502,10 +524,16 @@ def test_auto_method_selection():
     assert resolve_method(SlidingMode(), auto) == "rk4"
     assert resolve_method(SlidingMode(boundary_layer=1.0), auto) == "sdirk"
     assert resolve_method(SlidingMode(sample_period=1e-4), auto) == "sdirk"  # ZOH path anyway
-    # BDF is opt-in (docs/numerics.md: it damps the Hopf chattering and its error estimate
-    # fails at some points of the box), SDIRK everywhere by default
-    for ctrl in (paper(9.0), ce(9.0), fixed_gain_backstepping(), PID()):
+    # BDF damps the paper variant's Hopf chattering and steps PID's lightly damped
+    # resonance at its stability limit (docs/numerics.md): SDIRK there; the
+    # certainty-equivalence reading (no |g| in its robust gain) runs BDF
+    for ctrl in (paper(9.0), fixed_gain_backstepping(), PID(), AdaptiveRobust()):
         assert resolve_method(ctrl, auto) == "sdirk"
+    assert resolve_method(ce(9.0), auto) == "bdf"
+    assert resolve_method(fixed_gain_backstepping(variant="certainty-equivalence"), auto) == "bdf"
+    literal = AdaptiveBackstepping(variant="certainty-equivalence", adaptation="paper-literal")
+    assert resolve_method(literal, auto) == "sdirk"
+    assert resolve_method(ce(9.0), Integrator("sdirk")) == "sdirk"
     assert resolve_method(paper(9.0), Integrator("bdf")) == "bdf"
     assert resolve_method(paper(9.0), Integrator("rodas")) == "rodas"
 

@@ -66,9 +66,10 @@ class Integrator:
     Parameters
     ----------
     method : {"auto", "sdirk", "bdf", "rodas", "rk4", "radau"}
-        ``auto`` (default) is ``sdirk``, except for a continuous sliding-mode law with pure
-        sign switching, whose discontinuous right-hand side no error-controlled method can
-        step across: that one runs ``rk4`` at ``dt``.
+        ``auto`` (default) is the controller's ``auto_method``: ``sdirk``, or ``bdf`` for
+        the certainty-equivalence reading of the adaptive backstepping law; a continuous
+        sliding-mode law with pure sign switching, whose discontinuous right-hand side no
+        error-controlled method can step across, runs ``rk4`` at ``dt``.
     rtol : float
         Relative tolerance [1] of the error-controlled methods.
     atol_scale : tuple of 3 floats
@@ -133,7 +134,7 @@ def resolve_method(controller, integrator: Integrator) -> str:
         return integrator.method
     if controller.discontinuous and controller.sample_period is None:
         return "rk4"
-    return "sdirk"
+    return controller.auto_method
 
 
 def default_atol(controller, integrator: Integrator) -> np.ndarray:

@@ -106,6 +106,10 @@ class Controller:
     #: True if the continuous law switches discontinuously (no error-controlled method can
     #: step across it; ``Integrator(method="auto")`` then uses fixed-step RK4).
     discontinuous: ClassVar[bool] = False
+    #: The error-controlled method ``Integrator(method="auto")`` runs for this loop:
+    #: "sdirk" (L-stable, the safe default) or "bdf" where the loop was measured to suit it
+    #: (well damped, no Hopf chattering: docs/numerics.md, "Which integrator").
+    auto_method: ClassVar[str] = "sdirk"
     #: Settings an optimizer may tune beside the gains: name -> (slot in the vector,
     #: default search bounds, scale "linear" | "log", unit).
     SETTING_SLOTS: ClassVar[dict[str, tuple[int, tuple[float, float], str, str]]] = {}

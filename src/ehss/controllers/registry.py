@@ -100,4 +100,6 @@ def _generate():
 
 control_law, project_states = _generate()
 control_law.__doc__ = "u [A] of the law whose vector is ``cp`` (kind code cp[0]); NaN if unknown."
-project_states.__doc__ = "Keep the controller states ``z`` admissible after a ZOH update."
+project_states.__doc__ = (
+    "Keep the controller states ``z`` admissible (after a ZOH update; BDF's Newton corrections)."
+)

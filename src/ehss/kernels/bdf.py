@@ -12,6 +12,13 @@ control runs at (unlike a cubic Hermite between SDIRK's endpoints, it is as accu
 step itself, so u may be re-evaluated there; tests compare Obj with Radau at 1e-6).
 u at each accepted step endpoint (peak current, total variation) is that of the last Newton
 iterate, whose state is within the Newton tolerance of the endpoint.
+
+Box-constrained Newton: the controller states with a projection (the adaptive laws'
+estimates) never leave their box in the continuous solution, so every Newton correction is
+cut where it would take them out (``project_states``), and a component held at its bound
+by that cut is left out of the step's error estimate. Without it, a thin estimate box
+(theta_hat3: width 1e-9, atol 1e-16) crossed by long high-order steps gave Obj errors up
+to 5e-5 relative at some points, unseen by the error estimate (docs/numerics.md).
 """
 
 from __future__ import annotations
@@ -21,8 +28,10 @@ import math
 import numba as nb
 import numpy as np
 
+from ..controllers.registry import project_states
 from ..plant import P_PD
 from .common import (
+    NP,
     M_NREJ,
     M_NRHS,
     M_NSTEP,
@@ -102,6 +111,20 @@ def _dense(tj, t_new, h, order, D, out):
 
 
 @nb.njit(cache=True)
+def _box_correction(y, dy, cp, yt, held):
+    """Cut the Newton correction ``dy`` of the controller states (x[NP:]) where y + dy
+    would leave their admissible box; mark the components so cut in ``held``."""
+    n = y.shape[0]
+    for c in range(NP, n):
+        yt[c] = y[c] + dy[c]
+    project_states(yt[NP:], cp)
+    for c in range(NP, n):
+        if yt[c] != y[c] + dy[c]:
+            held[c] = True
+            dy[c] = yt[c] - y[c]
+
+
+@nb.njit(cache=True)
 def bdf_run(
     x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
@@ -117,6 +140,7 @@ def bdf_run(
     f0 = np.empty(n)
     fp = np.empty(n)
     yt = np.empty(n)
+    held = np.zeros(n, dtype=np.bool_)
     y_new = np.empty(n)
     y_pred = np.empty(n)
     psi = np.empty(n)
@@ -204,6 +228,7 @@ def bdf_run(
                     y_new[c] = y_pred[c]
                     d[c] = 0.0
                 dn_old = -1.0
+                held[:] = False
                 for k in range(NEWTON_MAXITER):
                     u_it = closed_loop(t_new, y_new, pp, rp, cp, dp, fp)
                     nrhs += 1
@@ -216,6 +241,7 @@ def bdf_run(
                     if not finite:
                         break
                     _solve(E, piv, dy)
+                    _box_correction(y_new, dy, cp, yt, held)
                     dn = _norm(dy, y_pred, atol, rtol)
                     if not math.isfinite(dn):
                         break
@@ -247,7 +273,8 @@ def bdf_run(
                 continue
             safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
             for c in range(n):
-                dy[c] = _ERRC[order] * d[c]
+                # a component held at its bound by the box is exact there
+                dy[c] = 0.0 if held[c] else _ERRC[order] * d[c]
             err = _norm(dy, y_new, atol, rtol)
             if err > 1.0:
                 nrej += 1
