@@ -12,7 +12,8 @@ the kernels are cached on disk):
    (with the tuning step budget), per candidate; SDIRK split into the start-up (the same run
    stopped at 10 ms), the steady part (the rest) and the chattering candidates (those that
    run into the step budget); ehss BDF at the same candidates, as a ratio to SDIRK.
-   ``--variant`` picks the controller variant (``auto`` is SDIRK for both).
+   ``--variant`` picks the controller variant (``auto`` is SDIRK for the paper variant, BDF for the
+   certainty-equivalence reading; both columns are printed).
 3. The batch path (all cores) with its settings, and a chattering candidate alone.
 4. Memory: a batch of ``--memory-rows`` (10 000) rows; peak resident memory
    (``resource.getrusage``) after each section.

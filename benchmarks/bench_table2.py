@@ -12,9 +12,12 @@ Configurations (``--configs``):
 
 - ``before``: the 2026-12-15 tuning integrator (SDIRK, 20 000-step budget, no step-rate
   check);
-- ``now``: the registry's ``spec.integrator()`` (adds the chattering recogniser,
-  ``tuning_max_step_rate``);
-- ``bdf``: ``now`` with the opt-in BDF (docs/numerics.md says why it is not the default).
+- ``sdirk``: SDIRK with the chattering recogniser (``tuning_max_step_rate``): the tuning
+  integrator of the first 2026-12-17 session;
+- ``now``: the registry's ``spec.integrator()``: ``auto``, i.e. SDIRK for the paper variant
+  and BDF (box-constrained Newton) for the certainty-equivalence reading, with the
+  recogniser;
+- ``bdf``: BDF for both variants (docs/numerics.md says why not for the paper variant).
 """
 
 from __future__ import annotations
@@ -37,8 +40,10 @@ from ehss.tuning import ClosedLoopObjective
 
 def integrators(spec):
     now = spec.integrator()
+    sdirk = dataclasses.replace(now, method="sdirk")
     return {
-        "before": dataclasses.replace(now, max_step_rate=math.inf),
+        "before": dataclasses.replace(sdirk, max_step_rate=math.inf),
+        "sdirk": sdirk,
         "now": now,
         "bdf": dataclasses.replace(now, method="bdf"),
     }
@@ -49,7 +54,7 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=None, help="runs per variant (default: spec)")
     ap.add_argument("--variants", nargs="+", default=None)
     ap.add_argument("--configs", nargs="+", default=["before", "now"],
-                    choices=["before", "now", "bdf"])  # fmt: skip
+                    choices=["before", "sdirk", "now", "bdf"])  # fmt: skip
     args = ap.parse_args(argv)
     spec = resolve("table2")
     n_runs = spec.n_runs if args.runs is None else args.runs

@@ -2,16 +2,17 @@
 
 Integrators (``Integrator.method``):
 
-- ``"sdirk"`` (default): compiled L-stable SDIRK4 with simplified Newton on every stage and
+- ``"sdirk"`` (what ``auto`` runs for most loops): compiled L-stable SDIRK4 with simplified Newton on every stage and
   error control; steps cross output points where u, interpolated directly from step
   endpoints, passes an error check, and land on them elsewhere (u is never re-evaluated at
   interpolated states: the high-gain law would amplify their error). The Newton iteration
   is what copes with the strongly nonlinear boundary layer of the paper variant's v and the
   orifice law at supply pressure, where a linearly implicit method crawls.
-- ``"bdf"`` (opt-in): compiled variable-order BDF/NDF (orders 1-5), 3-10x fewer RHS
-  evaluations on smooth, well-damped loops; not the default, because it damps the paper
-  variant's Hopf chattering, steps at its stability limit on lightly damped loops (PID) and
-  its error estimate misses some kinks (docs/numerics.md, 2026-12-17).
+- ``"bdf"``: compiled variable-order BDF/NDF (orders 1-5) with box-constrained Newton for
+  the estimates, 3-10x fewer RHS evaluations on smooth, well-damped loops; ``auto`` runs it
+  where the controller's ``auto_method`` says so (the certainty-equivalence reading), not
+  elsewhere, because it damps the paper variant's Hopf chattering and steps at its
+  stability limit on lightly damped loops (PID) (docs/numerics.md).
 - ``"rodas"``: compiled Rosenbrock RODAS 4(3); fast on smooth loops (the
   certainty-equivalence variant), very slow on the paper variant (kept for comparison).
 - ``"rk4"``: compiled classical RK4 at the fixed step ``dt``, the law re-evaluated in every

@@ -89,8 +89,8 @@ class ExperimentSpec:
     # lambda = 16: Obj errors of 3e-5 and false pressure-limit failures (measured).
     tuning_rtol: float = 1e-7
     # Integrator of every closed-loop run of the experiment (ehss.simulate.Integrator.method;
-    # "auto" is SDIRK4, as in every result so far; "bdf" is faster but opt-in, see
-    # docs/numerics.md, 2026-12-17).
+    # "auto" is each controller's auto_method: SDIRK4 for the paper variant, BDF for the
+    # certainty-equivalence reading; docs/numerics.md).
     tuning_method: str = "auto"
     # Landscape grid.
     grid_lam: int = 15

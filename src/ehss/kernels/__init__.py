@@ -3,8 +3,8 @@
 One module per method, sharing :mod:`.common` (closed loop, measured signals, output grid,
 objective and metrics on the fly, failure checks), :mod:`.linalg` and :mod:`.status`:
 
-- :mod:`.sdirk` -- SDIRK4 with simplified Newton (default);
-- :mod:`.bdf` -- variable-order BDF/NDF (opt-in);
+- :mod:`.sdirk` -- SDIRK4 with simplified Newton;
+- :mod:`.bdf` -- variable-order BDF/NDF, box-constrained Newton for the estimates;
 - :mod:`.rodas` -- Rosenbrock RODAS 4(3);
 - :mod:`.fixed` -- RK4 at a fixed step, and the zero-order-hold digital controller;
 - :mod:`.batch` -- many rows (gains x scenarios) in one thread-parallel call.
