@@ -2,9 +2,10 @@
 
 Integrators (``Integrator.method``):
 
-- ``"sdirk"`` (what ``auto`` runs for most loops): compiled L-stable SDIRK4 with simplified Newton on every stage and
-  error control; steps cross output points where u, interpolated directly from step
-  endpoints, passes an error check, and land on them elsewhere (u is never re-evaluated at
+- ``"sdirk"`` (what ``auto`` runs for most loops): compiled L-stable SDIRK4 with
+  simplified Newton on every stage and error control; steps cross output points where u,
+  interpolated directly from step endpoints, passes an error check, and land on them
+  elsewhere (u is never re-evaluated at
   interpolated states: the high-gain law would amplify their error). The Newton iteration
   is what copes with the strongly nonlinear boundary layer of the paper variant's v and the
   orifice law at supply pressure, where a linearly implicit method crawls.
