@@ -5,9 +5,8 @@ Integrators (``Integrator.method``):
 - ``"sdirk"`` (what ``auto`` runs for most loops): compiled L-stable SDIRK4 with
   simplified Newton on every stage and error control; steps cross output points where u,
   interpolated directly from step endpoints, passes an error check, and land on them
-  elsewhere (u is never re-evaluated at
-  interpolated states: the high-gain law would amplify their error). The Newton iteration
-  is what copes with the strongly nonlinear boundary layer of the paper variant's v and the
+  elsewhere (u is never re-evaluated at interpolated states: the high-gain law would
+  amplify their error). The Newton iteration is what copes with the strongly nonlinear boundary layer of the paper variant's v and the
   orifice law at supply pressure, where a linearly implicit method crawls.
 - ``"bdf"``: compiled variable-order BDF/NDF (orders 1-5) with box-constrained Newton for
   the estimates, 3-10x fewer RHS evaluations on smooth, well-damped loops; ``auto`` runs it
