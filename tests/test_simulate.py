@@ -413,8 +413,11 @@ def test_bdf_would_miss_the_hopf_chattering_that_sdirk_and_rk4_resolve():
     """One reason ``auto`` keeps SDIRK for the |g| law: at (12.401, 1.36e-8) the sliding point of
     the step is a Hopf pair and the loop chatters. RK4 at 1e-7 s (the reference) and SDIRK
     agree; BDF, at rtol 1e-7 and 1e-9 alike, damps the unresolved pair and converges to the
-    smooth branch (measured over 1 s: Obj 0.1328991 RK4, 0.1329010 SDIRK, 0.1328927 BDF;
-    TV 8.87 SDIRK, 6.44 BDF, e1 1.8e-6 m off)."""
+    smooth branch (measured over 1 s: Obj 0.1328991 RK4, 0.1329010 SDIRK from t = 0,
+    0.1328945 SDIRK after its 10 ms BDF start-up, 0.1328927 BDF; TV 8.87 / 8.88 SDIRK, 6.44
+    BDF; e1 4.1e-7 m off for SDIRK either way, 1.8e-6 m for BDF). Obj of a chattering run is
+    this sensitive to the state at 10 ms: at rtol 1e-8 SDIRK gives -9.9e-6 and -8.7e-6
+    relative to RK4 without and with the BDF start-up."""
     ob = Objective(t_final=1.0)
     ctrl = paper(12.401, 1.36e-8)
     rk4 = simulate(PLANT, ctrl, STEP, objective=ob,
@@ -423,10 +426,11 @@ def test_bdf_would_miss_the_hopf_chattering_that_sdirk_and_rk4_resolve():
     bdf = [simulate(PLANT, ctrl, STEP, objective=ob, integrator=Integrator("bdf", rtol=rt))
            for rt in (1e-7, 1e-9)]  # fmt: skip
     assert sd.stats["method"] == "sdirk" and rk4.success and sd.success
-    assert sd.objective == pytest.approx(rk4.objective, rel=3e-5)
+    assert sd.objective == pytest.approx(rk4.objective, rel=4e-5)
     assert np.max(np.abs(sd.e1 - rk4.e1)) < 1e-6
     for b in bdf:
-        assert b.success and abs(b.objective - rk4.objective) > 3e-5 * rk4.objective
+        assert b.success and abs(b.objective - rk4.objective) > 4e-5 * rk4.objective
+        assert np.max(np.abs(b.e1 - rk4.e1)) > 1e-6
         assert b.metrics["total_variation_u"] < sd.metrics["total_variation_u"] - 1.0
     # converged, to the wrong branch: tightening the tolerance does not bring it back
     assert bdf[0].objective == pytest.approx(bdf[1].objective, rel=1e-6)

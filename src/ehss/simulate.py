@@ -6,8 +6,10 @@ Integrators (``Integrator.method``):
   simplified Newton on every stage and error control; steps cross output points where u,
   interpolated directly from step endpoints, passes an error check, and land on them
   elsewhere (u is never re-evaluated at interpolated states: the high-gain law would
-  amplify their error). The Newton iteration is what copes with the strongly nonlinear boundary layer of the paper variant's v and the
-  orifice law at supply pressure, where a linearly implicit method crawls.
+  amplify their error). The Newton iteration is what copes with the strongly nonlinear
+  boundary layer of the paper variant's v and the orifice law at supply pressure, where a
+  linearly implicit method crawls. Its first ``Integrator.bdf_startup`` seconds are
+  integrated by BDF.
 - ``"bdf"``: compiled variable-order BDF/NDF (orders 1-5) with box-constrained Newton for
   the estimates, 3-10x fewer RHS evaluations on smooth, well-damped loops; ``auto`` runs it
   where the controller's ``auto_method`` says so (the certainty-equivalence reading), not
@@ -87,6 +89,13 @@ class Integrator:
         fails with status MAX_STEPS (bounds the cost of a chattering candidate during
         tuning). A digital controller (zero-order hold) takes exactly t_final /
         sample_period steps and is not bounded by it.
+    bdf_startup : float
+        Start-up of ``"sdirk"`` [s], rounded to the objective grid: the first
+        ``bdf_startup`` seconds are integrated by BDF, then SDIRK continues from the state
+        reached (0: SDIRK from t = 0). The start-up (load pressure at supply, estimates
+        running into their bounds) took 40-90 % of SDIRK's RHS evaluations; BDF needs a
+        fifth of them there, and the Hopf chattering it would damp sets in only after the
+        transient (docs/numerics.md).
     max_step_rate : float
         Chattering recogniser of the compiled error-controlled methods [accepted steps per
         s of simulated time]: a run that takes more than ``max_step_rate * 0.05`` steps
@@ -106,12 +115,18 @@ class Integrator:
     h_max: float = 0.05
     max_steps: int = 5_000_000
     max_step_rate: float = math.inf
+    bdf_startup: float = 0.01
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"Integrator.method must be one of {METHODS}, got {self.method!r}")
         if not (0 < self.rtol < 1):
             raise ValueError(f"Integrator.rtol must be in (0, 1), got {self.rtol!r}")
+        if not (math.isfinite(self.bdf_startup) and self.bdf_startup >= 0):
+            raise ValueError(
+                f"Integrator.bdf_startup must be a finite time >= 0 [s] (0: off), got "
+                f"{self.bdf_startup!r}"
+            )
         for name in ("dt", "h_init", "h_max"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -456,7 +471,7 @@ def simulate(
         kernel(
             x0, objective.t_final, pp, rp, cp, dp, integrator.rtol, atol, integrator.h_init,
             integrator.h_max, int(integrator.max_steps), float(integrator.max_step_rate),
-            objective.sample_dt, refine,
+            float(integrator.bdf_startup), objective.sample_dt, refine,
             objective.t_late, objective.weight_error, objective.weight_control, math.inf, True,
             X, U, m,
         )  # fmt: skip
@@ -641,7 +656,8 @@ def simulate_batch(
             np.ascontiguousarray(X0[run]), objective.t_final, np.ascontiguousarray(PP[run]), rp,
             np.ascontiguousarray(CP[run]), np.ascontiguousarray(DP[run]),
             np.ascontiguousarray(caps[run]), method, integrator.rtol, atol, integrator.h_init,
-            integrator.h_max, int(integrator.max_steps), float(integrator.max_step_rate), dt, hold,
+            integrator.h_max, int(integrator.max_steps), float(integrator.max_step_rate),
+            float(integrator.bdf_startup), dt, hold,
             int(integrator.zoh_substeps),
             objective.sample_dt, objective.t_late, objective.weight_error,
             objective.weight_control, bool(grid), xg, ug, sub,

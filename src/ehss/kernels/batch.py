@@ -19,7 +19,7 @@ ADAPTIVE_METHODS = {"sdirk": METHOD_SDIRK, "rodas": METHOD_RODAS, "bdf": METHOD_
 @nb.njit(cache=True, parallel=True)
 def batch_run(
     X0, t_final, PP, rp, CP, DP, caps, method, rtol, atol, h_init, h_max, max_steps, max_rate,
-    dt, hold, nsub, dt_obj, t_late, g1, g2, grid, XG, UG, out,
+    startup, dt, hold, nsub, dt_obj, t_late, g1, g2, grid, XG, UG, out,
 ):  # fmt: skip
     """Run row i with initial state X0[i], plant PP[i], controller CP[i], design DP[i].
 
@@ -38,17 +38,17 @@ def batch_run(
         if method == METHOD_SDIRK:
             sdirk_run(
                 X0[i], t_final, PP[i], rp, CP[i], DP[i], rtol, atol, h_init, h_max, max_steps,
-                max_rate, dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
+                max_rate, startup, dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
             )  # fmt: skip
         elif method == METHOD_BDF:
             bdf_run(
                 X0[i], t_final, PP[i], rp, CP[i], DP[i], rtol, atol, h_init, h_max, max_steps,
-                max_rate, dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
+                max_rate, startup, dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
             )  # fmt: skip
         elif method == METHOD_RODAS:
             rodas_run(
                 X0[i], t_final, PP[i], rp, CP[i], DP[i], rtol, atol, h_init, h_max, max_steps,
-                max_rate, dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
+                max_rate, startup, dt_obj, 1, t_late, g1, g2, caps[i], grid, X, U, m,
             )  # fmt: skip
         else:
             fixed_run(

@@ -126,15 +126,29 @@ def _box_correction(y, dy, cp, yt, held):
 
 @nb.njit(cache=True)
 def bdf_run(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
+    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
 ):  # fmt: skip
     """Integrate the closed loop with variable-order NDF/BDF; metrics into ``m``.
 
-    Same arguments and outputs as :func:`ehss.kernels.sdirk.sdirk_run`. Grid points inside
-    an accepted step get the state of the step's interpolating polynomial and u from the
-    law at that state.
+    Same arguments and outputs as :func:`ehss.kernels.sdirk.sdirk_run` (``startup`` is
+    SDIRK's: this method is BDF throughout). Grid points inside an accepted step get the
+    state of the step's interpolating polynomial and u from the law at that state.
     """
+    y_end = np.empty(x0.shape[0] + 1)
+    bdf_core(
+        x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
+        dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end,
+    )  # fmt: skip
+
+
+@nb.njit(cache=True)
+def bdf_core(
+    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
+    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end,
+):  # fmt: skip
+    """:func:`bdf_run` that also returns the state reached and the next step size [s] in
+    ``y_end`` (n + 1 entries), for a method that continues from there (SDIRK's start-up)."""
     n = x0.shape[0]
     pd = pp[P_PD]
     f0 = np.empty(n)
@@ -347,3 +361,5 @@ def bdf_run(
         n_equal = 0
         need_lu = True
     m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
+    y_end[:n] = y
+    y_end[n] = h_abs

@@ -78,10 +78,13 @@ _D31, _D32, _D33, _D34, _D35 = (
 
 @nb.njit(cache=True)
 def rodas_run(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
+    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
 ):  # fmt: skip
-    """Integrate the closed loop with RODAS on [0, t_final]; metrics into ``m``."""
+    """Integrate the closed loop with RODAS on [0, t_final]; metrics into ``m``.
+
+    The arguments are :func:`ehss.kernels.sdirk.sdirk_run`'s; ``startup`` (SDIRK's BDF
+    start-up) is not used: RODAS runs from t = 0."""
     n = x0.shape[0]
     pd = pp[P_PD]
     f0 = np.empty(n)

@@ -14,6 +14,7 @@ import numba as nb
 import numpy as np
 
 from ..plant import P_PD
+from .bdf import bdf_core
 from .common import (
     M_NREJ,
     M_NRHS,
@@ -29,7 +30,7 @@ from .common import (
     start_run,
 )
 from .linalg import _lu, _norm, _solve
-from .status import ST_MAXSTEPS, ST_UNDERFLOW
+from .status import ST_MAXSTEPS, ST_OK, ST_UNDERFLOW
 
 # SDIRK4 (Hairer & Wanner, Solving ODEs II, Table IV.6.5): L-stable, stiffly accurate,
 # order 4 with an embedded order-3 solution; every stage is solved by simplified Newton.
@@ -124,10 +125,17 @@ def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
 
 @nb.njit(cache=True)
 def sdirk_run(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
+    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
 ):  # fmt: skip
     """Integrate the closed loop with SDIRK4 + simplified Newton; metrics into ``m``.
+
+    The first ``startup`` seconds (rounded to the objective grid; 0: none) are integrated by
+    BDF (:func:`ehss.kernels.bdf.bdf_core`), and SDIRK continues from the state reached:
+    the start-up, where the load pressure sits at supply and the estimates run into their
+    bounds, costs SDIRK's five Newton-solved stages most of a run's RHS evaluations, while
+    the Hopf chattering that BDF would damp (docs/numerics.md) only sets in later. Steps,
+    rejections and RHS evaluations of both phases add up; the step budget is shared.
 
     Output on the grid: a step may cross grid points when u, interpolated directly, is
     accurate there (``_u_between``); otherwise the step is redone to land on the next
@@ -149,19 +157,39 @@ def sdirk_run(
     E = np.empty((n, n))
     piv = np.empty(n, dtype=np.int64)
 
-    y, u, n_out, dt_store, ok = start_run(
-        x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
-    )
-    if not ok:
-        return
+    n_start = int(round(startup / dt_obj))
+    if 0 < n_start < int(round(t_final / dt_obj)):
+        y_end = np.empty(n + 1)
+        bdf_core(
+            x0, n_start * dt_obj, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps,
+            max_rate, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end,
+        )  # fmt: skip
+        if m[M_STATUS] != ST_OK:
+            return
+        n_out = int(round(t_final / dt_obj)) * refine
+        dt_store = dt_obj / refine
+        j_next = n_start * refine + 1
+        t = n_start * refine * dt_store
+        y = y_end[:n].copy()
+        u = closed_loop(t, y, pp, rp, cp, dp, f0)
+        nrhs = int(m[M_NRHS]) + 1
+        nstep = int(m[M_NSTEP])
+        nrej = int(m[M_NREJ])
+        h = min(y_end[n], h_max)
+    else:
+        y, u, n_out, dt_store, ok = start_run(
+            x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
+        )
+        if not ok:
+            return
+        t = 0.0
+        nrhs = 1
+        j_next = 1
+        h = h_init
+        nstep = 0
+        nrej = 0
     win = np.array([-1.0, 0.0])
-    t = 0.0
-    nrhs = 1
     t_end = n_out * dt_store
-    j_next = 1
-    h = h_init
-    nstep = 0
-    nrej = 0
     need_jac = True
     fresh = False
     # The two step endpoints (time, u) before t, for interpolating u; u0 = u(t).
