@@ -9,9 +9,11 @@ the kernels are cached on disk):
    (compiled SDIRK4 and compiled variable-order BDF, rtol 1e-7): wall time per run, RHS
    evaluations, Obj error relative to Radau.
 2. At 50 random candidates over the box, one core each: CVODE (rtol 1e-7) and ehss SDIRK
-   (with the tuning step budget), per candidate; SDIRK split into the start-up (the same run
-   stopped at 10 ms), the steady part (the rest) and the chattering candidates (those that
-   run into the step budget); ehss BDF at the same candidates, as a ratio to SDIRK.
+   from t = 0 (with the tuning step budget), per candidate; that SDIRK split into the
+   start-up (the same run stopped at 10 ms), the steady part (the rest) and the chattering
+   candidates (those that run into the step budget); then SDIRK after its default BDF
+   start-up (``Integrator.bdf_startup``) and ehss BDF at the same candidates, as ratios to
+   SDIRK from t = 0.
    ``--variant`` picks the controller variant (``auto`` is SDIRK for the paper variant, BDF for the
    certainty-equivalence reading; both columns are printed).
 3. The batch path (all cores) with its settings, and a chattering candidate alone.
@@ -176,6 +178,8 @@ def main(argv=None):
     start_obj = Objective(t_final=START_UP, sample_dt=START_UP)
     default = Integrator()
     tuning = Integrator(method="sdirk", max_steps=TUNING_MAX_STEPS)
+    # SDIRK from t = 0 (no BDF start-up): its own start-up and steady part are split below
+    tuning_pure = dataclasses.replace(tuning, bdf_startup=0.0)
     tuning_bdf = dataclasses.replace(tuning, method="bdf")
     # warm-up / compile
     simulate(plant, ctrl, ref, integrator=Integrator(rtol=1e-5))
@@ -231,15 +235,18 @@ def main(argv=None):
 
     # -- 2. every candidate, one core ------------------------------------------------------
     print(f"\n2. {len(G)} candidates over the box, one core each; ehss with the tuning budget "
-          f"({TUNING_MAX_STEPS} steps), start-up = first {START_UP * 1e3:.0f} ms")  # fmt: skip
-    rows, bdf_rows = [], []
+          f"({TUNING_MAX_STEPS} steps); 'ehss' = SDIRK from t = 0, start-up = its first "
+          f"{START_UP * 1e3:.0f} ms; then SDIRK after the BDF start-up and BDF")  # fmt: skip
+    rows, bdf_rows, hyb_rows = [], [], []
     for lam, gam in G:
         c = ctrl.with_gains([lam, gam])
         o_cv, n_cv, w_cv, ok_cv = cvode_run(plant, c, ref, objective, default, 1e-7)
-        w_e, res = ehss_run(plant, c, ref, objective, tuning, repeat=2)
-        w_s, rs = ehss_run(plant, c, ref, start_obj, tuning, repeat=2)
+        w_e, res = ehss_run(plant, c, ref, objective, tuning_pure, repeat=2)
+        w_s, rs = ehss_run(plant, c, ref, start_obj, tuning_pure, repeat=2)
         w_b, rb = ehss_run(plant, c, ref, objective, tuning_bdf, repeat=2)
+        w_h, rh = ehss_run(plant, c, ref, objective, tuning, repeat=2)
         bdf_rows.append((w_b, rb.stats["rhs_evaluations"], rb.objective, rb.status))
+        hyb_rows.append((w_h, rh.stats["rhs_evaluations"], rh.objective, rh.status))
         rows.append((lam, gam, w_cv, n_cv, o_cv, ok_cv, w_e, res.stats["rhs_evaluations"],
                      res.objective, res.status, w_s, rs.stats["rhs_evaluations"]))  # fmt: skip
     A = np.array([r[:9] + (float(r[9]),) + r[10:] for r in rows], dtype=float)
@@ -281,6 +288,19 @@ def main(argv=None):
             cv = f"{A[i, 2] * 1e3:.1f} ms, {A[i, 3]:.0f} rhs" + ("" if A[i, 5] else " (failed)")
             print(f"  ({lam:6.3f}, {gam:8.2e}): ehss {A[i, 6] * 1e3:.1f} ms, {A[i, 7]:.0f} rhs, "
                   f"status {A[i, 9]:.0f}; CVODE {cv}")  # fmt: skip
+    H = np.array(hyb_rows, dtype=float)
+    ok = smooth & (H[:, 3] == 0)
+    if ok.any():
+        d = np.abs(H[ok, 2] - A[ok, 8]) / A[ok, 8]
+        r = H[ok, 0] / A[ok, 6]
+        print(f"SDIRK after its {tuning.bdf_startup * 1e3:.0f} ms BDF start-up (the default) at "
+              f"the candidates SDIRK from t = 0 completes ({int(ok.sum())}): ms "
+              f"{stats(H[ok, 0] * 1e3)};  rhs {stats(H[ok, 1], '.0f')}")  # fmt: skip
+        print(
+            f"  wall / SDIRK from t = 0: median {np.median(r):.2f}, {r.min():.2f}-{r.max():.2f};"
+            f" |Obj - Obj_sdirk| / Obj_sdirk: median {np.median(d):.1e}, max {d.max():.1e}; "
+            f"mean over all {len(G)}: {H[:, 0].mean() * 1e3:.2f} ms, {H[:, 1].mean():.0f} rhs"
+        )
     B = np.array(bdf_rows, dtype=float)
     ok = smooth & (B[:, 3] == 0)
     if ok.any():

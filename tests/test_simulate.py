@@ -387,6 +387,26 @@ def test_batch_equals_single_run_for_each_error_controlled_method(method):
             assert s.metrics["steps"] == b.metrics[i, 10]
 
 
+def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
+    """The hard start (9.3, 3e-8): SDIRK from t = 0 spends 8 835 steps in the first 10 ms
+    (171 770 RHS in all); with the default 10 ms BDF start-up the run takes 31 822 RHS
+    (measured). Both agree with SDIRK at rtol 1e-9 from t = 0; off (0) is pure SDIRK."""
+    ctrl = paper(9.3, 3e-8)
+    ref = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk", rtol=1e-9, bdf_startup=0.0))
+    pure = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk", bdf_startup=0.0))
+    hybrid = simulate(PLANT, ctrl, STEP)
+    assert Integrator().bdf_startup == 0.01 and hybrid.stats["method"] == "sdirk"
+    for a in (pure, hybrid):
+        assert a.success and abs(a.objective - ref.objective) <= 1e-6 * ref.objective
+        assert np.max(np.abs(a.e1 - ref.e1)) < 1e-6
+    assert hybrid.stats["rhs_evaluations"] < 0.5 * pure.stats["rhs_evaluations"]
+    # a start-up as long as the run is no start-up: SDIRK from t = 0
+    ob = Objective(t_final=0.5)
+    whole = simulate(PLANT, ctrl, STEP, objective=ob, integrator=Integrator(bdf_startup=0.5))
+    none = simulate(PLANT, ctrl, STEP, objective=ob, integrator=Integrator(bdf_startup=0.0))
+    assert whole.objective == none.objective and whole.stats["steps"] == none.stats["steps"]
+
+
 @pytest.mark.parametrize(
     "lam, gamma_a",
     [(13.7830083420228, 5.896609960071147e-10), (10.963, 2.92e-9), (16.0, 1.8857153064886337e-08)],
@@ -519,6 +539,9 @@ def test_input_errors_raise():
         Integrator(method="euler")
     with pytest.raises(ValueError, match="rtol"):
         Integrator(rtol=0.0)
+    for bad in (-0.01, math.nan, math.inf):
+        with pytest.raises(ValueError, match=r"Integrator.bdf_startup must be .*>= 0 \[s\]"):
+            Integrator(bdf_startup=bad)
     with pytest.raises(ValueError, match="t_final"):
         Objective(t_final=-1.0)
 
