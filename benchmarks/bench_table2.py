@@ -1,4 +1,6 @@
 """Table 2 at the paper's budget, tuning integrators side by side.
+(The compiled right-hand side is the same code in every configuration: its own speed-up is
+measured by ``bench_seam.py`` between two trees.)
 Run: python benchmarks/bench_table2.py [--runs N] [--variants ...] [--configs ...]
 
 Runs Table 2's ABC tuning (the registry's spec: colony 50, 100 cycles, the seeds of
@@ -12,11 +14,11 @@ Configurations (``--configs``):
 
 - ``before``: the 2026-12-15 tuning integrator (SDIRK, 20 000-step budget, no step-rate
   check);
-- ``sdirk``: SDIRK with the chattering recogniser (``tuning_max_step_rate``): the tuning
-  integrator of the first 2026-12-17 session;
-- ``now``: the registry's ``spec.integrator()``: ``auto``, i.e. SDIRK for the paper variant
-  and BDF (box-constrained Newton) for the certainty-equivalence reading, with the
-  recogniser;
+- ``sdirk``: SDIRK from t = 0 with the chattering recogniser (``tuning_max_step_rate``):
+  the tuning integrator of the first 2026-12-17 session;
+- ``now``: the registry's ``spec.integrator()``: ``auto``, i.e. SDIRK after its 10 ms BDF
+  start-up (``Integrator.bdf_startup``) for the paper variant and BDF (box-constrained
+  Newton) for the certainty-equivalence reading, with the recogniser;
 - ``bdf``: BDF for both variants (docs/numerics.md says why not for the paper variant).
 """
 
@@ -40,7 +42,7 @@ from ehss.tuning import ClosedLoopObjective
 
 def integrators(spec):
     now = spec.integrator()
-    sdirk = dataclasses.replace(now, method="sdirk")
+    sdirk = dataclasses.replace(now, method="sdirk", bdf_startup=0.0)
     return {
         "before": dataclasses.replace(sdirk, max_step_rate=math.inf),
         "sdirk": sdirk,

@@ -158,6 +158,8 @@ BAD = [
     ("references.0.r", "ramp:0.2", "references[0].r: reference kind"),
     ("objective.sample_dt", 0.3, "objective.sample_dt: must divide"),
     ("execution.workers", 0, "execution.workers"),
+    ("objective.integrator.bdf_startup", -0.01,
+     "objective.integrator.bdf_startup: expected a number >= 0 [s], got -0.01"),
     ("uncertainty", {"sampler": "lhs", "n": 4, "seed": 1, "parameter": [
         {"name": "params.mas", "relative": 0.1}]}, "uncertainty.parameter[0].name"),
 ]  # fmt: skip

@@ -500,7 +500,9 @@ def hash_normal(seed, k, channel):
 @nb.njit(cache=True, inline="always")
 def disturbance(t, p):
     """d(t) [m/s] (see :class:`Disturbance`); every extra term is exactly 0 by default."""
-    d = p[P_D0] + p[P_DAMP] * math.sin(p[P_DW] * t + p[P_DPH])
+    d = p[P_D0]
+    if p[P_DAMP] != 0.0:  # skipped when 0: the same value without the cost of the sine
+        d += p[P_DAMP] * math.sin(p[P_DW] * t + p[P_DPH])
     if p[P_DSTEP] != 0.0 and t >= p[P_DSTEPT]:
         d += p[P_DSTEP]
     if p[P_DNOISE] != 0.0:
@@ -581,7 +583,13 @@ def plant_rhs(t, x, u, p, out):
 
     ``u`` [A] is the current reaching the valve (already limited by the caller).
     """
-    xi1, xi2, xi3 = x[X_POS], x[X_VEL], x[X_PRESS]
-    out[X_POS] = xi2 + disturbance(t, p)
-    out[X_VEL] = acceleration_at(t, xi1, xi2, xi3, p)
-    out[X_PRESS] = pressure_rate(xi2, xi3, u, p, pressure_difference_at(t, p))
+    plant_rhs_acc(t, x, u, acceleration_at(t, x[X_POS], x[X_VEL], x[X_PRESS], p), p, out)
+
+
+@nb.njit(cache=True, inline="always")
+def plant_rhs_acc(t, x, u, acc, p, out):
+    """:func:`plant_rhs` given the acceleration ``acc`` = ``acceleration_at(t, x, p)``
+    [m/s^2] (the closed loop has it already: the law measures it)."""
+    out[X_POS] = x[X_VEL] + disturbance(t, p)
+    out[X_VEL] = acc
+    out[X_PRESS] = pressure_rate(x[X_VEL], x[X_PRESS], u, p, pressure_difference_at(t, p))

@@ -21,7 +21,7 @@ from ..plant import (
     P_SSEED,
     acceleration_at,
     hash_normal,
-    plant_rhs,
+    plant_rhs_acc,
     saturate_current,
 )
 from ..references import reference_eval
@@ -50,7 +50,7 @@ def closed_loop(t, x, pp, rp, cp, dp, out):
     acc = acceleration_at(t, x[0], x[1], x[2], pp)
     u = control_law(t, x[0], x[1], x[2], acc, x[NP:], cp, dp, r, r1, r2, r3, out[NP:])
     u = saturate_current(u, pp)
-    plant_rhs(t, x, u, pp, out)
+    plant_rhs_acc(t, x, u, acc, pp, out)
     return u
 
 

@@ -38,7 +38,8 @@ quantity is SI and the unit is given beside each key. Only ``[controller]`` with
     [1/A] (default 0); ``[[objective.constraint]]`` ``metric`` (one of
     :data:`CONSTRAINT_METRICS`), ``max`` (in the metric's unit), ``mode`` ("penalty" |
     "reject"), ``weight`` (penalty per unit of excess, default 1); ``[objective.integrator]``
-    ``method``, ``rtol``, ``max_steps``, ``max_step_rate`` of :class:`~ehss.simulate.Integrator`.
+    ``method``, ``rtol``, ``max_steps``, ``max_step_rate``, ``bdf_startup`` [s] of
+    :class:`~ehss.simulate.Integrator`.
 ``[uncertainty]``
     The table of :mod:`ehss.uncertainty.spec` (sampler, n, seed, parameters, ``aggregate``:
     nominal | mean | worst | cvar with alpha | mean+kstd with k) plus
@@ -320,6 +321,7 @@ class TuningProblem:
                     "method": self.integrator.method,
                     "rtol": self.integrator.rtol,
                     "max_steps": self.integrator.max_steps,
+                    "bdf_startup": self.integrator.bdf_startup,
                     **(
                         {"max_step_rate": self.integrator.max_step_rate}
                         if math.isfinite(self.integrator.max_step_rate)
@@ -536,7 +538,9 @@ def _objective(ctx: _Ctx, data, references):
                 raise ctx.error("objective.constraint", f"{m} needs step references with a "
                                 f"non-zero amplitude, got {bad}")  # fmt: skip
     raw = data.get("integrator", {})
-    ctx.keys("objective.integrator", raw, ("method", "rtol", "max_steps", "max_step_rate"))
+    ctx.keys(
+        "objective.integrator", raw, ("method", "rtol", "max_steps", "max_step_rate", "bdf_startup")
+    )
     ivals = {}
     if "method" in raw:
         ivals["method"] = raw["method"]
@@ -547,6 +551,10 @@ def _objective(ctx: _Ctx, data, references):
     if "max_step_rate" in raw:
         ivals["max_step_rate"] = ctx.number(
             "objective.integrator.max_step_rate", raw["max_step_rate"], low=0, strict=True
+        )
+    if "bdf_startup" in raw:
+        ivals["bdf_startup"] = ctx.number(
+            "objective.integrator.bdf_startup", raw["bdf_startup"], low=0, unit="s"
         )
     integrator = ctx.build("objective.integrator", Integrator, ivals)
     if integrator.method == "radau":
@@ -732,6 +740,7 @@ obj = 1.0
 rtol = 1e-7
 max_steps = 20000               # a candidate past this step budget is a recorded failure
 max_step_rate = 20000.0         # [steps/s] after the start-up; above it: chattering, failed
+# bdf_startup = 0.01            # [s] SDIRK's first 10 ms run by BDF (0: SDIRK from t = 0)
 
 # [uncertainty]                 # robust tuning: scenarios of the true plant
 # sampler = "lhs"
