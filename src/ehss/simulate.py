@@ -83,7 +83,10 @@ class Integrator:
     zoh_substeps : int
         RK4 substeps of the plant per zero-order-hold period.
     h_init, h_max : float
-        First and largest step [s].
+        First and largest step [s]. ``h_max`` 0.2 s (0.05 s until 2026-12-17: the quiet
+        stretch after the transient then took 360 of a run's steps; at 0.2 s, 0.88x the RHS
+        evaluations of the paper variant's SDIRK and 0.62x of BDF's, Obj unchanged within
+        1e-9 relative, docs/numerics.md).
     max_steps : int
         Step budget of the error-controlled methods and of fixed-step RK4; a run past it
         fails with status MAX_STEPS (bounds the cost of a chattering candidate during
@@ -112,7 +115,7 @@ class Integrator:
     dt: float = 1e-5
     zoh_substeps: int = 1
     h_init: float = 1e-6
-    h_max: float = 0.05
+    h_max: float = 0.2
     max_steps: int = 5_000_000
     max_step_rate: float = math.inf
     bdf_startup: float = 0.01
