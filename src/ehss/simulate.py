@@ -85,8 +85,8 @@ class Integrator:
     h_init, h_max : float
         First and largest step [s]. ``h_max`` 0.2 s (0.05 s until 2026-12-17: the quiet
         stretch after the transient then took 360 of a run's steps; at 0.2 s, 0.88x the RHS
-        evaluations of the paper variant's SDIRK and 0.62x of BDF's, Obj unchanged within
-        1e-9 relative, docs/numerics.md).
+        evaluations of the paper variant's SDIRK and 0.62x of BDF's at 15 points, where the
+        largest Obj error against SDIRK at rtol 1e-9 stayed 7.0e-8 / 7.6e-8; docs/numerics.md).
     max_steps : int
         Step budget of the error-controlled methods and of fixed-step RK4; a run past it
         fails with status MAX_STEPS (bounds the cost of a chattering candidate during
