@@ -14,11 +14,11 @@ Configurations (``--configs``):
 
 - ``before``: the 2026-12-15 tuning integrator (SDIRK, 20 000-step budget, no step-rate
   check);
-- ``sdirk``: SDIRK from t = 0 with the chattering recogniser (``tuning_max_step_rate``):
-  the tuning integrator of the first 2026-12-17 session;
+- ``sdirk``: SDIRK from t = 0 with the chattering recogniser (``tuning_max_step_rate``) and
+  the former ``h_max`` of 0.05 s: the tuning integrator of the first 2026-12-17 session;
 - ``now``: the registry's ``spec.integrator()``: ``auto``, i.e. SDIRK after its 10 ms BDF
   start-up (``Integrator.bdf_startup``) for the paper variant and BDF (box-constrained
-  Newton) for the certainty-equivalence reading, with the recogniser;
+  Newton) for the certainty-equivalence reading, with the recogniser and ``h_max`` 0.2 s;
 - ``bdf``: BDF for both variants (docs/numerics.md says why not for the paper variant).
 """
 
@@ -42,7 +42,7 @@ from ehss.tuning import ClosedLoopObjective
 
 def integrators(spec):
     now = spec.integrator()
-    sdirk = dataclasses.replace(now, method="sdirk", bdf_startup=0.0)
+    sdirk = dataclasses.replace(now, method="sdirk", bdf_startup=0.0, h_max=0.05)
     return {
         "before": dataclasses.replace(sdirk, max_step_rate=math.inf),
         "sdirk": sdirk,
