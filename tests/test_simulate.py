@@ -407,6 +407,34 @@ def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
     assert whole.objective == none.objective and whole.stats["steps"] == none.stats["steps"]
 
 
+def test_a_failed_bdf_start_up_falls_back_to_sdirk_from_zero():
+    """Scenario 127 of the robustness study (a perturbed plant) under the Table 2 gains of
+    one 2026-12-17 run: BDF underflows at t = 3.8 ms, where the load pressure leaves P_d.
+    That is no verdict on the loop: SDIRK runs from t = 0 instead, as with bdf_startup = 0,
+    and the failed attempt's RHS evaluations are counted."""
+    from ehss.uncertainty.space import apply
+
+    changes = {
+        "params.mass": 59.134227314453355, "params.bulk_modulus": 1852371953.8873181,
+        "params.supply_pressure": 35510607.900659814, "load.theta[0]": 13950.468891814924,
+        "load.theta[1]": 53696.42394441269, "load.theta[2]": 106.43333939051796,
+        "load.theta[3]": 8.460630575577198e-11, "params.leakage": 3.371460128238698e-12,
+        "params.leakage_gain": 9116.1162247658,
+    }  # fmt: skip
+    plant = apply(PLANT, changes)
+    ctrl = paper(15.999999986368545, 8.636848924694774e-08)
+    ob = Objective(t_final=1.0)
+    bdf = simulate(
+        plant, ctrl, STEP, objective=Objective(t_final=0.01), integrator=Integrator("bdf")
+    )
+    assert bdf.status == Status.UNDERFLOW  # what the start-up meets
+    pure = simulate(plant, ctrl, STEP, objective=ob, integrator=Integrator(bdf_startup=0.0))
+    hybrid = simulate(plant, ctrl, STEP, objective=ob)
+    assert pure.success and hybrid.success
+    assert hybrid.objective == pure.objective and hybrid.stats["steps"] == pure.stats["steps"]
+    assert hybrid.stats["rhs_evaluations"] > pure.stats["rhs_evaluations"]
+
+
 @pytest.mark.parametrize(
     "lam, gamma_a",
     [(13.7830083420228, 5.896609960071147e-10), (10.963, 2.92e-9), (16.0, 1.8857153064886337e-08)],

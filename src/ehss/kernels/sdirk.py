@@ -30,7 +30,7 @@ from .common import (
     start_run,
 )
 from .linalg import _lu, _norm, _solve
-from .status import ST_MAXSTEPS, ST_OK, ST_UNDERFLOW
+from .status import ST_ABANDONED, ST_MAXSTEPS, ST_OK, ST_UNDERFLOW
 
 # SDIRK4 (Hairer & Wanner, Solving ODEs II, Table IV.6.5): L-stable, stiffly accurate,
 # order 4 with an embedded order-3 solution; every stage is solved by simplified Newton.
@@ -135,7 +135,10 @@ def sdirk_run(
     the start-up, where the load pressure sits at supply and the estimates run into their
     bounds, costs SDIRK's five Newton-solved stages most of a run's RHS evaluations, while
     the Hopf chattering that BDF would damp (docs/numerics.md) only sets in later. Steps,
-    rejections and RHS evaluations of both phases add up; the step budget is shared.
+    rejections and RHS evaluations of both phases add up; the step budget is shared. A
+    start-up that fails for a numerical reason (any status but abandoned) is discarded and
+    SDIRK runs from t = 0 (its RHS evaluations are still counted): only SDIRK's verdict
+    makes a run fail.
 
     Output on the grid: a step may cross grid points when u, interpolated directly, is
     accurate there (``_u_between``); otherwise the step is redone to land on the next
@@ -158,14 +161,23 @@ def sdirk_run(
     piv = np.empty(n, dtype=np.int64)
 
     n_start = int(round(startup / dt_obj))
+    resumed = False
+    wasted = 0  # RHS evaluations of a BDF start-up that failed (SDIRK then starts over)
     if 0 < n_start < int(round(t_final / dt_obj)):
         y_end = np.empty(n + 1)
         bdf_core(
             x0, n_start * dt_obj, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps,
             max_rate, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end,
         )  # fmt: skip
-        if m[M_STATUS] != ST_OK:
-            return
+        if m[M_STATUS] == ST_ABANDONED:
+            return  # the partial Obj reached the cap: the run is lost whoever integrates it
+        if m[M_STATUS] == ST_OK:
+            resumed = True
+        else:
+            # a numerical failure of BDF (step size underflow where the load pressure
+            # leaves P_d, measured under perturbed plants) is not a verdict: SDIRK from t = 0
+            wasted = int(m[M_NRHS])
+    if resumed:
         n_out = int(round(t_final / dt_obj)) * refine
         dt_store = dt_obj / refine
         j_next = n_start * refine + 1
@@ -180,10 +192,11 @@ def sdirk_run(
         y, u, n_out, dt_store, ok = start_run(
             x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
         )
+        m[M_NRHS] += wasted
         if not ok:
             return
         t = 0.0
-        nrhs = 1
+        nrhs = 1 + wasted
         j_next = 1
         h = h_init
         nstep = 0
