@@ -49,14 +49,14 @@ def main(argv=None):
     reference = Integrator(method="sdirk", rtol=1e-9, max_steps=300_000)
     for integ in methods.values():  # compile (cached on disk), not timed
         simulate(plant, ctrl, ref, integrator=integ)
-    err = {m: [] for m in methods}
-    rhs = {m: [] for m in methods}
-    wall = {m: [] for m in methods}
+    err = {m: {} for m in methods}  # point index -> value, for the runs that finished
+    rhs = {m: {} for m in methods}
+    wall = {m: {} for m in methods}
     failed = {m: [] for m in methods}
     n_ref_failed = 0
     print(f"{args.variant}: {len(pts)} points (3 former outliers + {args.n} random, seed "
           f"{args.seed}); reference SDIRK rtol 1e-9")  # fmt: skip
-    for lam, gam in pts:
+    for k, (lam, gam) in enumerate(pts):
         c = ctrl.with_gains([lam, gam])
         r = simulate(plant, c, ref, integrator=reference)
         if not r.success:  # chattering or budget: no reference here
@@ -69,12 +69,13 @@ def main(argv=None):
             if not a.success:
                 failed[m].append((lam, gam, a.status))
                 continue
-            err[m].append(abs(a.objective - r.objective) / r.objective)
-            rhs[m].append(a.stats["rhs_evaluations"])
-            wall[m].append(w)
+            err[m][k] = abs(a.objective - r.objective) / r.objective
+            rhs[m][k] = a.stats["rhs_evaluations"]
+            wall[m][k] = w
     print(f"points without a reference (it failed): {n_ref_failed}")
     for m in methods:
-        e, n, w = np.array(err[m]), np.array(rhs[m]), np.array(wall[m]) * 1e3
+        e, n = np.array(list(err[m].values())), np.array(list(rhs[m].values()))
+        w = np.array(list(wall[m].values())) * 1e3
         print(
             f"{m:>5}: {len(e)} runs; Obj error median {np.median(e):.1e}, max {e.max():.1e}, "
             f"above 1e-6: {(e > 1e-6).sum()}; RHS median {np.median(n):.0f}, mean "
@@ -83,13 +84,13 @@ def main(argv=None):
         )
     for k, (lam, gam) in enumerate(OUTLIERS):
         print(f"former outlier ({lam:.4f}, {gam:.3e}): " + ", ".join(
-            f"{m} {err[m][k]:.1e}" for m in methods if len(err[m]) > k))  # fmt: skip
-    both = [m for m in methods]
-    ratio = np.array(wall[both[0]]) / np.array(wall[both[1]]) if len(wall[both[0]]) == len(
-        wall[both[1]]) else None  # fmt: skip
-    if ratio is not None:
-        print(f"wall ratio bdf / sdirk per point: median {np.median(ratio):.3f}, "
-              f"range {ratio.min():.3f}-{ratio.max():.3f}")  # fmt: skip
+            f"{m} " + (f"{err[m][k]:.1e}" if k in err[m] else "failed or no reference")
+            for m in methods))  # fmt: skip
+    both = sorted(set(wall["bdf"]) & set(wall["sdirk"]))
+    if both:
+        ratio = np.array([wall["bdf"][k] / wall["sdirk"][k] for k in both])
+        print(f"wall ratio bdf / sdirk at the {len(both)} points both finish: median "
+              f"{np.median(ratio):.3f}, range {ratio.min():.3f}-{ratio.max():.3f}")  # fmt: skip
 
 
 if __name__ == "__main__":
