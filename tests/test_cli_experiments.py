@@ -195,3 +195,23 @@ def test_table2_on_a_dask_cluster_equals_serial(tmp_path):
         a = [(r["objective"], r["lam"], r["gamma_a"]) for r in serial[variant]["runs"]]
         b = [(r["objective"], r["lam"], r["gamma_a"]) for r in dask[variant]["runs"]]
         assert a == b
+
+
+def test_fingerprint_of_a_tuning_result_covers_the_integrators_defaults(monkeypatch):
+    """A saved Table 2 run is redone under --resume when an Integrator default it ran with
+    changes (h_max, bdf_startup), not only when a spec field does."""
+    import dataclasses
+
+    from ehss.experiments.common import _TUNING_FIELDS, fingerprint
+    from ehss.experiments.registry import ExperimentSpec
+
+    spec = resolve("table2")
+    before = fingerprint(spec, _TUNING_FIELDS, variant="paper", run=1)
+    assert before == fingerprint(spec, _TUNING_FIELDS, variant="paper", run=1)
+    original = ExperimentSpec.integrator
+    for change in ({"h_max": 0.05}, {"bdf_startup": 0.0}):
+        monkeypatch.setattr(
+            ExperimentSpec, "integrator",
+            lambda self, *a, _c=change, **k: dataclasses.replace(original(self, *a, **k), **_c),
+        )  # fmt: skip
+        assert fingerprint(spec, _TUNING_FIELDS, variant="paper", run=1) != before

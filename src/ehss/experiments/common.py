@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -77,8 +78,12 @@ _GRID_FIELDS = _SIM_FIELDS + (
 
 
 def fingerprint(spec: ExperimentSpec, fields: tuple[str, ...], **extra) -> str:
-    """Short hash of the spec fields (and extras) that determine one saved result."""
+    """Short hash of the spec fields (and extras) that determine one saved result; for a
+    tuning or grid result also every setting of the Integrator it ran with (defaults
+    included, so a changed default such as ``h_max`` or ``bdf_startup`` redoes the result)."""
     data = {name: getattr(spec, name) for name in fields}
+    if "tuning_method" in fields:
+        data["integrator"] = dataclasses.asdict(spec.integrator())
     data.update(extra)
     text = dumps_strict(dict(sorted(data.items())), indent=None)
     return hashlib.sha256(text.encode()).hexdigest()[:16]

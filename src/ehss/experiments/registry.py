@@ -174,16 +174,17 @@ _TABLE2_PAPER = {
     "lam": [13.5585, 13.5580, 13.5583, 13.5585, 13.5580, 13.5585, 13.5581, 13.5589],
 }
 
-# expected_time_s: wall time measured in one full `ehss reproduce` on the 2-core development
-# machine on 2026-12-15 (total 722 s; Table 2 316 s, beyond 82 s, robustness 154 s,
-# robust-tuning 112 s), rounded up; compile time (first run only) excluded.
+# expected_time_s: wall time measured in full `ehss reproduce` runs on the 2-core development
+# machine on 2026-12-17 (fresh clone: total 689 s; Table 2 217 s with about 45 s of
+# compilation, beyond 61-86 s, robustness 168-182 s, robust-tuning 128-148 s), rounded up;
+# compile time (first run only) excluded.
 REGISTRY: dict[str, ExperimentSpec] = {
     s.key: s
     for s in (
         ExperimentSpec(
             key="table2", kind="table2", paper_ref="Table 2",
             title="Minimum objective with optimal parameters, 8 independent ABC runs",
-            paper_values=_TABLE2_PAPER, expected_time_s=320.0,
+            paper_values=_TABLE2_PAPER, expected_time_s=180.0,
         ),
         ExperimentSpec(
             key="beyond", kind="beyond", paper_ref="(beyond the paper)",
@@ -229,12 +230,12 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="robustness", kind="robustness", paper_ref="(Abstract, Sec. 3, 5)",
             title="Parameter uncertainty, time-varying parameters and a digital loop",
-            expected_time_s=160.0,
+            expected_time_s=190.0,
         ),
         ExperimentSpec(
             key="robust-tuning", kind="robust-tuning", paper_ref="(beyond the paper)",
             title="The gains tuned for an uncertain plant and a digital controller",
-            colony_size=10, max_cycles=10, n_scenarios=8, expected_time_s=120.0,
+            colony_size=10, max_cycles=10, n_scenarios=8, expected_time_s=150.0,
         ),
         ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",
