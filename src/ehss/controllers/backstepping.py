@@ -233,7 +233,7 @@ class AdaptiveBackstepping(Controller):
     @property
     def auto_method(self) -> str:
         """BDF for the certainty-equivalence reading with projection (measured on 203
-        random points of the Table 2 box: Obj within 8.8e-8 of SDIRK at rtol 1e-9, a
+        random points of the Table 2 box: Obj within 9.4e-8 of SDIRK at rtol 1e-9, a
         third of SDIRK's RHS evaluations); SDIRK for the paper variant, whose |g| in M makes
         the sliding point a Hopf pair that BDF damps into a smooth, wrong branch, and for
         the literal adaptation law (not measured)."""
