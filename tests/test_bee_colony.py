@@ -615,6 +615,8 @@ class BoundedSum:
             return X * X + 10.0 * (1.0 - np.cos(2.0 * np.pi * X))
         if self.kind == "steps":  # integer plateaus: many exact ties
             return np.floor(np.abs(X))
+        if self.kind == "corner":  # minimum outside the box: trials clipped to its corner
+            return (X - 6.0) ** 2
         # "signal": 200 squared samples of a response, like the paper's Obj
         k = np.arange(200)
         sig = np.sin(np.outer(X[:, 0], 0.05 * k)) * X[:, 1:2] - 0.3 * np.cos(0.1 * k) * X[:, 2:3]
@@ -748,3 +750,78 @@ def test_version_1_checkpoint_still_loads(tmp_path):
     n_old = state["nfev"]
     assert np.isnan(res.history_values[:n_old]).all()
     np.testing.assert_array_equal(rest.history_values[n_old:], res.history_values[n_old:])
+
+
+# ---------------------------------------------------------------------------------------------
+# the memo of repeated points (objectives that declare ``deterministic = True``)
+# ---------------------------------------------------------------------------------------------
+class MemoSum(BoundedSum):
+    deterministic = True
+
+
+class MemoSumBatch(BoundedSumBatch):
+    deterministic = True
+
+
+@pytest.mark.parametrize("abandon", [False, True])
+@pytest.mark.parametrize("kind", ["corner", "steps"])
+@pytest.mark.parametrize("mode", ["immediate", "deferred", "vectorized", "map"])
+def test_memo_is_exact(mode, kind, abandon):
+    kw = dict(n_sources=8, limit=10, max_cycles=30, rng=5, abandon=abandon)
+    if mode == "vectorized":
+        kw.update(vectorized=True, updating="deferred")
+    else:
+        kw.update(updating="immediate" if mode == "immediate" else "deferred")
+        if mode == "map":
+            kw.update(workers=map)
+    cls = MemoSumBatch if mode == "vectorized" else MemoSum
+    f_plain, f_memo = cls(kind), cls(kind)
+    plain = bee_colony(f_plain, BOX_SUM, memoize=False, **kw)
+    memo = bee_colony(f_memo, BOX_SUM, **kw)
+    for key in ("population", "population_energies", "trials", "x", "history", "history_evals",
+                "history_is_lower_bound"):  # fmt: skip
+        np.testing.assert_array_equal(plain[key], memo[key])
+    assert (plain.fun, plain.nfev, plain.nit, plain.scouts) == (
+        memo.fun, memo.nfev, memo.nit, memo.scouts)  # fmt: skip
+    assert (plain.n_failed, plain.n_abandoned) == (memo.n_failed, memo.n_abandoned)
+    exact = ~plain.history_is_lower_bound
+    np.testing.assert_array_equal(plain.history_values[exact], memo.history_values[exact])
+    # a value flagged as a lower bound lost its comparison in both runs: it is >= the
+    # value of the source it was compared with, which is >= the final energy of that source
+    assert plain.n_cached == 0 and memo.n_cached > 0
+    calls = f_memo.n_calls + f_memo.n_bounded
+    assert f_plain.n_calls + f_plain.n_bounded == plain.nfev
+    assert calls == memo.nfev - memo.n_cached
+
+
+def test_memo_needs_a_deterministic_objective():
+    kw = dict(n_sources=8, limit=10, max_cycles=20, rng=5)
+    f = BoundedSum("corner")  # no ``deterministic`` attribute: every point is evaluated
+    res = bee_colony(f, BOX_SUM, **kw)
+    assert res.n_cached == 0 and f.n_calls + f.n_bounded == res.nfev
+    g = MemoSum("corner")
+    assert bee_colony(g, BOX_SUM, **kw).n_cached > 0
+
+
+def test_memo_counts_a_returned_failure_again_and_skips_an_exception():
+    class Holes:
+        deterministic = True
+
+        def __init__(self):
+            self.n = 0
+
+        def __call__(self, x):
+            self.n += 1
+            if x[0] >= 4.0:  # the corner the colony runs into: a deterministic failure
+                return math.nan
+            return float(np.sum((x - 6.0) ** 2))
+
+    kw = dict(n_sources=8, limit=10, max_cycles=20, rng=5)
+    with pytest.warns(RuntimeWarning):
+        plain = bee_colony(Holes(), BOX_SUM, memoize=False, **kw)
+    f = Holes()
+    with pytest.warns(RuntimeWarning):
+        memo = bee_colony(f, BOX_SUM, **kw)
+    assert plain.n_failed == memo.n_failed > 0
+    np.testing.assert_array_equal(plain.population_energies, memo.population_energies)
+    assert memo.n_cached > 0 and f.n == memo.nfev - memo.n_cached

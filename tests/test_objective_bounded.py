@@ -44,8 +44,9 @@ def test_bounded_is_exact_below_the_cap_and_a_lower_bound_above():
 
 
 def test_abc_on_the_closed_loop_is_the_same_with_and_without_abandonment():
+    # the memo off: each abandoned trial is then one run the objective stopped at its cap
     kw = dict(n_sources=5, max_cycles=3, rng=7, updating="deferred", vectorized=True,
-              scale=("linear", "log"))  # fmt: skip
+              scale=("linear", "log"), memoize=False)  # fmt: skip
     bounds = [(9.0, 16.0), (1e-10, 1e-7)]
     fa, fb = make(), make()
     a = bee_colony(fa, bounds, abandon=False, **kw)
@@ -55,3 +56,25 @@ def test_abc_on_the_closed_loop_is_the_same_with_and_without_abandonment():
     assert (a.fun, a.nfev, a.scouts) == (b.fun, b.nfev, b.scouts)
     assert b.n_abandoned == fb.n_abandoned > 0 and fa.n_abandoned == 0
     assert fb.simulated_time < fa.simulated_time
+
+
+def test_abc_on_the_closed_loop_is_the_same_with_and_without_the_memo():
+    # Table 2's setting in small: the optimum sits on the lambda bound, so clipped trials
+    # repeat their sources, and the memo answers them without a simulation.
+    kw = dict(n_sources=6, max_cycles=8, rng=11, vectorized=True, updating="deferred",
+              scale=("linear", "log"))  # fmt: skip
+    bounds = [(9.0, 16.0), (1e-10, 1e-7)]
+    fa, fb = make(), make()
+    assert ClosedLoopObjective.deterministic is True
+    a = bee_colony(fa, bounds, memoize=False, **kw)
+    b = bee_colony(fb, bounds, **kw)
+    for key in ("population", "population_energies", "trials", "x", "history", "history_evals",
+                "history_is_lower_bound"):  # fmt: skip
+        np.testing.assert_array_equal(a[key], b[key])
+    exact = ~a.history_is_lower_bound
+    np.testing.assert_array_equal(a.history_values[exact], b.history_values[exact])
+    assert (a.fun, a.nfev, a.scouts, a.n_failed, a.n_abandoned) == (
+        b.fun, b.nfev, b.scouts, b.n_failed, b.n_abandoned)  # fmt: skip
+    assert a.n_cached == 0 and b.n_cached > 0
+    # every answer from the memo is one closed-loop run less
+    assert fa.n_calls == a.nfev and fb.n_calls == b.nfev - b.n_cached

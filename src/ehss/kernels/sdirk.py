@@ -13,9 +13,11 @@ import math
 import numba as nb
 import numpy as np
 
+from ..controllers.registry import project_states
 from ..plant import P_PD
 from .bdf import bdf_core
 from .common import (
+    NP,
     M_NREJ,
     M_NRHS,
     M_NSTEP,
@@ -159,6 +161,8 @@ def sdirk_run(
     J = np.empty((n, n))
     E = np.empty((n, n))
     piv = np.empty(n, dtype=np.int64)
+    held = np.zeros(n, dtype=np.bool_)  # stage components held at an estimate's box bound
+    step_held = np.zeros(n, dtype=np.bool_)  # held in some stage of this step
 
     n_start = int(round(startup / dt_obj))
     resumed = False
@@ -223,6 +227,7 @@ def sdirk_run(
             fresh = True
             need_jac = False
         theta_max = 0.0
+        cut = False
         while True:
             # Cross grid points only with two endpoints of history for u; else land.
             h_free = min(h, h_max)
@@ -240,6 +245,7 @@ def sdirk_run(
                     E[i, c] = -h * _SG * J[i, c]
                 E[i, i] += 1.0
             converged = _lu(E, piv)
+            step_held[:] = False
             s = 0
             while converged and s < 5:
                 for i in range(n):
@@ -257,12 +263,33 @@ def sdirk_run(
                 ts = t + _SC[s] * h
                 dn_old = 0.0
                 ok = False
+                held[:] = False
                 for it in range(10):
                     closed_loop(ts, Y, pp, rp, cp, dp, fp)
                     nrhs += 1
                     for i in range(n):
                         dY[i] = base[i] + h * _SG * fp[i] - Y[i]
+                    # Box-constrained Newton: an estimate put on its bound by the box stays
+                    # there while its (projected) rate is zero, i.e. points outward; its
+                    # residual is then no equation to solve.
+                    for c in range(NP, n):
+                        if held[c]:
+                            if fp[c] != 0.0:
+                                held[c] = False
+                            else:
+                                dY[c] = 0.0
                     _solve(E, piv, dY)
+                    for c in range(NP, n):
+                        if held[c]:
+                            dY[c] = 0.0
+                    for c in range(NP, n):
+                        yt[c] = Y[c] + dY[c]
+                    project_states(yt[NP:], cp)
+                    for c in range(NP, n):
+                        if yt[c] != Y[c] + dY[c]:
+                            held[c] = True
+                            step_held[c] = True
+                            dY[c] = yt[c] - Y[c]
                     for i in range(n):
                         Y[i] += dY[i]
                     dn = _norm(dY, Y, atol, rtol)
@@ -296,14 +323,18 @@ def sdirk_run(
                     fresh = True
                 else:
                     h *= 0.25
+                    cut = True
                 continue
             # Y is the new solution (stiffly accurate); filtered error estimate.
             for i in range(n):
                 acc = 0.0
                 for j in range(5):
                     acc += _SE[j] * K[j, i]
-                dY[i] = acc
+                dY[i] = 0.0 if step_held[i] else acc
             _solve(E, piv, dY)
+            for i in range(NP, n):
+                if step_held[i]:  # the bound is exact for a held component
+                    dY[i] = 0.0
             err = _norm(dY, Y, atol, rtol)
             if not math.isfinite(err):
                 h *= 0.25
@@ -312,6 +343,8 @@ def sdirk_run(
             fac = min(4.0, max(0.2, 0.9 * err ** (-0.25))) if err > 0.0 else 4.0
             if err <= 1.0:
                 h_new = max(h * fac, h_free) if h < h_free else h * fac
+                if cut:  # no growth right after Newton failed (Hairer & Wanner's rule)
+                    h_new = min(h_new, h)
                 break
             h *= max(0.2, fac)
             nrej += 1

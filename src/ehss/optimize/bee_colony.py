@@ -50,6 +50,7 @@ _SCALES = ("linear", "log")
 _STATE_VERSION = 2  # 2: per-evaluation values, lower-bound flags, n_abandoned
 _PKG_DIR = os.path.dirname(os.path.abspath(__file__))
 _INF = math.inf
+_MEMO_SIZE = 1_000_000  # points the memo keeps (about 200 MB at most; the oldest go first)
 
 
 def _user_stacklevel() -> int:
@@ -140,6 +141,7 @@ class BeeColonySolver:
         resume: bool = False,
         progress: bool = False,
         abandon: bool = True,
+        memoize: bool = True,
     ):
         if not callable(func):
             raise ValueError(f"func must be callable, got {func!r}")
@@ -151,6 +153,11 @@ class BeeColonySolver:
         # docs/optimizer.md): only where func offers it.
         bounded = getattr(func, "bounded", None) if abandon else None
         self._bounded = bounded if callable(bounded) else None
+        if not isinstance(memoize, (bool, np.bool_)):
+            raise ValueError(f"memoize must be True or False, got {memoize!r}")
+        # Repeated points answered from a memo (exact; docs/optimizer.md): only where func
+        # declares itself deterministic.
+        self._memoize = bool(memoize) and getattr(func, "deterministic", False) is True
 
         # --- problem geometry: external (user) bounds, internal (search) bounds -------------
         ext_lo, ext_hi = _parse_bounds(bounds)
@@ -353,6 +360,10 @@ class BeeColonySolver:
         self._values: list[float] = []  # value of every evaluation, in order ...
         self._lower: list[bool] = []  # ... and whether it is only a lower bound
         self._n_abandoned = 0
+        # memo of evaluated points: row bytes -> (value, failure message, exact); not part
+        # of the saved state (a resumed run only recomputes what it forgot)
+        self._memo: dict[bytes, tuple[float, str | None, bool]] = {}
+        self._n_cached = 0
         self._imp_evals: list[int] = []  # nfev at which best improved ...
         self._imp_values: list[float] = []  # ... and its new value
         self._scouts: list[tuple[int, int]] = []
@@ -618,6 +629,7 @@ class BeeColonySolver:
             history_values=np.array(self._values, dtype=float),
             history_is_lower_bound=np.array(self._lower, dtype=bool),
             n_abandoned=self._n_abandoned,
+            n_cached=self._n_cached,
             scouts=list(self._scouts),
             n_failed=self._n_failed,
             first_error=self._first_error,
@@ -654,10 +666,66 @@ class BeeColonySolver:
         """Energies of the rows of ``V`` (external coordinates), failures as +inf.
 
         With ``caps``, through ``func.bounded``: a value ``>= caps[m]`` may be a lower bound.
+        With the memo, a row already evaluated is answered from it where that answer is
+        exact or already loses (a lower bound ``>= caps[m]``), and equal rows of one batch
+        are evaluated once (with the largest of their caps).
         """
         n = len(V)
         if n == 0:
             return []
+        if not self._memoize:
+            pairs = self._call_batch(V, caps)
+        else:
+            pairs = [None] * n
+            groups: dict[bytes, list[int]] = {}
+            for m in range(n):
+                key = V[m].tobytes()
+                hit = self._recall(key, _INF if caps is None else float(caps[m]))
+                if hit is not None:
+                    pairs[m] = hit
+                else:
+                    groups.setdefault(key, []).append(m)
+            if groups:
+                rows = [ms[0] for ms in groups.values()]
+                ucaps = None
+                if caps is not None:
+                    ucaps = np.array([max(float(caps[m]) for m in ms) for ms in groups.values()])
+                got = self._call_batch(V[rows], ucaps)
+                for u, (key, ms) in enumerate(groups.items()):
+                    f, msg = got[u]
+                    self._remember(key, f, msg, _INF if ucaps is None else float(ucaps[u]))
+                    for m in ms:
+                        pairs[m] = (f, msg)
+                    self._n_cached += len(ms) - 1
+        values = []
+        for f, msg in pairs:
+            if msg is not None:
+                self._record_failure(msg)
+            values.append(f)
+        return values
+
+    def _recall(self, key: bytes, cap: float):
+        """(value, message) of a memorised point if it decides a comparison with ``cap``."""
+        hit = self._memo.get(key)
+        if hit is None or not (hit[2] or hit[0] >= cap):
+            return None
+        self._n_cached += 1
+        return hit[0], hit[1]
+
+    def _remember(self, key: bytes, f: float, msg: str | None, cap: float) -> None:
+        """Memorise an evaluation made with ``cap`` (inf: none). A value below its cap (or a
+        run without one) is exact, and so is a failure the objective returned; a value at or
+        above its cap is a lower bound; an exception is not memorised (it may be transient).
+        """
+        if msg is not None and not msg.startswith("objective returned"):
+            return
+        if len(self._memo) >= _MEMO_SIZE:
+            del self._memo[next(iter(self._memo))]  # the oldest entry
+        self._memo[key] = (f, msg, f < cap or f == _INF or cap == _INF)
+
+    def _call_batch(self, V: np.ndarray, caps: np.ndarray | None) -> list[tuple]:
+        """(value, failure message or None) of each row of ``V``, through the back-end."""
+        n = len(V)
         if self._vectorized:
             try:
                 if caps is None:
@@ -673,38 +741,28 @@ class BeeColonySolver:
                     out = out.astype(float)
             except Exception as exc:
                 msg = f"{type(exc).__name__}: {exc}"
-                for _ in range(n):
-                    self._record_failure(msg)
-                return [_INF] * n
+                return [(_INF, msg)] * n
             if out.shape != (n,):
                 raise ValueError(
                     f"vectorized func must return an array of shape ({n},) for an input of "
                     f"shape {V.shape}, got shape {out.shape}"
                 )
-            bad = ~np.isfinite(out)
-            if bad.any():
-                for f in out[bad]:
-                    self._record_failure(f"objective returned {float(f)!r}")
-                out = np.where(bad, _INF, out)
-            return out.tolist()
+            return [
+                (f, None) if math.isfinite(f) else (_INF, f"objective returned {f!r}")
+                for f in out.tolist()
+            ]
         # copies: the objective may modify its argument, V must stay as evaluated
         if caps is None:
             safe, items = SafeObjective(self._func, self._args), list(V.copy())
         else:  # the cap travels as a last column, so every back-end sees plain rows
             safe = SafeObjective(self._bounded, self._args, capped=True)
             items = list(np.column_stack([V, caps]))
-        pairs = self._ensure_map()(safe, items)
-        pairs = list(pairs)
+        pairs = list(self._ensure_map()(safe, items))
         if len(pairs) != n:
             raise ValueError(
                 f"workers map-like must return one value per candidate ({n}), got {len(pairs)}"
             )
-        values = []
-        for f, msg in pairs:
-            if msg is not None:
-                self._record_failure(msg)
-            values.append(f)
-        return values
+        return [(f, msg) for f, msg in pairs]
 
     def _budget(self) -> int:
         """Evaluations still allowed."""
@@ -749,6 +807,8 @@ class BeeColonySolver:
                 f, msg = safe(X[i].copy())
                 if msg is not None:
                     self._record_failure(msg)
+                if self._memoize:
+                    self._remember(X[i].tobytes(), f, msg, _INF)
                 values.append(f)
         for i, f in enumerate(values):
             self._nfev += 1
@@ -830,6 +890,8 @@ class BeeColonySolver:
                 f, msg = SafeObjective(self._func, self._args)(x.copy())
                 if msg is not None:
                     self._record_failure(msg)
+                if self._memoize:
+                    self._remember(x.tobytes(), f, msg, _INF)
             self._nfev += 1
             self._values.append(f)
             self._lower.append(False)
@@ -878,6 +940,7 @@ class BeeColonySolver:
     def _moves_immediate(self, targets, js, ks, phis) -> bool:
         """Canonical moves: each candidate sees every earlier update. False if interrupted."""
         func, args, bounded = self._func, self._args, self._bounded
+        memoize = self._memoize
         P, rows, F, T = self._P, self._rows, self._F, self._T
         values, lower = self._values, self._lower
         n_abandoned = self._n_abandoned
@@ -915,18 +978,30 @@ class BeeColonySolver:
             v = rows[i].copy()
             v[j] = ve
             cap = F[i]  # the trial matters only if it beats its source
-            try:
-                f = func(v, *args) if bounded is None else bounded(v, cap, *args)
-                if isinstance(f, str | bytes):
-                    raise TypeError(f"objective returned a {type(f).__name__}: {f!r}")
-                f = float(f)
-            except Exception as exc:
-                f = _INF
-                self._record_failure(f"{type(exc).__name__}: {exc}")
+            hit = None
+            if memoize:
+                key = v.tobytes()
+                hit = self._recall(key, cap)
+            if hit is not None:
+                f, msg = hit
             else:
-                if f - f != 0.0:  # NaN or +-inf
-                    self._record_failure(f"objective returned {f!r}")
+                msg = None
+                try:
+                    f = func(v, *args) if bounded is None else bounded(v, cap, *args)
+                    if isinstance(f, str | bytes):
+                        raise TypeError(f"objective returned a {type(f).__name__}: {f!r}")
+                    f = float(f)
+                except Exception as exc:
                     f = _INF
+                    msg = f"{type(exc).__name__}: {exc}"
+                else:
+                    if f - f != 0.0:  # NaN or +-inf
+                        msg = f"objective returned {f!r}"
+                        f = _INF
+                if memoize:
+                    self._remember(key, f, msg, _INF if bounded is None else cap)
+            if msg is not None:
+                self._record_failure(msg)
             nfev += 1
             values.append(f)
             if f < cap:  # strict, as in Karaboga's greedy selection; f is exact here
@@ -1054,6 +1129,7 @@ def bee_colony(
     resume: bool = False,
     progress: bool = False,
     abandon: bool = True,
+    memoize: bool = True,
 ) -> OptimizeResult:
     """Minimize ``func`` over a box with the Artificial Bee Colony algorithm (Karaboga 2009).
 
@@ -1112,6 +1188,18 @@ def bee_colony(
         any lower bound ``>= cap`` (it may stop early). The run is the same, bit for bit, as
         with ``abandon=False`` (docs/optimizer.md says why); without ``bounded`` this does
         nothing.
+    memoize : bool
+        Answer repeated points from a memo (default True), if ``func`` has an attribute
+        ``deterministic = True`` (the same x always gives the same value; ehss's closed-loop
+        objectives declare it). ABC repeats points often: a trial whose neighbour shares the
+        changed coordinate, or that is clipped to a bound its source already sits on, is its
+        source again (about a third of Table 2's evaluations). A memorised exact value, or a
+        memorised lower bound that already reaches the cap, answers without calling
+        ``func``; equal rows of one batch are evaluated once. The run is the same as with
+        ``memoize=False`` (sources, values, counters, best, every exact entry of the
+        histories; an entry flagged as a lower bound may hold another valid lower bound);
+        ``n_cached`` counts the evaluations answered this way. The memo is not saved in a
+        checkpoint; a resumed run recomputes what it forgot.
 
     Returns
     -------
@@ -1122,7 +1210,7 @@ def bee_colony(
         entries), ``history_values`` (the value of every evaluation, ``nfev`` entries),
         ``history_is_lower_bound`` (True where that value is only a lower bound, from a
         bounded evaluation that lost its greedy selection), ``n_abandoned`` (how many such),
-        ``scouts`` ((cycle, index) pairs), ``n_failed`` and ``first_error``.
+        ``n_cached`` (evaluations answered from the memo, counted in ``nfev``), ``scouts`` ((cycle, index) pairs), ``n_failed`` and ``first_error``.
     """
     with BeeColonySolver(
         func,
@@ -1148,5 +1236,6 @@ def bee_colony(
         resume=resume,
         progress=progress,
         abandon=abandon,
+        memoize=memoize,
     ) as solver:
         return solver.solve()

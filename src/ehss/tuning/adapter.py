@@ -23,7 +23,12 @@ class ClosedLoopObjective:
     abandoned row is no failure), ``n_abandoned`` (rows stopped at their cap) and
     ``simulated_time`` [s] (closed-loop time integrated over all rows: ``t_final`` for a
     complete run, the stop time for a failed or abandoned one).
+
+    ``deterministic = True`` (the optimizer's memo protocol): a row's value depends on the
+    row alone, so ``bee_colony`` answers repeated points from its memo.
     """
+
+    deterministic = True
 
     def __init__(self, plant, controller, reference, *, objective=None, integrator=None):
         self.plant = plant

@@ -102,8 +102,11 @@ class RobustObjective:
     Rows of ``X`` hold the tuned gains (``problem.names`` order); the other gains keep the
     controller's fixed values. Picklable, so it runs on process pools and Dask workers.
     Counters: ``n_calls`` (candidates evaluated), ``n_runs`` (closed-loop runs),
-    ``n_failed_runs`` (runs that failed or broke a hard constraint).
+    ``n_failed_runs`` (runs that failed or broke a hard constraint). ``deterministic =
+    True``: the optimizer may answer repeated points from its memo.
     """
+
+    deterministic = True
 
     def __init__(self, problem, plants):
         self.problem = problem

@@ -65,7 +65,8 @@ def _tune(rep, spec, name: str) -> dict:
             "objective": float(res.fun),
             "gains": dict(zip(gt.NAMES, (float(v) for v in res.x), strict=True)),
             "nfev": int(res.nfev), "n_failed": int(res.n_failed),
-            "n_abandoned": int(res.n_abandoned), "stop_reason": str(res.stop_reason),
+            "n_abandoned": int(res.n_abandoned), "n_cached": int(res.n_cached),
+            "stop_reason": str(res.stop_reason),
             "history": [float(v) for v in res.history],
             "wall_time_s": time.perf_counter() - tr,
         }  # fmt: skip

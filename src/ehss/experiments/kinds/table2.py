@@ -78,6 +78,7 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
             "nit": int(res.nit),
             "n_failed": int(res.n_failed),
             "n_abandoned": int(res.n_abandoned),  # trials stopped early (exact)
+            "n_cached": int(res.n_cached),  # repeated points answered from the memo (exact)
             "stop_reason": str(res.stop_reason),
             "history": [float(v) for v in res.history],
             "wall_time_s": time.perf_counter() - tr,
