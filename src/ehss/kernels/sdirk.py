@@ -17,12 +17,12 @@ from ..controllers.registry import project_states
 from ..plant import P_PD
 from .bdf import bdf_core
 from .common import (
-    NP,
     M_NREJ,
     M_NRHS,
     M_NSTEP,
     M_STATUS,
     M_TFAIL,
+    NP,
     _check_state,
     _rate_ok,
     _record,

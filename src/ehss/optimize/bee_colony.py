@@ -1210,7 +1210,8 @@ def bee_colony(
         entries), ``history_values`` (the value of every evaluation, ``nfev`` entries),
         ``history_is_lower_bound`` (True where that value is only a lower bound, from a
         bounded evaluation that lost its greedy selection), ``n_abandoned`` (how many such),
-        ``n_cached`` (evaluations answered from the memo, counted in ``nfev``), ``scouts`` ((cycle, index) pairs), ``n_failed`` and ``first_error``.
+        ``n_cached`` (evaluations answered from the memo, counted in ``nfev``), ``scouts``
+        ((cycle, index) pairs), ``n_failed`` and ``first_error``.
     """
     with BeeColonySolver(
         func,
