@@ -19,7 +19,9 @@ Configurations (``--configs``):
 - ``now``: the registry's ``spec.integrator()``: ``auto``, i.e. SDIRK after its 10 ms BDF
   start-up (``Integrator.bdf_startup``) for the paper variant and BDF (box-constrained
   Newton) for the certainty-equivalence reading, with the recogniser and ``h_max`` 0.2 s;
-- ``bdf``: BDF for both variants (docs/numerics.md says why not for the paper variant).
+- ``bdf``: BDF for both variants (docs/numerics.md says why not for the paper variant);
+- ``now-nomemo``: ``now`` with the optimizer's memo of repeated points off
+  (``bee_colony(memoize=False)``; every other configuration runs with it, the default).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ def integrators(spec):
         "sdirk": sdirk,
         "now": now,
         "bdf": dataclasses.replace(now, method="bdf"),
+        "now-nomemo": now,
     }
 
 
@@ -56,7 +59,7 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=None, help="runs per variant (default: spec)")
     ap.add_argument("--variants", nargs="+", default=None)
     ap.add_argument("--configs", nargs="+", default=["before", "now"],
-                    choices=["before", "sdirk", "now", "bdf"])  # fmt: skip
+                    choices=["before", "sdirk", "now", "bdf", "now-nomemo"])  # fmt: skip
     args = ap.parse_args(argv)
     spec = resolve("table2")
     n_runs = spec.n_runs if args.runs is None else args.runs
@@ -88,6 +91,7 @@ def main(argv=None):
                     func, [spec.lam_bounds, spec.gamma_bounds], colony_size=spec.colony_size,
                     max_cycles=spec.max_cycles, rng=np.random.default_rng(seed),
                     updating=spec.updating, scale=("linear", "log"), vectorized=True,
+                    memoize=c != "now-nomemo",
                 )  # fmt: skip
                 out[c] = (res, time.perf_counter() - t0)
                 wall[c] += out[c][1]
@@ -99,7 +103,7 @@ def main(argv=None):
                 worst[c] = max(worst[c], d)
                 row += (
                     f" | {c} {w:6.1f} s Obj {r.fun:.10f} lambda {r.x[0]:.4f} "
-                    f"failed {r.n_failed:3d} (rel. diff {d:.1e})"
+                    f"failed {r.n_failed:3d} from memo {r.n_cached:4d} (rel. diff {d:.1e})"
                 )
             print(row, flush=True)
     base = wall[args.configs[0]]
