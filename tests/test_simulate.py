@@ -505,6 +505,21 @@ def test_step_rate_recogniser_cuts_chattering_and_leaves_smooth_runs_alone():
         Integrator(max_step_rate=-1.0)
 
 
+def test_step_rate_recogniser_ends_a_stalled_start_up():
+    """With the recogniser on, a start-up whose mean step stays below 1 ns over 2 000 steps
+    has stalled (status UNDERFLOW): this ARC candidate spent its whole 20 000-step budget
+    before t = 3.3 us (measured: 323 388 RHS), and stops after 2 000 steps of BDF and 2 000 of
+    SDIRK from t = 0 (about a tenth of the cost)."""
+    arc = AdaptiveRobust().with_gains([26.738, 484.99, 7027.99, 0.05758])
+    on = Integrator(max_steps=20000, max_step_rate=20000.0)
+    a = simulate(PLANT, arc, STEP, integrator=on)
+    b = simulate(PLANT, arc, STEP, integrator=Integrator(max_steps=20000))
+    assert b.status == int(Status.MAX_STEPS) and b.stats["failure_time_s"] < 1e-5
+    assert a.status == int(Status.UNDERFLOW) and a.stats["steps"] == 2000
+    assert a.stats["failure_time_s"] < 2000 * 1e-9
+    assert a.stats["rhs_evaluations"] < 0.2 * b.stats["rhs_evaluations"]
+
+
 def test_failed_zoh_run_reports_steps_taken():
     res = simulate(PLANT, paper(13.5585, sample_period=1e-5), STEP)
     assert not res.success

@@ -105,7 +105,10 @@ class Integrator:
         inside one 0.05 s window after the first (the start-up, whose short steps are
         physics) fails with status CHATTER. A loop chattering at 1-3 kHz needs 20 000 to
         60 000 steps per second; a smooth one after its start-up, tens to hundreds.
-        Default inf (off); the experiments' tuning runs use
+        Inside the start-up window, a run whose mean step is below 1 ns after 2 000 or
+        more steps has stalled and fails with status UNDERFLOW (the hard start of the paper
+        variant averages 1 us; stalled candidates of the adaptive robust law spent the
+        whole budget in 3 us). Default inf (off); the experiments' tuning runs use
         ``ExperimentSpec.tuning_max_step_rate``.
     """
 

@@ -25,7 +25,7 @@ from ..plant import (
     saturate_current,
 )
 from ..references import reference_eval
-from .status import ST_ABANDONED, ST_CHATTER, ST_NONFINITE, ST_PRESSURE
+from .status import ST_ABANDONED, ST_CHATTER, ST_NONFINITE, ST_PRESSURE, ST_UNDERFLOW
 
 NP = N_PLANT_STATES  # controller states start at x[NP]
 
@@ -172,14 +172,29 @@ def _check_state(t, y, u, pd, cap, m):
 # The step-rate check (Integrator.max_step_rate) counts accepted steps over windows of this
 # length [s], from the end of the first one (the start-up, whose short steps are physics).
 RATE_WINDOW = 0.05
+# With the recogniser on: a start-up of at least STALL_STEPS steps whose mean step is below
+# STALL_STEP [s] has stalled (the hard start of the paper variant averages 1e-6 s).
+STALL_STEPS = 2000
+STALL_STEP = 1e-9
 
 
 @nb.njit(cache=True)
 def _rate_ok(t, nstep, win, max_rate, m):
     """Per accepted step: False (status CHATTER) once more than ``max_rate * RATE_WINDOW``
     steps fall inside one window after the start-up. ``win`` = (window start [s], steps
-    then), initially (-1, 0)."""
-    if t < RATE_WINDOW or math.isinf(max_rate):
+    then), initially (-1, 0).
+
+    Inside the start-up window short steps are physics, but a run whose mean step stays
+    below ``STALL_STEP`` over ``STALL_STEPS`` steps is stuck (a start-up that would spend
+    the whole step budget in microseconds): False, status UNDERFLOW.
+    """
+    if math.isinf(max_rate):
+        return True
+    if t < RATE_WINDOW:
+        if nstep >= STALL_STEPS and t < nstep * STALL_STEP:
+            m[M_STATUS] = ST_UNDERFLOW
+            m[M_TFAIL] = t
+            return False
         return True
     if win[0] < 0.0 or t - win[0] >= RATE_WINDOW:
         win[0] = t
