@@ -184,12 +184,12 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="table2", kind="table2", paper_ref="Table 2",
             title="Minimum objective with optimal parameters, 8 independent ABC runs",
-            paper_values=_TABLE2_PAPER, expected_time_s=180.0,
+            paper_values=_TABLE2_PAPER, expected_time_s=140.0,
         ),
         ExperimentSpec(
             key="beyond", kind="beyond", paper_ref="(beyond the paper)",
             title="PID and adaptive robust control tuned by ABC on the Table 2 problem",
-            n_runs=1, max_cycles=50, expected_time_s=90.0,
+            n_runs=1, max_cycles=50, expected_time_s=60.0,
         ),
         ExperimentSpec(
             key="fig5", kind="response", paper_ref="Fig. 5", reference="step:0.2",
