@@ -175,9 +175,9 @@ _TABLE2_PAPER = {
 }
 
 # expected_time_s: wall time measured in full `ehss reproduce` runs on the 2-core development
-# machine on 2026-12-17 (fresh clone: total 689 s; Table 2 217 s with about 45 s of
-# compilation, beyond 61-86 s, robustness 168-182 s, robust-tuning 128-148 s), rounded up;
-# compile time (first run only) excluded.
+# machine on 2026-12-17 (last run, kernels compiled: total 539 s; Table 2 109 s, beyond 47 s,
+# robustness 168-193 s, robust-tuning 128-148 s), rounded up; compile time (first run only,
+# about 45-55 s) excluded.
 REGISTRY: dict[str, ExperimentSpec] = {
     s.key: s
     for s in (
