@@ -719,7 +719,7 @@ class BeeColonySolver:
         """
         if msg is not None and not msg.startswith("objective returned"):
             return
-        if len(self._memo) >= _MEMO_SIZE:
+        if key not in self._memo and len(self._memo) >= _MEMO_SIZE:
             del self._memo[next(iter(self._memo))]  # the oldest entry
         self._memo[key] = (f, msg, f < cap or f == _INF or cap == _INF)
 
