@@ -825,3 +825,16 @@ def test_memo_counts_a_returned_failure_again_and_skips_an_exception():
     assert plain.n_failed == memo.n_failed > 0
     np.testing.assert_array_equal(plain.population_energies, memo.population_energies)
     assert memo.n_cached > 0 and f.n == memo.nfev - memo.n_cached
+
+
+def test_memo_forgets_its_oldest_points_and_stays_exact(monkeypatch):
+    import importlib
+
+    bc = importlib.import_module("ehss.optimize.bee_colony")  # the module, not the function
+
+    kw = dict(n_sources=8, limit=10, max_cycles=30, rng=5)
+    full = bee_colony(MemoSum("corner"), BOX_SUM, **kw)
+    monkeypatch.setattr(bc, "_MEMO_SIZE", 4)
+    small = bee_colony(MemoSum("corner"), BOX_SUM, **kw)
+    same_result(full, small)
+    assert 0 < small.n_cached < full.n_cached
