@@ -28,7 +28,6 @@ import math
 import numba as nb
 import numpy as np
 
-from ..controllers.registry import project_states
 from ..plant import P_PD
 from .common import (
     M_NREJ,
@@ -36,7 +35,7 @@ from .common import (
     M_NSTEP,
     M_STATUS,
     M_TFAIL,
-    NP,
+    _box_correction,
     _check_state,
     _rate_ok,
     _record,
@@ -108,20 +107,6 @@ def _dense(tj, t_new, h, order, D, out):
         p *= (tj - (t_new - h * i)) / (h * (1 + i))
         for c in range(n):
             out[c] += D[i + 1, c] * p
-
-
-@nb.njit(cache=True)
-def _box_correction(y, dy, cp, yt, held):
-    """Cut the Newton correction ``dy`` of the controller states (x[NP:]) where y + dy
-    would leave their admissible box; mark the components so cut in ``held``."""
-    n = y.shape[0]
-    for c in range(NP, n):
-        yt[c] = y[c] + dy[c]
-    project_states(yt[NP:], cp)
-    for c in range(NP, n):
-        if yt[c] != y[c] + dy[c]:
-            held[c] = True
-            dy[c] = yt[c] - y[c]
 
 
 @nb.njit(cache=True)

@@ -8,7 +8,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ..controllers.registry import control_law
+from ..controllers.registry import control_law, project_states
 from ..plant import (
     N_PLANT_STATES,
     P_PD,
@@ -52,6 +52,20 @@ def closed_loop(t, x, pp, rp, cp, dp, out):
     u = saturate_current(u, pp)
     plant_rhs_acc(t, x, u, acc, pp, out)
     return u
+
+
+@nb.njit(cache=True)
+def _box_correction(y, dy, cp, yt, held):
+    """Cut the Newton correction ``dy`` of the controller states (x[NP:]) where y + dy
+    would leave their admissible box; mark the components so cut in ``held``."""
+    n = y.shape[0]
+    for c in range(NP, n):
+        yt[c] = y[c] + dy[c]
+    project_states(yt[NP:], cp)
+    for c in range(NP, n):
+        if yt[c] != y[c] + dy[c]:
+            held[c] = True
+            dy[c] = yt[c] - y[c]
 
 
 @nb.njit(cache=True)

@@ -13,7 +13,6 @@ import math
 import numba as nb
 import numpy as np
 
-from ..controllers.registry import project_states
 from ..plant import P_PD
 from .bdf import bdf_core
 from .common import (
@@ -23,6 +22,7 @@ from .common import (
     M_STATUS,
     M_TFAIL,
     NP,
+    _box_correction,
     _check_state,
     _rate_ok,
     _record,
@@ -282,14 +282,10 @@ def sdirk_run(
                     for c in range(NP, n):
                         if held[c]:
                             dY[c] = 0.0
+                    _box_correction(Y, dY, cp, yt, held)
                     for c in range(NP, n):
-                        yt[c] = Y[c] + dY[c]
-                    project_states(yt[NP:], cp)
-                    for c in range(NP, n):
-                        if yt[c] != Y[c] + dY[c]:
-                            held[c] = True
+                        if held[c]:
                             step_held[c] = True
-                            dY[c] = yt[c] - Y[c]
                     for i in range(n):
                         Y[i] += dY[i]
                     dn = _norm(dY, Y, atol, rtol)
