@@ -674,16 +674,20 @@ def same_trajectory_and_bounds(full: OptimizeResult, cut: OptimizeResult) -> Non
     assert np.all(cut.history_values[low] <= full.history_values[low])
 
 
+def mode_kwargs(mode: str) -> dict:
+    """bee_colony's keyword arguments for an evaluation mode of the exactness tests."""
+    if mode == "vectorized":
+        return dict(vectorized=True, updating="deferred")
+    kw = dict(updating="immediate" if mode == "immediate" else "deferred")
+    if mode == "map":
+        kw.update(workers=map)
+    return kw
+
+
 @pytest.mark.parametrize("kind", ["sphere", "rastrigin", "steps", "signal"])
 @pytest.mark.parametrize("mode", ["immediate", "deferred", "vectorized", "map"])
 def test_abandonment_is_exact(kind, mode):
-    kw = dict(n_sources=8, limit=10, max_cycles=30, rng=5)
-    if mode == "vectorized":
-        kw.update(vectorized=True, updating="deferred")
-    else:
-        kw.update(updating="immediate" if mode == "immediate" else "deferred")
-        if mode == "map":
-            kw.update(workers=map)
+    kw = dict(n_sources=8, limit=10, max_cycles=30, rng=5, **mode_kwargs(mode))
     cls = BoundedSumBatch if mode == "vectorized" else BoundedSum
     f_full, f_cut = cls(kind), cls(kind)
     full = bee_colony(f_full, BOX_SUM, abandon=False, **kw)
@@ -767,13 +771,7 @@ class MemoSumBatch(BoundedSumBatch):
 @pytest.mark.parametrize("kind", ["corner", "steps"])
 @pytest.mark.parametrize("mode", ["immediate", "deferred", "vectorized", "map"])
 def test_memo_is_exact(mode, kind, abandon):
-    kw = dict(n_sources=8, limit=10, max_cycles=30, rng=5, abandon=abandon)
-    if mode == "vectorized":
-        kw.update(vectorized=True, updating="deferred")
-    else:
-        kw.update(updating="immediate" if mode == "immediate" else "deferred")
-        if mode == "map":
-            kw.update(workers=map)
+    kw = dict(n_sources=8, limit=10, max_cycles=30, rng=5, abandon=abandon, **mode_kwargs(mode))
     cls = MemoSumBatch if mode == "vectorized" else MemoSum
     f_plain, f_memo = cls(kind), cls(kind)
     plain = bee_colony(f_plain, BOX_SUM, memoize=False, **kw)
