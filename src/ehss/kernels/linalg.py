@@ -1,4 +1,5 @@
-"""Small dense linear algebra for the implicit methods (n <= 11): LU, solve, error norm."""
+"""Small dense linear algebra for the implicit methods (n <= 11): LU, solve, explicit
+inverse and its product, error norm."""
 
 from __future__ import annotations
 
@@ -56,6 +57,58 @@ def _solve(a, piv, b):
         for j in range(i + 1, n):
             s -= a[i, j] * b[j]
         b[i] = s / a[i, i]
+
+
+@nb.njit(cache=True)
+def _inverse(a, piv, w):
+    """Write into ``w`` the inverse of the matrix whose factors :func:`_lu` left in ``a``.
+
+    Column-oriented over all n right-hand sides at once, so that the n columns are
+    independent chains of operations. Worth it where one factorisation serves many
+    solves (the stage Newton iterations of a step): a product with ``w``
+    (:func:`_apply`) costs a third of :func:`_solve` on this machine, whose
+    substitutions are chains of dependent operations.
+    """
+    n = a.shape[0]
+    for i in range(n):
+        for j in range(n):
+            w[i, j] = 0.0
+        w[i, i] = 1.0
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            for j in range(n):
+                tmp = w[k, j]
+                w[k, j] = w[p, j]
+                w[p, j] = tmp
+    for k in range(n):  # L (unit lower triangular)
+        for i in range(k + 1, n):
+            f = a[i, k]
+            if f != 0.0:
+                for j in range(n):
+                    w[i, j] -= f * w[k, j]
+    for k in range(n - 1, -1, -1):  # U
+        d = 1.0 / a[k, k]
+        for j in range(n):
+            w[k, j] *= d
+        for i in range(k):
+            f = a[i, k]
+            if f != 0.0:
+                for j in range(n):
+                    w[i, j] -= f * w[k, j]
+
+
+@nb.njit(cache=True)
+def _apply(w, b, tmp):
+    """b <- w b in place (``tmp``: scratch of b's length)."""
+    n = b.shape[0]
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += w[i, j] * b[j]
+        tmp[i] = s
+    for i in range(n):
+        b[i] = tmp[i]
 
 
 @nb.njit(cache=True)

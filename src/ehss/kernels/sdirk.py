@@ -31,7 +31,7 @@ from .common import (
     fd_jacobian,
     start_run,
 )
-from .linalg import _lu, _norm, _solve
+from .linalg import _apply, _inverse, _lu, _norm, _solve
 from .status import ST_ABANDONED, ST_MAXSTEPS, ST_OK, ST_UNDERFLOW
 
 # SDIRK4 (Hairer & Wanner, Solving ODEs II, Table IV.6.5): L-stable, stiffly accurate,
@@ -58,6 +58,11 @@ _SE = (  # b - b_hat
 JAC_THETA = 0.1
 # Newton stops when its estimated remaining error is below this fraction of the tolerance.
 NEWTON_KAPPA = 0.01
+# From this rtol up, the stage and error-estimate solves are products with the inverse of
+# the iteration matrix (kernels/linalg.py: one factorisation serves some 12 solves, and a
+# product costs a third of the substitutions; 0.90x per run, docs/numerics.md). Tighter
+# references keep the substitutions, whose round-off is smaller (tests/test_linalg.py).
+INVERSE_RTOL = 1e-9
 
 
 # After an interpolation check fails, this many steps land on the grid before crossing again.
@@ -160,6 +165,9 @@ def sdirk_run(
     K = np.empty((5, n))
     J = np.empty((n, n))
     E = np.empty((n, n))
+    Ei = np.empty((n, n))  # E^-1 where use_inverse
+    use_inverse = rtol >= INVERSE_RTOL
+    tmp = np.empty(n)
     piv = np.empty(n, dtype=np.int64)
     held = np.zeros(n, dtype=np.bool_)  # stage components held at an estimate's box bound
     step_held = np.zeros(n, dtype=np.bool_)  # held in some stage of this step
@@ -245,6 +253,8 @@ def sdirk_run(
                     E[i, c] = -h * _SG * J[i, c]
                 E[i, i] += 1.0
             converged = _lu(E, piv)
+            if converged and use_inverse:
+                _inverse(E, piv, Ei)
             step_held[:] = False
             s = 0
             while converged and s < 5:
@@ -278,7 +288,10 @@ def sdirk_run(
                                 held[c] = False
                             else:
                                 dY[c] = 0.0
-                    _solve(E, piv, dY)
+                    if use_inverse:
+                        _apply(Ei, dY, tmp)
+                    else:
+                        _solve(E, piv, dY)
                     for c in range(NP, n):
                         if held[c]:
                             dY[c] = 0.0
@@ -327,7 +340,10 @@ def sdirk_run(
                 for j in range(5):
                     acc += _SE[j] * K[j, i]
                 dY[i] = 0.0 if step_held[i] else acc
-            _solve(E, piv, dY)
+            if use_inverse:
+                _apply(Ei, dY, tmp)
+            else:
+                _solve(E, piv, dY)
             for i in range(NP, n):
                 if step_held[i]:  # the bound is exact for a held component
                     dY[i] = 0.0

@@ -1,0 +1,91 @@
+"""The small dense linear algebra of the implicit kernels (kernels/linalg.py), on the
+iteration matrices the integrators actually factor: E = I - h gamma J with J the closed
+loop's finite-difference Jacobian, whose rows span many orders of magnitude (a position in
+m, a load pressure in Pa, an estimate of order 1e-9)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ehss import references as R
+from ehss.controllers import AdaptiveBackstepping
+from ehss.controllers.adaptive_robust import AdaptiveRobust
+from ehss.kernels.common import closed_loop, fd_jacobian
+from ehss.kernels.linalg import _apply, _inverse, _lu, _solve
+from ehss.objective import Objective
+from ehss.plant import plant_from_name
+from ehss.simulate import Integrator, _prepare
+
+
+def iteration_matrices(ctrl, hs=(1e-7, 1e-5, 1e-3, 0.2)):
+    """(E, y, atol): E = I - h / 4 J (SDIRK's gamma) at random states y of the plant's range."""
+    plant = plant_from_name("vibrator-ground")
+    pp, rp, cp, dp, x0, atol = _prepare(plant, ctrl, R.step(0.2), Objective(), Integrator())
+    rng = np.random.default_rng(3)
+    n = x0.size
+    out = []
+    for _ in range(4):
+        y = x0.copy()
+        y[0] = rng.uniform(0.0, 0.2)
+        y[1] = rng.uniform(-0.05, 0.05)
+        y[2] = rng.uniform(-0.5, 0.5) * pp[0]
+        f0, J, yt, fp = np.empty(n), np.empty((n, n)), np.empty(n), np.empty(n)
+        closed_loop(0.1, y, pp, rp, cp, dp, f0)
+        fd_jacobian(0.1, y, f0, pp, rp, cp, dp, atol, 1e-7, J, yt, fp)
+        out += [(np.eye(n) - 0.25 * h * J, y, atol) for h in hs]
+    return out
+
+
+def exact_solve(E, b):
+    """E^-1 b to 40 digits (mpmath, which sympy brings), rounded to floats."""
+    import mpmath
+
+    with mpmath.workdps(40):
+        x = mpmath.lu_solve(mpmath.matrix(E.tolist()), mpmath.matrix(b.tolist()))
+        return np.array([float(v) for v in x])
+
+
+@pytest.mark.parametrize(
+    "ctrl",
+    [AdaptiveBackstepping(variant="paper").with_gains([16.0, 6e-9]), AdaptiveRobust()],
+    ids=["paper", "arc"],
+)
+def test_inverse_from_the_factors_solves_like_the_substitutions(ctrl):
+    """The product with the explicit inverse is as accurate as the substitutions, against a
+    40-digit solve, in the weighted norm that the Newton iteration and the error estimate
+    use (rtol 1e-7; the raw condition numbers, 1e12-1e26, are mostly scaling): within 10x
+    of the substitutions' error or 1e-9 (measured: 1e-19 to 7e-8 of the tolerance unit for
+    both), and far below Newton's stopping tolerance, 1e-2 of that unit."""
+    rng = np.random.default_rng(0)
+    for E, y, atol in iteration_matrices(ctrl):
+        n = E.shape[0]
+        F, piv = E.copy(), np.empty(n, dtype=np.int64)
+        assert _lu(F, piv)
+        W = np.empty((n, n))
+        _inverse(F, piv, W)
+        w = 1.0 / (atol + 1e-7 * np.abs(y))  # the weights of kernels.linalg._norm
+        for _ in range(5):
+            b = rng.normal(size=n) / w  # a residual of tolerance size in each component
+            x_ref = exact_solve(E, b)
+            x_lu, x_inv = b.copy(), b.copy()
+            _solve(F, piv, x_lu)
+            _apply(W, x_inv, np.empty(n))
+            size = max(1.0, np.sqrt(np.mean((w * x_ref) ** 2)))
+            err_lu, err_inv = (
+                np.sqrt(np.mean((w * (x - x_ref)) ** 2)) / size for x in (x_lu, x_inv)
+            )
+            assert err_inv <= max(10.0 * err_lu, 1e-9)
+            assert max(err_lu, err_inv) <= 1e-6
+
+
+def test_inverse_with_row_exchanges_and_a_singular_matrix():
+    A = np.array([[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 5.0]])
+    F, piv = A.copy(), np.empty(3, dtype=np.int64)
+    assert _lu(F, piv)
+    assert list(piv) != [0, 1, 2]  # pivoting happened
+    W = np.empty((3, 3))
+    _inverse(F, piv, W)
+    np.testing.assert_allclose(W, np.linalg.inv(A), rtol=1e-14, atol=1e-15)
+    S = np.array([[1.0, 2.0], [2.0, 4.0]])
+    assert not _lu(S.copy(), np.empty(2, dtype=np.int64))
