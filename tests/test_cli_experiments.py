@@ -182,6 +182,30 @@ def test_table2_serial_equals_process_pool_bit_for_bit(tmp_path):
         assert a == b
 
 
+def test_table2_runs_in_single_threaded_processes_equal_serial_bit_for_bit(tmp_path):
+    """run_workers = 2: the independent ABC runs go to spawned single-threaded processes;
+    every saved run (values, histories, counters) is that of the in-process loop."""
+    serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).run("table2")
+    Reproduction(out=tmp_path / "p", quick=True, config=TINY, run_workers=2).run("table2")
+    for variant in serial:
+        assert len(serial[variant]["runs"]) >= 2
+        for k in range(1, len(serial[variant]["runs"]) + 1):
+            a, b = (
+                json.loads((tmp_path / t / "table2" / variant / f"run{k}.json").read_text())
+                for t in ("s", "p")
+            )
+            a.pop("wall_time_s"), b.pop("wall_time_s")
+            assert a == b
+
+
+def test_run_workers_must_be_a_positive_integer(tmp_path):
+    from ehss.experiments import reproduce
+
+    with pytest.raises(ValueError, match="run_workers must be an integer >= 1, got 0"):
+        reproduce(["table2"], out=tmp_path / "x", quick=True, run_workers=0)
+    assert not (tmp_path / "x").exists()
+
+
 def test_table2_on_a_dask_cluster_equals_serial(tmp_path):
     distributed = pytest.importorskip("distributed")
     serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).run("table2")

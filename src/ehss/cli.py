@@ -246,7 +246,7 @@ def _cmd_reproduce(args) -> int:
     html = reproduce(
         args.experiments or ["all"], out=args.out, quick=args.quick, workers=args.workers,
         scheduler=args.scheduler, config=config, resume=args.resume, progress=progress,
-        scheduler_timeout=args.scheduler_timeout,
+        scheduler_timeout=args.scheduler_timeout, run_workers=args.run_workers,
     )  # fmt: skip
     print(f"report: {html}")
     return 0
@@ -701,6 +701,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="processes for candidate evaluation (default 1: one compiled, "
         "thread-parallel batch per ABC phase)",
+    )
+    r.add_argument(
+        "--run-workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="run Table 2's independent ABC runs in N single-threaded processes "
+        "(default 1; same results, about 0.8x the wall time with 2 on two cores)",
     )
     r.add_argument(
         "--scheduler",

@@ -134,6 +134,7 @@ class Reproduction:
     config: dict | None = None
     resume: bool = False
     progress: bool = False
+    run_workers: int = 1  # independent tuning runs in this many single-threaded processes
     client: object = None  # a connected distributed.Client for scheduler, if any
     timings: dict = field(default_factory=dict)
     specs: dict = field(default_factory=dict)
@@ -248,14 +249,19 @@ def reproduce(
     resume: bool = False,
     progress: bool = False,
     scheduler_timeout: float = 10.0,
+    run_workers: int = 1,
 ) -> Path:
     """Run the named experiments (or ``all``) and write the report; returns report.html.
 
     One reproduction at a time writes into ``out`` (a lock file holds the pid); with
     ``scheduler``, a Dask scheduler that does not answer within ``scheduler_timeout``
     seconds is a ValueError. Saved results of another configuration are redone on resume.
+    ``run_workers`` > 1 runs Table 2's independent ABC runs in that many single-threaded
+    processes (same results; about 0.8x the wall time on two cores, docs/numerics.md).
     """
     keys = list(keys)
+    if not (isinstance(run_workers, int) and run_workers >= 1):
+        raise ValueError(f"run_workers must be an integer >= 1, got {run_workers!r}")
     unknown = [k for k in keys if k != "all" and k not in REGISTRY]
     if unknown:
         raise ValueError(
@@ -268,18 +274,20 @@ def reproduce(
     try:
         with OutputLock(Path(out)):
             return _reproduce(keys, out, quick, workers, scheduler, client, config, resume,
-                              progress)  # fmt: skip
+                              progress, run_workers)  # fmt: skip
     finally:
         if client is not None:
             client.close()
 
 
-def _reproduce(keys, out, quick, workers, scheduler, client, config, resume, progress) -> Path:
+def _reproduce(
+    keys, out, quick, workers, scheduler, client, config, resume, progress, run_workers=1
+) -> Path:
     from .report_builder import build_report
 
     rep = Reproduction(
         out=out, quick=quick, workers=workers, scheduler=scheduler, config=config,
-        resume=resume, progress=progress, client=client,
+        resume=resume, progress=progress, client=client, run_workers=run_workers,
     )  # fmt: skip
     t_all = time.perf_counter()
     produced: dict = {}

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +49,8 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
         integrator=spec.integrator(),
     )  # fmt: skip
     seeds = np.random.SeedSequence(spec.seed).spawn(spec.n_runs)
-    runs = []
+    runs: dict[int, dict] = {}
+    todo = []
     t0 = time.perf_counter()
     for k, seed in enumerate(seeds, start=1):
         done = folder / f"run{k}.json"
@@ -55,42 +58,32 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
         fp = fingerprint(spec, _TUNING_FIELDS, variant=variant, run=k)
         saved = reload_run(rep, done, fp, name)
         if saved is not None:
-            runs.append(saved)
+            runs[k] = saved
             continue
         ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, name)
-        tr = time.perf_counter()
-        res = bee_colony(
-            func, [spec.lam_bounds, spec.gamma_bounds],
-            colony_size=spec.colony_size, max_cycles=spec.max_cycles,
-            rng=np.random.default_rng(seed), updating=spec.updating,
-            scale=("linear", "log"), checkpoint=ckpt,
-            resume=rep.resume and ckpt.exists(), progress=rep.progress, **rep.eval_kwargs(),
-        )  # fmt: skip
-        run = {
-            "run": k,
-            "fingerprint": fp,
-            "seed_entropy": str(seed.entropy),
-            "seed_spawn_key": list(seed.spawn_key),
-            "objective": float(res.fun),
-            "lam": float(res.x[0]),
-            "gamma_a": float(res.x[1]),
-            "nfev": int(res.nfev),
-            "nit": int(res.nit),
-            "n_failed": int(res.n_failed),
-            "n_abandoned": int(res.n_abandoned),  # trials stopped early (exact)
-            "n_cached": int(res.n_cached),  # repeated points answered from the memo (exact)
-            "stop_reason": str(res.stop_reason),
-            "history": [float(v) for v in res.history],
-            "wall_time_s": time.perf_counter() - tr,
-        }
-        _write_json(done, run)
-        runs.append(run)
-        _log(
-            f"table2[{variant}] run {k}/{spec.n_runs}: Obj {run['objective']:.6f} at "
-            f"lambda {run['lam']:.4f}, gamma_a {run['gamma_a']:.3g} "
-            f"({run['nfev']} evaluations, {run['n_failed']} failed, "
-            f"{run['wall_time_s']:.1f} s)"
-        )
+        todo.append((k, seed, fp, ckpt, rep.resume and ckpt.exists()))
+    kw = rep.eval_kwargs()
+    pool = rep.run_workers > 1 and len(todo) > 1 and kw.get("vectorized", False)
+    if pool:
+        # Independent runs in single-threaded processes: two threads in one batch scale by
+        # about 1.6x on two cores, two processes by about 2x (docs/numerics.md). Each run is
+        # the same computation either way (bit-identical results).
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(
+            min(rep.run_workers, len(todo)), mp_context=ctx, initializer=_single_thread
+        ) as ex:
+            futures = {
+                ex.submit(_abc_run, func, spec, seed, ckpt, resume, False, kw): (k, seed, fp)
+                for k, seed, fp, ckpt, resume in todo
+            }
+            for fut in as_completed(futures):  # saved as each finishes
+                k, seed, fp = futures[fut]
+                runs[k] = _finish_run(folder, variant, spec, k, seed, fp, fut.result())
+    else:
+        for k, seed, fp, ckpt, resume in todo:
+            res = _abc_run(func, spec, seed, ckpt, resume, rep.progress, kw)
+            runs[k] = _finish_run(folder, variant, spec, k, seed, fp, res)
+    runs = [runs[k] for k in sorted(runs)]
     objs = np.array([r["objective"] for r in runs])
     best = runs[int(np.argmin(objs))]
     summary = {
@@ -111,6 +104,58 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
     write_convergence(folder / "convergence.csv", runs)
     _write_json(folder / "summary.json", summary)  # last: the variant is complete
     return summary
+
+
+def _single_thread():
+    """Worker initializer: one numba thread per process (the pool is the parallelism)."""
+    import numba
+
+    numba.set_num_threads(1)
+
+
+def _abc_run(func, spec: ExperimentSpec, seed, ckpt: Path, resume: bool, progress, kw) -> dict:
+    """One ABC run of Table 2 (a process pool's task): the optimizer's result as a dict,
+    with its wall time [s]."""
+    tr = time.perf_counter()
+    res = bee_colony(
+        func, [spec.lam_bounds, spec.gamma_bounds],
+        colony_size=spec.colony_size, max_cycles=spec.max_cycles,
+        rng=np.random.default_rng(seed), updating=spec.updating,
+        scale=("linear", "log"), checkpoint=ckpt, resume=resume, progress=progress, **kw,
+    )  # fmt: skip
+    return {
+        "objective": float(res.fun),
+        "lam": float(res.x[0]),
+        "gamma_a": float(res.x[1]),
+        "nfev": int(res.nfev),
+        "nit": int(res.nit),
+        "n_failed": int(res.n_failed),
+        "n_abandoned": int(res.n_abandoned),  # trials stopped early (exact)
+        "n_cached": int(res.n_cached),  # repeated points answered from the memo (exact)
+        "stop_reason": str(res.stop_reason),
+        "history": [float(v) for v in res.history],
+        "wall_time_s": time.perf_counter() - tr,
+    }
+
+
+def _finish_run(folder: Path, variant: str, spec: ExperimentSpec, k: int, seed, fp: str,
+                res: dict) -> dict:  # fmt: skip
+    """Save run ``k`` (run<k>.json) and log it; returns the saved record."""
+    run = {
+        "run": k,
+        "fingerprint": fp,
+        "seed_entropy": str(seed.entropy),
+        "seed_spawn_key": list(seed.spawn_key),
+        **res,
+    }
+    _write_json(folder / f"run{k}.json", run)
+    _log(
+        f"table2[{variant}] run {k}/{spec.n_runs}: Obj {run['objective']:.6f} at "
+        f"lambda {run['lam']:.4f}, gamma_a {run['gamma_a']:.3g} "
+        f"({run['nfev']} evaluations, {run['n_failed']} failed, "
+        f"{run['wall_time_s']:.1f} s)"
+    )
+    return run
 
 
 def _checkpoint_for(rep, ckpt: Path, fp: str, name: str) -> Path:
