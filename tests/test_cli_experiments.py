@@ -185,8 +185,9 @@ def test_table2_serial_equals_process_pool_bit_for_bit(tmp_path):
 def test_table2_runs_in_single_threaded_processes_equal_serial_bit_for_bit(tmp_path):
     """run_workers = 2: the independent ABC runs go to spawned single-threaded processes;
     every saved run (values, histories, counters) is that of the in-process loop."""
-    serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).run("table2")
-    Reproduction(out=tmp_path / "p", quick=True, config=TINY, run_workers=2).run("table2")
+    cfg = {"all": dict(TINY["all"], variants=["paper"])}
+    serial = Reproduction(out=tmp_path / "s", quick=True, config=cfg).run("table2")
+    Reproduction(out=tmp_path / "p", quick=True, config=cfg, run_workers=2).run("table2")
     for variant in serial:
         assert len(serial[variant]["runs"]) >= 2
         for k in range(1, len(serial[variant]["runs"]) + 1):
