@@ -281,7 +281,7 @@ def reproduce(
 
 
 def _reproduce(
-    keys, out, quick, workers, scheduler, client, config, resume, progress, run_workers=1
+    keys, out, quick, workers, scheduler, client, config, resume, progress, run_workers
 ) -> Path:
     from .report_builder import build_report
 

@@ -107,6 +107,15 @@ class SerialMap:
         """Nothing to release."""
 
 
+def pool_context():
+    """The start method of the package's process pools: forkserver (else spawn), not fork:
+    a parent that already ran numba's OpenMP-parallel kernels cannot fork safely (GNU OpenMP
+    terminates the child)."""
+    return multiprocessing.get_context(
+        "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    )
+
+
 class ProcessPoolMap:
     """A process pool created once and fed one contiguous chunk per worker per batch.
 
@@ -127,12 +136,7 @@ class ProcessPoolMap:
 
     def _ensure(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            # forkserver, not fork: a parent that already ran numba's OpenMP-parallel
-            # kernels cannot fork safely (GNU OpenMP terminates the child).
-            ctx = multiprocessing.get_context(
-                "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-            )
-            self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx)
+            self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=pool_context())
         return self._pool
 
     def __call__(self, func: Callable, iterable: Iterable) -> list:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -13,6 +12,7 @@ import numpy as np
 from ... import report
 from ...controllers import AdaptiveBackstepping
 from ...optimize import bee_colony
+from ...optimize._backends import pool_context
 from ...references import parse_reference
 from ...tuning import ClosedLoopObjective
 from ..common import (
@@ -68,9 +68,8 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
         # Independent runs in single-threaded processes: two threads in one batch scale by
         # about 1.6x on two cores, two processes by about 2x (docs/numerics.md). Each run is
         # the same computation either way (bit-identical results).
-        ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(
-            min(rep.run_workers, len(todo)), mp_context=ctx, initializer=_single_thread
+            min(rep.run_workers, len(todo)), mp_context=pool_context(), initializer=_single_thread
         ) as ex:
             futures = {
                 ex.submit(_abc_run, func, spec, seed, ckpt, resume, False, kw): (k, seed, fp)
