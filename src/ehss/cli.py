@@ -708,7 +708,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         metavar="N",
         help="run Table 2's independent ABC runs in N single-threaded processes "
-        "(default 1; same results, 0.88-0.93x the wall time with 2 on two cores)",
+        "(default 1; same results, 0.81-0.93x the wall time with 2 on two cores)",
     )
     r.add_argument(
         "--scheduler",

@@ -257,7 +257,7 @@ def reproduce(
     ``scheduler``, a Dask scheduler that does not answer within ``scheduler_timeout``
     seconds is a ValueError. Saved results of another configuration are redone on resume.
     ``run_workers`` > 1 runs Table 2's independent ABC runs in that many single-threaded
-    processes (same results; 0.88-0.93x the wall time with 2 on two cores, docs/numerics.md).
+    processes (same results; 0.81-0.93x the wall time with 2 on two cores, docs/numerics.md).
     """
     keys = list(keys)
     if not (isinstance(run_workers, int) and run_workers >= 1):
