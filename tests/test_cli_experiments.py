@@ -80,13 +80,27 @@ def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
         assert grid.shape == (4, 4)
 
 
+def _toml(config: dict) -> str:
+    return "".join(
+        f"[{table}]\n" + "".join(f"{k} = {v!r}\n" for k, v in fields.items())
+        for table, fields in config.items()
+    )
+
+
 def test_reproduce_quick_end_to_end_and_resume(tmp_path, capsys):
-    assert main(["reproduce", "--quick", "--out", str(tmp_path)]) == 0
+    """The whole command line path (every experiment, the report, resume), at the tiny
+    budget of the registry test above through ``--config`` (the quick budget alone took a
+    minute of the suite's ten)."""
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(_toml(TINY))
+    assert load_config(cfg) == TINY
+    common = ["--quick", "--config", str(cfg), "--out", str(tmp_path)]
+    assert main(["reproduce", *common]) == 0
     html = (tmp_path / "report.html").read_text()
     assert "Table 2" in html and "http://" not in html and "https://" not in html
     first = json.loads((tmp_path / "table2" / "paper" / "summary.json").read_text())
     # Resume reloads the finished runs instead of recomputing them.
-    assert main(["reproduce", "table2", "--quick", "--resume", "--out", str(tmp_path)]) == 0
+    assert main(["reproduce", "table2", "--resume", *common]) == 0
     again = json.loads((tmp_path / "table2" / "paper" / "summary.json").read_text())
     assert again["runs"] == first["runs"]
     assert "reloaded" in capsys.readouterr().err

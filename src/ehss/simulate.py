@@ -665,7 +665,7 @@ def simulate_batch(
             integrator.h_max, int(integrator.max_steps), float(integrator.max_step_rate),
             float(integrator.bdf_startup), dt, hold,
             int(integrator.zoh_substeps),
-            objective.sample_dt, objective.t_late, objective.weight_error,
+            objective.sample_dt, 1, objective.t_late, objective.weight_error,
             objective.weight_control, bool(grid), xg, ug, sub,
         )  # fmt: skip
         out[run] = sub

@@ -109,7 +109,7 @@ def _dense(tj, t_new, h, order, D, out):
             out[c] += D[i + 1, c] * p
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
 def bdf_run(
     x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,

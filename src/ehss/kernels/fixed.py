@@ -29,7 +29,7 @@ from .common import (
 from .status import ST_MAXSTEPS
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
 def fixed_run(
     x0, t_final, pp, rp, cp, dp, dt, hold, nsub, max_steps,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,

@@ -76,7 +76,7 @@ _D31, _D32, _D33, _D34, _D35 = (
 )
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
 def rodas_run(
     x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,

@@ -130,7 +130,7 @@ def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
     return c
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
 def sdirk_run(
     x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
     dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
