@@ -216,9 +216,24 @@ def test_table2_runs_in_single_threaded_processes_equal_serial_bit_for_bit(tmp_p
 def test_run_workers_must_be_a_positive_integer(tmp_path):
     from ehss.experiments import reproduce
 
-    with pytest.raises(ValueError, match="run_workers must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match=r"run_workers must be an integer >= 1 .*got 0"):
         reproduce(["table2"], out=tmp_path / "x", quick=True, run_workers=0)
     assert not (tmp_path / "x").exists()
+    assert main(["reproduce", "table2", "--run-workers", "-1", "--out", str(tmp_path / "y")]) == 2
+    assert not (tmp_path / "y").exists()
+
+
+def test_run_workers_default_is_the_usable_cores_and_one_for_a_smoke_test(tmp_path):
+    import os
+
+    from ehss.experiments.runner import default_run_workers
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert default_run_workers(quick=False) == cores >= 1
+    assert default_run_workers(quick=True) == 1
+    assert Reproduction(out=tmp_path / "a").run_workers == cores
+    assert Reproduction(out=tmp_path / "b", quick=True).run_workers == 1
+    assert Reproduction(out=tmp_path / "c", quick=True, run_workers=3).run_workers == 3
 
 
 def test_table2_on_a_dask_cluster_equals_serial(tmp_path):

@@ -705,10 +705,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--run-workers",
         type=int,
-        default=1,
+        default=None,
         metavar="N",
-        help="run Table 2's independent ABC runs in N single-threaded processes "
-        "(default 1; same results, 0.81-0.93x the wall time with 2 on two cores)",
+        help="run Table 2's independent ABC runs in N single-threaded processes (default: "
+        "the usable cores, 1 with --quick; same results; all of Table 2 took 0.87x the "
+        "wall time with 2 processes on two cores)",
     )
     r.add_argument(
         "--scheduler",

@@ -123,6 +123,23 @@ def connect_scheduler(address: str, timeout_s: float):
         ) from None
 
 
+def default_run_workers(quick: bool) -> int:
+    """How many processes Table 2's independent runs get by default: the cores this process
+    may use, or 1 with ``quick`` (a smoke test's runs take less than the processes' start).
+
+    All of Table 2 at the paper's budget on two cores, 2026-12-18: 279.8 s with two processes
+    against 322.0 s in one (0.87x; paper variant 0.85x, certainty-equivalence 0.91x), the
+    same results (docs/numerics.md).
+    """
+    if quick:
+        return 1
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, cores)
+
+
 @dataclass
 class Reproduction:
     """Runs experiments into ``out`` and remembers what it produced for the report."""
@@ -134,7 +151,8 @@ class Reproduction:
     config: dict | None = None
     resume: bool = False
     progress: bool = False
-    run_workers: int = 1  # independent tuning runs in this many single-threaded processes
+    # independent tuning runs in this many single-threaded processes (None: default_run_workers)
+    run_workers: int | None = None
     client: object = None  # a connected distributed.Client for scheduler, if any
     timings: dict = field(default_factory=dict)
     specs: dict = field(default_factory=dict)
@@ -143,6 +161,8 @@ class Reproduction:
     def __post_init__(self):
         self.out = Path(self.out)
         self.out.mkdir(parents=True, exist_ok=True)
+        if self.run_workers is None:
+            self.run_workers = default_run_workers(self.quick)
 
     def spec(self, key: str) -> ExperimentSpec:
         if key not in self.specs:
@@ -249,7 +269,7 @@ def reproduce(
     resume: bool = False,
     progress: bool = False,
     scheduler_timeout: float = 10.0,
-    run_workers: int = 1,
+    run_workers: int | None = None,
 ) -> Path:
     """Run the named experiments (or ``all``) and write the report; returns report.html.
 
@@ -257,11 +277,15 @@ def reproduce(
     ``scheduler``, a Dask scheduler that does not answer within ``scheduler_timeout``
     seconds is a ValueError. Saved results of another configuration are redone on resume.
     ``run_workers`` > 1 runs Table 2's independent ABC runs in that many single-threaded
-    processes (same results; 0.81-0.93x the wall time with 2 on two cores, docs/numerics.md).
+    processes (same results; all of Table 2 in 0.87x the wall time with 2 on two cores,
+    docs/numerics.md); default (None) :func:`default_run_workers`: the usable cores, 1 with
+    ``quick``.
     """
     keys = list(keys)
-    if not (isinstance(run_workers, int) and run_workers >= 1):
-        raise ValueError(f"run_workers must be an integer >= 1, got {run_workers!r}")
+    if run_workers is not None and not (isinstance(run_workers, int) and run_workers >= 1):
+        raise ValueError(
+            f"run_workers must be an integer >= 1 (or None: the cores), got {run_workers!r}"
+        )
     unknown = [k for k in keys if k != "all" and k not in REGISTRY]
     if unknown:
         raise ValueError(

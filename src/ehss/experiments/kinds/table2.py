@@ -65,11 +65,13 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
     kw = rep.eval_kwargs()
     pool = rep.run_workers > 1 and len(todo) > 1 and kw.get("vectorized", False)
     if pool:
+        n_proc = min(rep.run_workers, len(todo))
+        _log(f"table2[{variant}]: {len(todo)} runs in {n_proc} single-threaded processes")
         # Independent runs in single-threaded processes: two threads in one batch scale by
         # about 1.6x on two cores, two processes by about 2x (docs/numerics.md). Each run is
         # the same computation either way (bit-identical results).
         with ProcessPoolExecutor(
-            min(rep.run_workers, len(todo)), mp_context=pool_context(), initializer=_single_thread
+            n_proc, mp_context=pool_context(), initializer=_single_thread
         ) as ex:
             futures = {
                 ex.submit(_abc_run, func, spec, seed, ckpt, resume, False, kw): (k, seed, fp)
