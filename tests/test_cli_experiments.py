@@ -269,3 +269,21 @@ def test_fingerprint_of_a_tuning_result_covers_the_integrators_defaults(monkeypa
             lambda self, *a, _c=change, **k: dataclasses.replace(original(self, *a, **k), **_c),
         )  # fmt: skip
         assert fingerprint(spec, _TUNING_FIELDS, variant="paper", run=1) != before
+
+
+def test_beyond_runs_in_single_threaded_processes_equal_serial_bit_for_bit(tmp_path):
+    """The `beyond` runs (every controller's, together) in a pool of two: every saved run
+    (values, histories, counters) is that of the in-process loop."""
+    cfg = {"all": dict(TINY["all"], tune_controllers=["pid"])}
+    Reproduction(out=tmp_path / "s", quick=True, config=cfg).run("beyond")
+    Reproduction(out=tmp_path / "p", quick=True, config=cfg, run_workers=2).run("beyond")
+    for k in (1, 2):
+        a, b = (
+            json.loads((tmp_path / t / "beyond" / "pid" / f"run{k}.json").read_text())
+            for t in ("s", "p")
+        )
+        a.pop("wall_time_s"), b.pop("wall_time_s")
+        assert a == b
+    a, b = (json.loads((tmp_path / t / "beyond" / "pid" / "summary.json").read_text())
+            for t in ("s", "p"))  # fmt: skip
+    assert a["best"] == b["best"] and len(a["runs"]) == 2

@@ -150,3 +150,31 @@ def write_convergence(path: Path, runs: list) -> None:
             delimiter=",", header="cycle," + ",".join(f"run{r['run']}" for r in runs),
             comments="",
         )  # fmt: skip
+
+
+def _single_thread():
+    """Worker initializer: one numba thread per process (the pool is the parallelism)."""
+    import numba
+
+    numba.set_num_threads(1)
+
+
+def in_processes(fn, jobs: dict, n_workers: int):
+    """Yield ``(key, fn(*args))`` for each ``key: args`` of ``jobs`` as it finishes, computed
+    in up to ``n_workers`` fresh single-threaded processes (the package's start method,
+    :func:`ehss.optimize._backends.pool_context`).
+
+    For an experiment's independent tuning runs (``Reproduction.run_workers``): two threads
+    in one batch scale by about 1.6x on two cores, two processes by about 2x
+    (docs/numerics.md); each run is the same computation either way (bit-identical results).
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from ..optimize._backends import pool_context
+
+    with ProcessPoolExecutor(
+        min(n_workers, len(jobs)), mp_context=pool_context(), initializer=_single_thread
+    ) as ex:
+        futures = {ex.submit(fn, *args): key for key, args in jobs.items()}
+        for fut in as_completed(futures):
+            yield futures[fut], fut.result()

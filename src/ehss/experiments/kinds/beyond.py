@@ -19,6 +19,7 @@ from ..common import (
     _log,
     _write_json,
     fingerprint,
+    in_processes,
     make_plant,
     reload_run,
     write_convergence,
@@ -29,12 +30,28 @@ from .table2 import _checkpoint_for
 
 def run(rep, key) -> dict:
     spec = rep.spec(key)
-    return {name: _tune(rep, spec, name) for name in spec.tune_controllers}
+    kw = rep.eval_kwargs()
+    plans, todo = {}, []
+    for name in spec.tune_controllers:
+        plans[name] = _plan(rep, spec, name)
+        todo += [(name, *job) for job in plans[name]["todo"]]
+    if rep.run_workers > 1 and len(todo) > 1 and kw.get("vectorized", False):
+        n_proc = min(rep.run_workers, len(todo))
+        _log(f"beyond: {len(todo)} runs in {n_proc} single-threaded processes")
+        jobs = {(name, k): (plans[name]["func"], name, spec, seed, ckpt, resume, False, kw)
+                for name, k, seed, fp, ckpt, resume in todo}  # fmt: skip
+        fps = {(name, k): fp for name, k, _seed, fp, _ckpt, _resume in todo}
+        for (name, k), res in in_processes(_abc_run, jobs, n_proc):  # saved as each ends
+            plans[name]["runs"][k] = _finish_run(plans[name], spec, name, k, fps[name, k], res)
+    else:
+        for name, k, seed, fp, ckpt, resume in todo:
+            res = _abc_run(plans[name]["func"], name, spec, seed, ckpt, resume, rep.progress, kw)
+            plans[name]["runs"][k] = _finish_run(plans[name], spec, name, k, fp, res)
+    return {name: _summarize(name, plan) for name, plan in plans.items()}
 
 
-def _tune(rep, spec, name: str) -> dict:
-    cls = CONTROLLERS[name]
-    gt = cls.gains_type
+def _plan(rep, spec, name: str) -> dict:
+    """Controller ``name``'s objective, its saved runs and the runs still to do."""
     folder = rep.out / "beyond" / name
     folder.mkdir(parents=True, exist_ok=True)
     func = ClosedLoopObjective(
@@ -42,38 +59,53 @@ def _tune(rep, spec, name: str) -> dict:
         objective=rep.objective(spec),
         integrator=spec.integrator(),
     )  # fmt: skip
-    runs = []
-    t0 = time.perf_counter()
+    runs, todo = {}, []
     for k, seed in enumerate(np.random.SeedSequence(spec.seed).spawn(spec.n_runs), start=1):
-        done = folder / f"run{k}.json"
         label = f"beyond[{name}] run {k}/{spec.n_runs}"
         fp = fingerprint(spec, _TUNING_FIELDS, controller=name, run=k)
-        saved = reload_run(rep, done, fp, label)
+        saved = reload_run(rep, folder / f"run{k}.json", fp, label)
         if saved is not None:
-            runs.append(saved)
+            runs[k] = saved
             continue
         ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, label)
-        tr = time.perf_counter()
-        res = bee_colony(
-            func, gt.bounds(), colony_size=spec.colony_size, max_cycles=spec.max_cycles,
-            rng=np.random.default_rng(seed), updating=spec.updating, scale=gt.SCALES,
-            checkpoint=ckpt, resume=rep.resume and ckpt.exists(), progress=rep.progress,
-            **rep.eval_kwargs(),
-        )  # fmt: skip
-        run = {
-            "run": k, "fingerprint": fp, "controller": name,
-            "objective": float(res.fun),
-            "gains": dict(zip(gt.NAMES, (float(v) for v in res.x), strict=True)),
-            "nfev": int(res.nfev), "n_failed": int(res.n_failed),
-            "n_abandoned": int(res.n_abandoned), "n_cached": int(res.n_cached),
-            "stop_reason": str(res.stop_reason),
-            "history": [float(v) for v in res.history],
-            "wall_time_s": time.perf_counter() - tr,
-        }  # fmt: skip
-        _write_json(done, run)
-        runs.append(run)
-        _log(f"{label}: Obj {run['objective']:.6f} at {run['gains']} ({run['nfev']} "
-             f"evaluations, {run['n_failed']} failed, {run['wall_time_s']:.1f} s)")  # fmt: skip
+        todo.append((k, seed, fp, ckpt, rep.resume and ckpt.exists()))
+    return {"folder": folder, "func": func, "runs": runs, "todo": todo}
+
+
+def _abc_run(func, name, spec, seed, ckpt, resume, progress, kw) -> dict:
+    """One ABC run of controller ``name`` (a process pool's task), with its wall time [s]."""
+    gt = CONTROLLERS[name].gains_type
+    tr = time.perf_counter()
+    res = bee_colony(
+        func, gt.bounds(), colony_size=spec.colony_size, max_cycles=spec.max_cycles,
+        rng=np.random.default_rng(seed), updating=spec.updating, scale=gt.SCALES,
+        checkpoint=ckpt, resume=resume, progress=progress, **kw,
+    )  # fmt: skip
+    return {
+        "objective": float(res.fun),
+        "gains": dict(zip(gt.NAMES, (float(v) for v in res.x), strict=True)),
+        "nfev": int(res.nfev), "n_failed": int(res.n_failed),
+        "n_abandoned": int(res.n_abandoned), "n_cached": int(res.n_cached),
+        "stop_reason": str(res.stop_reason),
+        "history": [float(v) for v in res.history],
+        "wall_time_s": time.perf_counter() - tr,
+    }  # fmt: skip
+
+
+def _finish_run(plan: dict, spec, name: str, k: int, fp: str, res: dict) -> dict:
+    """Save run ``k`` of ``name`` (run<k>.json) and log it; returns the saved record."""
+    run = {"run": k, "fingerprint": fp, "controller": name, **res}
+    _write_json(plan["folder"] / f"run{k}.json", run)
+    _log(f"beyond[{name}] run {k}/{spec.n_runs}: Obj {run['objective']:.6f} at "
+         f"{run['gains']} ({run['nfev']} evaluations, {run['n_failed']} failed, "
+         f"{run['wall_time_s']:.1f} s)")  # fmt: skip
+    return run
+
+
+def _summarize(name: str, plan: dict) -> dict:
+    """Controller ``name``'s summary.json and convergence.csv, from all its runs."""
+    gt = CONTROLLERS[name].gains_type
+    runs = [plan["runs"][k] for k in sorted(plan["runs"])]
     objs = np.array([r["objective"] for r in runs])
     best = runs[int(np.argmin(objs))]
     summary = {
@@ -82,10 +114,11 @@ def _tune(rep, spec, name: str) -> dict:
         "best": {"objective": best["objective"], "gains": best["gains"]},
         "objective_spread_rel": float((objs.max() - objs.min()) / objs.min()),
         "bounds": dict(zip(gt.NAMES, gt.bounds(), strict=True)),
-        "wall_time_s": time.perf_counter() - t0,
+        # the runs' own wall times (in processes they overlap, and reloaded ones cost none)
+        "wall_time_s": float(sum(r["wall_time_s"] for r in runs)),
     }
-    write_convergence(folder / "convergence.csv", runs)
-    _write_json(folder / "summary.json", summary)
+    write_convergence(plan["folder"] / "convergence.csv", runs)
+    _write_json(plan["folder"] / "summary.json", summary)
     return summary
 
 

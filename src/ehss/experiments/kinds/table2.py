@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +11,6 @@ import numpy as np
 from ... import report
 from ...controllers import AdaptiveBackstepping
 from ...optimize import bee_colony
-from ...optimize._backends import pool_context
 from ...references import parse_reference
 from ...tuning import ClosedLoopObjective
 from ..common import (
@@ -22,6 +20,7 @@ from ..common import (
     _read_json,
     _write_json,
     fingerprint,
+    in_processes,
     make_plant,
     reload_run,
     write_convergence,
@@ -67,19 +66,10 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
     if pool:
         n_proc = min(rep.run_workers, len(todo))
         _log(f"table2[{variant}]: {len(todo)} runs in {n_proc} single-threaded processes")
-        # Independent runs in single-threaded processes: two threads in one batch scale by
-        # about 1.6x on two cores, two processes by about 2x (docs/numerics.md). Each run is
-        # the same computation either way (bit-identical results).
-        with ProcessPoolExecutor(
-            n_proc, mp_context=pool_context(), initializer=_single_thread
-        ) as ex:
-            futures = {
-                ex.submit(_abc_run, func, spec, seed, ckpt, resume, False, kw): (k, seed, fp)
-                for k, seed, fp, ckpt, resume in todo
-            }
-            for fut in as_completed(futures):  # saved as each finishes
-                k, seed, fp = futures[fut]
-                runs[k] = _finish_run(folder, variant, spec, k, seed, fp, fut.result())
+        jobs = {(k, seed, fp): (func, spec, seed, ckpt, resume, False, kw)
+                for k, seed, fp, ckpt, resume in todo}  # fmt: skip
+        for (k, seed, fp), res in in_processes(_abc_run, jobs, n_proc):  # saved as each ends
+            runs[k] = _finish_run(folder, variant, spec, k, seed, fp, res)
     else:
         for k, seed, fp, ckpt, resume in todo:
             res = _abc_run(func, spec, seed, ckpt, resume, rep.progress, kw)
@@ -105,13 +95,6 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
     write_convergence(folder / "convergence.csv", runs)
     _write_json(folder / "summary.json", summary)  # last: the variant is complete
     return summary
-
-
-def _single_thread():
-    """Worker initializer: one numba thread per process (the pool is the parallelism)."""
-    import numba
-
-    numba.set_num_threads(1)
 
 
 def _abc_run(func, spec: ExperimentSpec, seed, ckpt: Path, resume: bool, progress, kw) -> dict:
