@@ -707,9 +707,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="run Table 2's independent ABC runs in N single-threaded processes (default: "
-        "the usable cores, 1 with --quick; same results; all of Table 2 took 0.87x the "
-        "wall time with 2 processes on two cores)",
+        help="run the independent ABC runs of Table 2 and beyond in N single-threaded "
+        "processes (default: the usable cores, 1 with --quick; same results; on two cores "
+        "Table 2 took 0.87x and beyond 0.70x the wall time with 2 processes)",
     )
     r.add_argument(
         "--scheduler",

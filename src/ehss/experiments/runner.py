@@ -124,12 +124,13 @@ def connect_scheduler(address: str, timeout_s: float):
 
 
 def default_run_workers(quick: bool) -> int:
-    """How many processes Table 2's independent runs get by default: the cores this process
-    may use, or 1 with ``quick`` (a smoke test's runs take less than the processes' start).
+    """How many processes the independent tuning runs (Table 2, ``beyond``) get by default:
+    the cores this process may use, or 1 with ``quick`` (a smoke test's runs take less than
+    the processes' start).
 
-    All of Table 2 at the paper's budget on two cores, 2026-12-18: 279.8 s with two processes
-    against 322.0 s in one (0.87x; paper variant 0.85x, certainty-equivalence 0.91x), the
-    same results (docs/numerics.md).
+    At the paper's budget on two cores, 2026-12-18: all of Table 2 279.8 s with two processes
+    against 322.0 s in one (0.87x; paper variant 0.85x, certainty-equivalence 0.91x),
+    ``beyond`` 131.1 s against 186.7 s (0.70x); the same results (docs/numerics.md).
     """
     if quick:
         return 1
@@ -276,10 +277,10 @@ def reproduce(
     One reproduction at a time writes into ``out`` (a lock file holds the pid); with
     ``scheduler``, a Dask scheduler that does not answer within ``scheduler_timeout``
     seconds is a ValueError. Saved results of another configuration are redone on resume.
-    ``run_workers`` > 1 runs Table 2's independent ABC runs in that many single-threaded
-    processes (same results; all of Table 2 in 0.87x the wall time with 2 on two cores,
-    docs/numerics.md); default (None) :func:`default_run_workers`: the usable cores, 1 with
-    ``quick``.
+    ``run_workers`` > 1 runs the independent ABC runs of Table 2 and ``beyond`` in that many
+    single-threaded processes (same results; on two cores with 2: Table 2 in 0.87x the wall
+    time, ``beyond`` in 0.70x, docs/numerics.md); default (None)
+    :func:`default_run_workers`: the usable cores, 1 with ``quick``.
     """
     keys = list(keys)
     if run_workers is not None and not (isinstance(run_workers, int) and run_workers >= 1):
