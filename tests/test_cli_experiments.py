@@ -226,10 +226,12 @@ def test_run_workers_must_be_a_positive_integer(tmp_path):
 def test_run_workers_default_is_the_usable_cores_and_one_for_a_smoke_test(tmp_path):
     import os
 
+    from ehss.experiments.common import usable_cores
     from ehss.experiments.runner import default_run_workers
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    assert default_run_workers(quick=False) == cores >= 1
+    assert usable_cores() == cores >= 1
+    assert default_run_workers(quick=False) == cores
     assert default_run_workers(quick=True) == 1
     assert Reproduction(out=tmp_path / "a").run_workers == cores
     assert Reproduction(out=tmp_path / "b", quick=True).run_workers == 1
@@ -287,3 +289,16 @@ def test_beyond_runs_in_single_threaded_processes_equal_serial_bit_for_bit(tmp_p
     a, b = (json.loads((tmp_path / t / "beyond" / "pid" / "summary.json").read_text())
             for t in ("s", "p"))  # fmt: skip
     assert a["best"] == b["best"] and len(a["runs"]) == 2
+
+
+def test_in_processes_shares_the_cores_among_its_processes():
+    """Each process of the pool gets cores // processes numba threads (at least one)."""
+    import numba
+
+    from ehss.experiments.common import in_processes, usable_cores
+
+    cores = usable_cores()
+    for n in (1, 2):
+        got = dict(in_processes(numba.get_num_threads, {k: () for k in range(n)}, n))
+        assert sorted(got) == list(range(n))
+        assert set(got.values()) == {max(1, cores // n)}

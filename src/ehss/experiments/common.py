@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -152,17 +153,26 @@ def write_convergence(path: Path, runs: list) -> None:
         )  # fmt: skip
 
 
-def _single_thread():
-    """Worker initializer: one numba thread per process (the pool is the parallelism)."""
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells, else all)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _numba_threads(n: int):
+    """Worker initializer: ``n`` numba threads per process (the pool is the parallelism)."""
     import numba
 
-    numba.set_num_threads(1)
+    numba.set_num_threads(n)
 
 
 def in_processes(fn, jobs: dict, n_workers: int):
     """Yield ``(key, fn(*args))`` for each ``key: args`` of ``jobs`` as it finishes, computed
-    in up to ``n_workers`` fresh single-threaded processes (the package's start method,
-    :func:`ehss.optimize._backends.pool_context`).
+    in up to ``n_workers`` fresh processes (the package's start method,
+    :func:`ehss.optimize._backends.pool_context`), each with an equal share of the usable
+    cores as numba threads (one each when there are no more processes than cores).
 
     For an experiment's independent tuning runs (``Reproduction.run_workers``): two threads
     in one batch scale by about 1.6x on two cores, two processes by about 2x
@@ -172,9 +182,11 @@ def in_processes(fn, jobs: dict, n_workers: int):
 
     from ..optimize._backends import pool_context
 
+    n = min(n_workers, len(jobs))
     with ProcessPoolExecutor(
-        min(n_workers, len(jobs)), mp_context=pool_context(), initializer=_single_thread
-    ) as ex:
+        n, mp_context=pool_context(), initializer=_numba_threads,
+        initargs=(max(1, usable_cores() // n),),
+    ) as ex:  # fmt: skip
         futures = {ex.submit(fn, *args): key for key, args in jobs.items()}
         for fut in as_completed(futures):
             yield futures[fut], fut.result()

@@ -41,6 +41,7 @@ from .common import (
     git_revision,
     make_plant,
     ultimate_bound,
+    usable_cores,
 )
 from .handlers import HANDLERS
 from .registry import REGISTRY, ExperimentSpec, resolve
@@ -132,13 +133,7 @@ def default_run_workers(quick: bool) -> int:
     against 322.0 s in one (0.87x; paper variant 0.85x, certainty-equivalence 0.91x),
     ``beyond`` 131.1 s against 186.7 s (0.70x); the same results (docs/numerics.md).
     """
-    if quick:
-        return 1
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, cores)
+    return 1 if quick else usable_cores()
 
 
 @dataclass
