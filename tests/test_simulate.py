@@ -249,22 +249,23 @@ def test_paper_variant_chatters_on_sinusoid_at_large_lambda():
 
 def test_chattering_run_agrees_with_converged_references():
     """Where the loop chatters (0.05 sin t, lambda = 13.5585, chattering from ~1.5 s) the
-    reference for sum e1^2 is fixed-step RK4 at 1e-7 s (converged: 5e-8 and 2.5e-8 s agree to
-    3e-8) and for TV(u) SDIRK at rtol 1e-10 (TV 14.473, 14.286, 14.260, 14.251 at rtol 1e-7 ..
-    1e-10). Fixed-step TV is no reference: it grows as dt falls (39.9, 53.8, 75.8 at 1e-7,
-    5e-8, 2.5e-8 s), the per-step jitter of a high-gain law summed over 2e7+ steps.
-    Measured: sum e1^2 1.7e-6 relative, TV 1.6%."""
+    reference for sum e1^2 is RODAS (Rosenbrock, another family than SDIRK) at rtol 1e-8 and
+    for TV(u) SDIRK at rtol 1e-10 (TV 14.473, 14.286, 14.260, 14.251 at rtol 1e-7 .. 1e-10).
+    Fixed-step RK4 at 1e-7 s is converged for sum e1^2 (5e-8 and 2.5e-8 s agree to 3e-8) and
+    RODAS at 1e-8 / 1e-9 agrees with it to 9.1e-8 / 5.1e-8 (2026-12-18), at 0.4x its time
+    (the 2e7 RK4 steps took 49 s of the suite). Fixed-step TV is no reference: it grows as dt
+    falls (39.9, 53.8, 75.8 at 1e-7, 5e-8, 2.5e-8 s), the per-step jitter of a high-gain law
+    summed over 2e7+ steps. Measured: sum e1^2 1.7e-6 relative, TV 1.6%."""
     ob = Objective(t_final=2.0)
     ctrl = paper(13.5585)
     a = simulate(PLANT, ctrl, R.sine(), objective=ob)
     fine = simulate(PLANT, ctrl, R.sine(), objective=ob, integrator=Integrator(rtol=1e-10))
-    rk4 = simulate(
-        PLANT, ctrl, R.sine(), objective=ob,
-        integrator=Integrator(method="rk4", dt=1e-7, max_steps=10**8),
-    )  # fmt: skip
-    assert a.success and fine.success and rk4.success
-    assert a.metrics["sum_e1_sq"] == pytest.approx(rk4.metrics["sum_e1_sq"], rel=1e-5)
-    assert fine.metrics["sum_e1_sq"] == pytest.approx(rk4.metrics["sum_e1_sq"], rel=1e-5)
+    ref = simulate(PLANT, ctrl, R.sine(), objective=ob,
+                   integrator=Integrator(method="rodas", rtol=1e-8))  # fmt: skip
+    assert a.success and fine.success and ref.success
+    assert ref.stats["method"] == "rodas" and ref.metrics["steps"] > 1e5  # resolved, not damped
+    assert a.metrics["sum_e1_sq"] == pytest.approx(ref.metrics["sum_e1_sq"], rel=1e-5)
+    assert fine.metrics["sum_e1_sq"] == pytest.approx(ref.metrics["sum_e1_sq"], rel=1e-5)
     tv, tv_ref = a.metrics["total_variation_u"], fine.metrics["total_variation_u"]
     assert tv == pytest.approx(tv_ref, rel=0.05)
     assert tv > 2.0 * a.metrics["max_abs_u"] + 3.0  # it does chatter (spike alone: ~8.5)
