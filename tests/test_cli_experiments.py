@@ -197,7 +197,7 @@ def test_table2_serial_equals_process_pool_bit_for_bit(tmp_path):
 
 
 def test_table2_runs_in_single_threaded_processes_equal_serial_bit_for_bit(tmp_path):
-    """run_workers = 2: the independent ABC runs go to spawned single-threaded processes;
+    """run_workers = 2: the independent ABC runs go to processes (single-threaded on 2 cores);
     every saved run (values, histories, counters) is that of the in-process loop."""
     cfg = {"all": dict(TINY["all"], variants=["paper"])}
     serial = Reproduction(out=tmp_path / "s", quick=True, config=cfg).run("table2")

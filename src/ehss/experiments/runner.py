@@ -39,6 +39,7 @@ from .common import (
     _write_json,
     fingerprint,
     git_revision,
+    in_processes,
     make_plant,
     ultimate_bound,
     usable_cores,
@@ -147,7 +148,7 @@ class Reproduction:
     config: dict | None = None
     resume: bool = False
     progress: bool = False
-    # independent tuning runs in this many single-threaded processes (None: default_run_workers)
+    # independent tuning runs in this many processes (None: default_run_workers)
     run_workers: int | None = None
     client: object = None  # a connected distributed.Client for scheduler, if any
     timings: dict = field(default_factory=dict)
@@ -174,6 +175,21 @@ class Reproduction:
         if self.scheduler or self.workers != 1:
             return {"workers": self.client or self.scheduler or self.workers, "vectorized": False}
         return {"vectorized": True}
+
+    def independent_runs(self, label: str, fn, jobs: dict):
+        """Yield ``(key, fn(*args, progress, eval_kwargs))`` for each ``key: args`` of
+        ``jobs`` (an experiment's independent tuning runs), as each finishes: in
+        ``run_workers`` processes (:func:`~.common.in_processes`) where there are several
+        runs and candidates go to the compiled batch, else one after the other here (with
+        the progress bar). Each run is the same computation either way."""
+        kw = self.eval_kwargs()
+        if self.run_workers > 1 and len(jobs) > 1 and kw.get("vectorized", False):
+            n = min(self.run_workers, len(jobs))
+            _log(f"{label}: {len(jobs)} runs in {n} processes")
+            yield from in_processes(fn, {k: (*a, False, kw) for k, a in jobs.items()}, n)
+        else:
+            for key, args in jobs.items():
+                yield key, fn(*args, self.progress, kw)
 
     def run(self, key: str):
         """Run registry entry ``key`` through its kind's handler; returns what it produced."""
@@ -273,9 +289,9 @@ def reproduce(
     ``scheduler``, a Dask scheduler that does not answer within ``scheduler_timeout``
     seconds is a ValueError. Saved results of another configuration are redone on resume.
     ``run_workers`` > 1 runs the independent ABC runs of Table 2 and ``beyond`` in that many
-    single-threaded processes (same results; on two cores with 2: Table 2 in 0.87x the wall
-    time, ``beyond`` in 0.70x, docs/numerics.md); default (None)
-    :func:`default_run_workers`: the usable cores, 1 with ``quick``.
+    processes, each with an equal share of the cores as threads (same results; on two cores
+    with 2: Table 2 in 0.87x the wall time, ``beyond`` in 0.70x, docs/numerics.md); default
+    (None) :func:`default_run_workers`: the usable cores, 1 with ``quick``.
     """
     keys = list(keys)
     if run_workers is not None and not (isinstance(run_workers, int) and run_workers >= 1):

@@ -19,7 +19,6 @@ from ..common import (
     _log,
     _write_json,
     fingerprint,
-    in_processes,
     make_plant,
     reload_run,
     write_convergence,
@@ -30,23 +29,14 @@ from .table2 import _checkpoint_for
 
 def run(rep, key) -> dict:
     spec = rep.spec(key)
-    kw = rep.eval_kwargs()
-    plans, todo = {}, []
-    for name in spec.tune_controllers:
-        plans[name] = _plan(rep, spec, name)
-        todo += [(name, *job) for job in plans[name]["todo"]]
-    if rep.run_workers > 1 and len(todo) > 1 and kw.get("vectorized", False):
-        n_proc = min(rep.run_workers, len(todo))
-        _log(f"beyond: {len(todo)} runs in {n_proc} single-threaded processes")
-        jobs = {(name, k): (plans[name]["func"], name, spec, seed, ckpt, resume, False, kw)
-                for name, k, seed, fp, ckpt, resume in todo}  # fmt: skip
-        fps = {(name, k): fp for name, k, _seed, fp, _ckpt, _resume in todo}
-        for (name, k), res in in_processes(_abc_run, jobs, n_proc):  # saved as each ends
-            plans[name]["runs"][k] = _finish_run(plans[name], spec, name, k, fps[name, k], res)
-    else:
-        for name, k, seed, fp, ckpt, resume in todo:
-            res = _abc_run(plans[name]["func"], name, spec, seed, ckpt, resume, rep.progress, kw)
-            plans[name]["runs"][k] = _finish_run(plans[name], spec, name, k, fp, res)
+    plans = {name: _plan(rep, spec, name) for name in spec.tune_controllers}
+    jobs, fps = {}, {}
+    for name, plan in plans.items():
+        for k, seed, fp, ckpt, resume in plan["todo"]:
+            jobs[name, k] = (plan["func"], name, spec, seed, ckpt, resume)
+            fps[name, k] = fp
+    for (name, k), res in rep.independent_runs("beyond", _abc_run, jobs):  # saved as each ends
+        plans[name]["runs"][k] = _finish_run(plans[name], spec, name, k, fps[name, k], res)
     return {name: _summarize(name, plan) for name, plan in plans.items()}
 
 
@@ -73,7 +63,8 @@ def _plan(rep, spec, name: str) -> dict:
 
 
 def _abc_run(func, name, spec, seed, ckpt, resume, progress, kw) -> dict:
-    """One ABC run of controller ``name`` (a process pool's task), with its wall time [s]."""
+    """One ABC run of controller ``name`` (``Reproduction.independent_runs``), with its
+    wall time [s]."""
     gt = CONTROLLERS[name].gains_type
     tr = time.perf_counter()
     res = bee_colony(

@@ -20,7 +20,6 @@ from ..common import (
     _read_json,
     _write_json,
     fingerprint,
-    in_processes,
     make_plant,
     reload_run,
     write_convergence,
@@ -61,19 +60,10 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
             continue
         ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, name)
         todo.append((k, seed, fp, ckpt, rep.resume and ckpt.exists()))
-    kw = rep.eval_kwargs()
-    pool = rep.run_workers > 1 and len(todo) > 1 and kw.get("vectorized", False)
-    if pool:
-        n_proc = min(rep.run_workers, len(todo))
-        _log(f"table2[{variant}]: {len(todo)} runs in {n_proc} single-threaded processes")
-        jobs = {(k, seed, fp): (func, spec, seed, ckpt, resume, False, kw)
-                for k, seed, fp, ckpt, resume in todo}  # fmt: skip
-        for (k, seed, fp), res in in_processes(_abc_run, jobs, n_proc):  # saved as each ends
-            runs[k] = _finish_run(folder, variant, spec, k, seed, fp, res)
-    else:
-        for k, seed, fp, ckpt, resume in todo:
-            res = _abc_run(func, spec, seed, ckpt, resume, rep.progress, kw)
-            runs[k] = _finish_run(folder, variant, spec, k, seed, fp, res)
+    jobs = {k: (func, spec, seed, ckpt, resume) for k, seed, fp, ckpt, resume in todo}
+    meta = {k: (seed, fp) for k, seed, fp, _ckpt, _resume in todo}
+    for k, res in rep.independent_runs(f"table2[{variant}]", _abc_run, jobs):  # saved as each ends
+        runs[k] = _finish_run(folder, variant, spec, k, *meta[k], res)
     runs = [runs[k] for k in sorted(runs)]
     objs = np.array([r["objective"] for r in runs])
     best = runs[int(np.argmin(objs))]
@@ -98,7 +88,7 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
 
 
 def _abc_run(func, spec: ExperimentSpec, seed, ckpt: Path, resume: bool, progress, kw) -> dict:
-    """One ABC run of Table 2 (a process pool's task): the optimizer's result as a dict,
+    """One ABC run of Table 2 (``Reproduction.independent_runs``): the result as a dict,
     with its wall time [s]."""
     tr = time.perf_counter()
     res = bee_colony(
