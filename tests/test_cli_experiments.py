@@ -291,6 +291,24 @@ def test_beyond_runs_in_single_threaded_processes_equal_serial_bit_for_bit(tmp_p
     assert a["best"] == b["best"] and len(a["runs"]) == 2
 
 
+def test_robust_tuning_problems_in_processes_equal_serial(tmp_path):
+    """`robust-tuning`'s two problems in a pool of two: each problem's best record (gains,
+    objectives, out-of-sample costs) and convergence file are those of the in-process loop."""
+    key = next(k for k, s in REGISTRY.items() if s.kind == "robust-tuning")
+    for t, n in (("s", 1), ("p", 2)):
+        Reproduction(out=tmp_path / t, quick=True, config=TINY, run_workers=n).run(key)
+    for name in ("gains", "gains_k_o_epsilon"):
+        a, b = (json.loads((tmp_path / t / "robust_tuning" / name / "best.json").read_text())
+                for t in ("s", "p"))  # fmt: skip
+        for rec in (a, b):
+            rec.pop("wall_time_s")
+            rec.get("nominal_tuned", {}).pop("wall_time_s", None)
+        assert a == b and "out_of_sample" in a
+        conv = [(tmp_path / t / "robust_tuning" / name / "convergence.csv").read_text()
+                for t in ("s", "p")]  # fmt: skip
+        assert conv[0] == conv[1]
+
+
 def test_in_processes_shares_the_cores_among_its_processes():
     """Each process of the pool gets cores // processes numba threads (at least one)."""
     import numba

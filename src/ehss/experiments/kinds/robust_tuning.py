@@ -86,15 +86,24 @@ def run(rep, key) -> dict:
                               "epsilon": {"low": 1e-6, "high": 1e-1, "scale": "log"}},
     }  # fmt: skip
     out = {"check": _digital_check(spec), "problems": {}}
+    jobs = {}
     for name, tuned in problems.items():
         folder = rep.out / "robust_tuning" / name.replace("+", "_")
         problem = problem_from_dict(_problem(spec, tuned, robust=True), f"registry[{key}]")
-        best = tune(problem, folder, resume=rep.resume and (folder / "best.json").exists(),
-                    progress=rep.progress, log=_log)  # fmt: skip
-        out["problems"][name] = {k: best[k] for k in ("gains", "objective", "out_of_sample",
-                                                      "nominal_tuned", "wall_time_s")
-                                 if k in best}  # fmt: skip
+        jobs[name] = (problem, folder, rep.resume and (folder / "best.json").exists())
+    done = dict(rep.independent_runs("robust-tuning", _tune, jobs))  # in processes by default
+    for name in problems:  # in the problems' order, whichever finished first
+        out["problems"][name] = done[name]
     return out
+
+
+def _tune(problem, folder, resume, progress, kw) -> dict:
+    """One problem through ``ehss.tuning.tune`` (``Reproduction.independent_runs``); its
+    best record, less what the report does not show. ``kw`` (how candidates are evaluated)
+    is not used: the problem's own ``[execution]`` (one vectorized batch) decides."""
+    best = tune(problem, folder, resume=resume, progress=progress, log=_log)
+    keep = ("gains", "objective", "out_of_sample", "nominal_tuned", "wall_time_s")
+    return {k: best[k] for k in keep if k in best}
 
 
 def section(rep, produced):
