@@ -187,6 +187,23 @@ def test_cli_list_and_help(capsys):
     assert "ABC-BSC" in capsys.readouterr().out
 
 
+def test_cli_compile_leaves_every_entry_kernel_compiled(capsys):
+    """`ehss compile` goes through every kernel the package calls from Python; afterwards
+    each has a compiled specialisation (in this process; on disk for the next ones)."""
+    from ehss import kernels as K
+    from ehss.analysis.identify import _rk4_zoh
+
+    assert main(["compile"]) == 0
+    err = capsys.readouterr().err
+    for name in ("rodas", "scipy radau", "rk4", "identify", "bdf", "sdirk", "batch"):
+        assert name in err
+    assert "every kernel compiled or loaded" in err
+    entry = (K.sdirk_run, K.bdf_run, K.rodas_run, K.fixed_run, K.batch_run, K.closed_loop,
+             K.control_only, _rk4_zoh)  # fmt: skip
+    assert all(len(f.signatures) >= 1 for f in entry)
+    assert main(["compile", "--quiet"]) == 0 and capsys.readouterr().err == ""
+
+
 def test_table2_serial_equals_process_pool_bit_for_bit(tmp_path):
     serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).run("table2")
     pooled = Reproduction(out=tmp_path / "p", quick=True, config=TINY, workers=2).run("table2")

@@ -252,6 +252,12 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _cmd_compile(args) -> int:
+    from .warmup import main as warm_up_main
+
+    return warm_up_main(["--quiet"] if args.quiet else [])
+
+
 def _cmd_list(args) -> int:
     from .experiments import REGISTRY
 
@@ -776,6 +782,15 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--out", default="out-robustness", help="output directory")
     rb.set_defaults(func=_cmd_robustness)
 
+    co = sub.add_parser(
+        "compile",
+        help="compile every numba kernel now (else the first run pays, about 150 s here)",
+        description="Compile every kernel into numba's on-disk cache (or load it from there); "
+        "prints the seconds each took. For an image build or right after pip install.",
+    )
+    co.add_argument("--quiet", action="store_true", help="print nothing")
+    co.set_defaults(func=_cmd_compile)
+
     ls = sub.add_parser("list", help="list the experiments with paper reference and run time")
     ls.set_defaults(func=_cmd_list)
 
@@ -846,6 +861,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         if args.command == "reproduce":
             msg = "interrupted; rerun with --resume to continue from the saved runs"
+        elif not hasattr(args, "out"):
+            msg = "interrupted; what was compiled stays in the cache"
         else:
             msg = f"interrupted; nothing was written, {args.out!r} holds what it held before"
         print(f"ehss: {msg}", file=sys.stderr)
