@@ -713,9 +713,10 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="run the independent ABC runs of Table 2 and beyond in N processes, each with "
-        "an equal share of the cores (default: the usable cores, 1 with --quick; same "
-        "results; on two cores Table 2 took 0.87x and beyond 0.70x the wall time with 2)",
+        help="run the independent tuning runs (Table 2, beyond, robust-tuning) in N "
+        "processes, each with an equal share of the cores (default: the usable cores, 1 "
+        "with --quick; same results; on two cores Table 2 took 0.87x and beyond 0.70x the "
+        "wall time with 2)",
     )
     r.add_argument(
         "--scheduler",

@@ -126,9 +126,9 @@ def connect_scheduler(address: str, timeout_s: float):
 
 
 def default_run_workers(quick: bool) -> int:
-    """How many processes the independent tuning runs (Table 2, ``beyond``) get by default:
-    the cores this process may use, or 1 with ``quick`` (a smoke test's runs take less than
-    the processes' start).
+    """How many processes the independent tuning runs (Table 2, ``beyond``, ``robust-tuning``)
+    get by default: the cores this process may use, or 1 with ``quick`` (a smoke test's runs
+    take less than the processes' start).
 
     At the paper's budget on two cores, 2026-12-18: all of Table 2 279.8 s with two processes
     against 322.0 s in one (0.87x; paper variant 0.85x, certainty-equivalence 0.91x),
