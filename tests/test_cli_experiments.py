@@ -312,8 +312,9 @@ def test_robust_tuning_problems_in_processes_equal_serial(tmp_path):
     """`robust-tuning`'s two problems in a pool of two: each problem's best record (gains,
     objectives, out-of-sample costs) and convergence file are those of the in-process loop."""
     key = next(k for k, s in REGISTRY.items() if s.kind == "robust-tuning")
+    cfg = {"all": dict(TINY["all"], n_scenarios=2, oos_scenarios=2)}
     for t, n in (("s", 1), ("p", 2)):
-        Reproduction(out=tmp_path / t, quick=True, config=TINY, run_workers=n).run(key)
+        Reproduction(out=tmp_path / t, quick=True, config=cfg, run_workers=n).run(key)
     for name in ("gains", "gains_k_o_epsilon"):
         a, b = (json.loads((tmp_path / t / "robust_tuning" / name / "best.json").read_text())
                 for t in ("s", "p"))  # fmt: skip
