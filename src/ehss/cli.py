@@ -785,7 +785,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     co = sub.add_parser(
         "compile",
-        help="compile every numba kernel now (else the first run pays, about 150 s here)",
+        help="compile every numba kernel now (else the first run pays, about 130 s here)",
         description="Compile every kernel into numba's on-disk cache (or load it from there); "
         "prints the seconds each took. For an image build or right after pip install.",
     )

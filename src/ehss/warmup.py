@@ -2,9 +2,10 @@
 
 numba compiles a kernel at its first call and keeps it in its on-disk cache (beside the
 package's sources; ``_numba_cache`` drops the cache when a source changes), so the first
-simulation after an install pays for the compilation: about 150 s on a 2.0 GHz two-core
-machine for all of them (SDIRK with its BDF start-up about 70 s, the thread-parallel batch
-about 40 s, the rest 5-15 s each; docs/numerics.md). This does it in one go, through the
+simulation after an install pays for the compilation: 130.7 s on a 2.0 GHz two-core
+machine for all of them, in the order below (rodas 32.8 s, as the first it also compiles
+the closed loop; the thread-parallel batch 38.0 s; the rest 7-18 s each; docs/numerics.md).
+This does it in one go, through the
 public calls (so with exactly the types the package uses): in an image build, after
 ``pip install``, or in a second process while something else runs (the test suite starts
 one beside itself: ``tests/conftest.py``). Each kernel already in the cache only loads.
