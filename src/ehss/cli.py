@@ -715,8 +715,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="run the independent tuning runs (Table 2, beyond, robust-tuning) in N "
         "processes, each with an equal share of the cores (default: the usable cores, 1 "
-        "with --quick; same results; on two cores Table 2 took 0.87x and beyond 0.70x the "
-        "wall time with 2)",
+        "with --quick; same results; on two cores Table 2 took 0.87x, beyond 0.70x and "
+        "robust-tuning 0.84x the wall time with 2)",
     )
     r.add_argument(
         "--scheduler",
