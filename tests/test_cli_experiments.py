@@ -214,12 +214,14 @@ def test_table2_serial_equals_process_pool_bit_for_bit(tmp_path):
 
 
 def test_table2_runs_in_single_threaded_processes_equal_serial_bit_for_bit(tmp_path):
-    """run_workers = 2: the independent ABC runs go to processes (single-threaded on 2 cores);
-    every saved run (values, histories, counters) is that of the in-process loop."""
-    cfg = {"all": dict(TINY["all"], variants=["paper"])}
-    serial = Reproduction(out=tmp_path / "s", quick=True, config=cfg).run("table2")
-    Reproduction(out=tmp_path / "p", quick=True, config=cfg, run_workers=2).run("table2")
+    """run_workers = 2: the independent ABC runs of both variants go to one pool of
+    processes (single-threaded on 2 cores); every saved run (values, histories, counters)
+    and both summaries are those of the in-process loop."""
+    serial = Reproduction(out=tmp_path / "s", quick=True, config=TINY).run("table2")
+    pooled = Reproduction(out=tmp_path / "p", quick=True, config=TINY, run_workers=2).run("table2")
+    assert list(serial) == list(pooled) == ["paper", "certainty-equivalence"]
     for variant in serial:
+        assert serial[variant]["best"] == pooled[variant]["best"]
         assert len(serial[variant]["runs"]) >= 2
         for k in range(1, len(serial[variant]["runs"]) + 1):
             a, b = (
@@ -325,6 +327,29 @@ def test_robust_tuning_problems_in_processes_equal_serial(tmp_path):
         conv = [(tmp_path / t / "robust_tuning" / name / "convergence.csv").read_text()
                 for t in ("s", "p")]  # fmt: skip
         assert conv[0] == conv[1]
+
+
+def test_figure_runs_side_by_side_in_processes_equal_serial(tmp_path, capsys):
+    """With run_workers = 2 the reproduction computes the figure kinds' simulations (here
+    fig5's and chattering's) in two processes before those kinds run; every saved run (time
+    series, metrics, status, steps) is that of the one-process reproduction, and the kinds
+    then simulate nothing more."""
+    from ehss.experiments import reproduce
+
+    keys = ["fig5", "chattering"]
+    for t, n in (("s", 1), ("p", 2)):
+        reproduce(keys, out=tmp_path / t, quick=True, config=TINY, run_workers=n)
+    err = capsys.readouterr().err
+    files = sorted(f.name for f in (tmp_path / "s" / "sims").glob("*.npz"))
+    assert len(files) >= 8
+    assert sorted(f.name for f in (tmp_path / "p" / "sims").glob("*.npz")) == files
+    assert f"figures: {len(files)} simulations in 2 processes" in err
+    for name in files:
+        a, b = (SimulationResult.load(tmp_path / t / "sims" / name) for t in ("s", "p"))
+        for arr in ("t", "x", "u", "r"):
+            assert np.array_equal(getattr(a, arr), getattr(b, arr)), (name, arr)
+        assert a.metrics == b.metrics and a.status == b.status
+        assert a.stats["steps"] == b.stats["steps"] and a.settings == b.settings
 
 
 def test_in_processes_shares_the_cores_among_its_processes():

@@ -238,14 +238,18 @@ class Reproduction:
             items.append((label, ctrl, note))
         return items
 
-    def simulation(self, spec: ExperimentSpec, label: str, controller) -> SimulationResult:
-        """Simulate (or, within one reproduction or with resume, reuse) one figure run."""
+    def _sim_key(self, spec: ExperimentSpec, label: str, controller) -> tuple[Path, str]:
+        """Where the figure run of ``controller`` (``label``) on ``spec`` is saved, and the
+        fingerprint of its configuration."""
         name = f"{spec.reference}__{label}"
         for ch in ":() ":
             name = name.replace(ch, "_")
-        path = self.out / "sims" / f"{name}.npz"
-        gains = list(controller.gains.to_vector())
         fp = fingerprint(spec, _SIM_FIELDS, controller=repr(controller), refine=10)
+        return self.out / "sims" / f"{name}.npz", fp
+
+    def _reusable(self, path: Path, fp: str) -> SimulationResult | None:
+        """The run saved at ``path`` if this reproduction has it, or on resume if its file
+        is of configuration ``fp``; else None (saying why a file is not reused)."""
         if path in self._sims:
             return self._sims[path]
         if self.resume and path.exists():
@@ -258,16 +262,54 @@ class Reproduction:
                 self._sims[path] = res
                 return res
             _log(f"{path} is not reusable ({why}); simulating it again")
-        res = simulate(
-            make_plant(spec), controller, parse_reference(spec.reference),
-            objective=self.objective(spec), refine=10,
-        )  # fmt: skip
-        res.settings["gains"] = gains
-        res.settings["controller"] = label
-        res.settings["fingerprint"] = fp
+        return None
+
+    def _keep(self, path: Path, res: SimulationResult) -> SimulationResult:
         res.save(path)
         self._sims[path] = res
         return res
+
+    def simulation(self, spec: ExperimentSpec, label: str, controller) -> SimulationResult:
+        """Simulate (or, within one reproduction or with resume, reuse) one figure run."""
+        path, fp = self._sim_key(spec, label, controller)
+        res = self._reusable(path, fp)
+        if res is None:
+            res = self._keep(path, _figure_run(spec, label, controller, fp, self.objective(spec)))
+        return res
+
+    def prefetch(self, requests) -> None:
+        """Simulate the figure runs ``requests`` (``(spec, label, controller)`` each) that this
+        reproduction does not have yet, in ``run_workers`` processes side by side
+        (:func:`~.common.in_processes`), each saved as it finishes; later
+        :meth:`simulation` calls find them. One process, or fewer than two runs to do: nothing
+        here (the kinds simulate them one after the other as before). Each run is the same
+        computation either way (the single-run kernels do not use threads)."""
+        todo = {}
+        for spec, label, controller in requests:
+            path, fp = self._sim_key(spec, label, controller)
+            if path not in todo and self._reusable(path, fp) is None:
+                todo[path] = (spec, label, controller, fp, self.objective(spec))
+        if self.run_workers <= 1 or len(todo) < 2:
+            return
+        n = min(self.run_workers, len(todo))
+        _log(f"figures: {len(todo)} simulations in {n} processes")
+        t0 = time.perf_counter()
+        for path, res in in_processes(_figure_run, todo, n):
+            self._keep(path, res)
+        _log(f"figures: {len(todo)} simulations done in {time.perf_counter() - t0:.1f} s")
+
+
+def _figure_run(spec: ExperimentSpec, label: str, controller, fp: str,
+                objective: Objective) -> SimulationResult:  # fmt: skip
+    """One figure run (``objective``'s grid refined 10x), labelled for its file."""
+    res = simulate(
+        make_plant(spec), controller, parse_reference(spec.reference),
+        objective=objective, refine=10,
+    )  # fmt: skip
+    res.settings["gains"] = list(controller.gains.to_vector())
+    res.settings["controller"] = label
+    res.settings["fingerprint"] = fp
+    return res
 
 
 def reproduce(
@@ -317,6 +359,20 @@ def reproduce(
             client.close()
 
 
+def _prefetch_figure_runs(rep: Reproduction, keys: list) -> None:
+    """Before the first of consecutive kinds that plan their simulations (the figures, in
+    run order), compute all those runs side by side (:meth:`Reproduction.prefetch`): they
+    depend on what came before them (the tuned gains of Table 2 and ``beyond``), not on each
+    other. The time goes to the first of those entries in the log and provenance."""
+    batch = []
+    for key in keys:
+        plan = HANDLERS[REGISTRY[key].kind].plan
+        if plan is None:
+            break
+        batch.extend(plan(rep, key))
+    rep.prefetch(batch)
+
+
 def _reproduce(
     keys, out, quick, workers, scheduler, client, config, resume, progress, run_workers
 ) -> Path:
@@ -330,9 +386,10 @@ def _reproduce(
     produced: dict = {}
     # Kinds run in their handler's order (Table 2 first: the figures use its tuned gains).
     order = sorted(keys, key=lambda k: HANDLERS[REGISTRY[k].kind].order)
-    for key in order:
+    for i, key in enumerate(order):
         t0 = time.perf_counter()
         _log(f"{key} ({REGISTRY[key].paper_ref}): start")
+        _prefetch_figure_runs(rep, order[i:])
         produced[key] = rep.run(key)
         rep.timings[key] = time.perf_counter() - t0
         _log(f"{key}: done in {rep.timings[key]:.1f} s")

@@ -17,10 +17,11 @@ from ..handlers import register_kind
 from ..registry import REGISTRY
 
 
-def run(rep, key) -> dict:
-    """The tuned law with the paper's scalar gain vs the normalised regressor."""
+def plan(rep, key) -> list:
+    """The tuned law of each variant with both regressors at both ends of the gamma_a box:
+    (spec, label, controller)."""
     spec = rep.spec(key)
-    out = {}
+    items = []
     for variant in spec.variants:
         gains, _ = rep.tuned_gains(variant)
         for regressor in ("raw", "normalised"):
@@ -30,12 +31,19 @@ def run(rep, key) -> dict:
                     gains=BacksteppingGains(gains[0], gamma), variant=variant,
                     regressor=regressor, label=label,
                 )  # fmt: skip
-                out[label] = rep.simulation(spec, label, ctrl)
-                res = out[label]
-                _log(
-                    f"adaptation: {label}: "
-                    + (f"Obj {res.objective:.6f}" if res.success else f"FAILED ({res.message})")
-                )
+                items.append((spec, label, ctrl))
+    return items
+
+
+def run(rep, key) -> dict:
+    """The tuned law with the paper's scalar gain vs the normalised regressor."""
+    out = {}
+    for spec, label, ctrl in plan(rep, key):
+        out[label] = res = rep.simulation(spec, label, ctrl)
+        _log(
+            f"adaptation: {label}: "
+            + (f"Obj {res.objective:.6f}" if res.success else f"FAILED ({res.message})")
+        )
     return out
 
 
@@ -78,7 +86,7 @@ def section(rep, produced):
     }
 
 
-register_kind("adaptation", run=run, section=section, order=20)
+register_kind("adaptation", run=run, section=section, order=20, plan=plan)
 
 
 def _findings(results) -> str:

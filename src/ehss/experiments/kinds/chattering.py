@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 
 from ... import report
 from ...controllers import AdaptiveBackstepping, BacksteppingGains
@@ -15,10 +14,9 @@ from ..handlers import register_kind
 from ..registry import REGISTRY
 
 
-def run(rep, key) -> dict:
-    """PAPER-SPEC 8's chattering cases with |g|, sqrt(g^2 + 1) and no g in M."""
+def _cases(rep, key):
+    """(reference, lambda, g_bound, spec, label, controller) of every case."""
     spec = rep.spec(key)
-    out = {}
     for ref, lam in spec.paper_values["cases"]:
         case = dataclasses.replace(spec, reference=ref)
         for g_bound in ("abs", "smooth", "none"):
@@ -26,13 +24,23 @@ def run(rep, key) -> dict:
             ctrl = AdaptiveBackstepping(
                 gains=BacksteppingGains(lam, 1e-10), g_bound=g_bound, label=label
             )
-            t0 = time.perf_counter()
-            res = rep.simulation(case, label, ctrl)
-            out[label] = (ref, lam, g_bound, res)
-            _log(
-                f"chattering: {label}: TV(u) {res.metrics['total_variation_u']:.3g}, "
-                f"sum e1^2 {res.metrics['sum_e1_sq']:.6g} ({time.perf_counter() - t0:.1f} s)"
-            )
+            yield ref, lam, g_bound, case, label, ctrl
+
+
+def plan(rep, key) -> list:
+    return [(case, label, ctrl) for *_, case, label, ctrl in _cases(rep, key)]
+
+
+def run(rep, key) -> dict:
+    """PAPER-SPEC 8's chattering cases with |g|, sqrt(g^2 + 1) and no g in M."""
+    out = {}
+    for ref, lam, g_bound, case, label, ctrl in _cases(rep, key):
+        res = rep.simulation(case, label, ctrl)
+        out[label] = (ref, lam, g_bound, res)
+        _log(
+            f"chattering: {label}: TV(u) {res.metrics['total_variation_u']:.3g}, "
+            f"sum e1^2 {res.metrics['sum_e1_sq']:.6g} ({res.stats['wall_time_s']:.1f} s)"
+        )
     return out
 
 
@@ -85,4 +93,4 @@ def section(rep, produced):
     }
 
 
-register_kind("chattering", run=run, section=section, order=30)
+register_kind("chattering", run=run, section=section, order=30, plan=plan)

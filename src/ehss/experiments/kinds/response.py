@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import time
 
 from ... import report
 from ...io import atomic_path
@@ -20,17 +19,21 @@ from ..handlers import register_kind
 from ..registry import REGISTRY
 
 
-def run(rep, key) -> dict:
+def plan(rep, key) -> list:
+    """Every compared controller on the entry's reference: (spec, label, controller)."""
     spec = rep.spec(key)
+    return [(spec, label, ctrl) for label, ctrl, _ in rep.controllers(spec)]
+
+
+def run(rep, key) -> dict:
     results = {}
-    for label, ctrl, _ in rep.controllers(spec):
-        t0 = time.perf_counter()
+    for spec, label, ctrl in plan(rep, key):
         res = rep.simulation(spec, label, ctrl)
         results[label] = res
         _log(
             f"{key}: {label} on {spec.reference}: "
             + (f"Obj {res.objective:.6f}" if res.success else f"FAILED ({res.message})")
-            + f" ({time.perf_counter() - t0:.1f} s)"
+            + f" ({res.stats['wall_time_s']:.1f} s)"
         )
     return results
 
@@ -124,4 +127,4 @@ def section(rep, produced):
     return sections
 
 
-register_kind("response", run=run, section=section, order=10)
+register_kind("response", run=run, section=section, order=10, plan=plan)

@@ -29,27 +29,35 @@ from ..registry import REGISTRY, ExperimentSpec
 
 
 def run(rep, key) -> dict:
+    """Both variants' runs, all in one ``Reproduction.independent_runs`` (one pool of
+    processes by default: the paper variant's longer runs first, then the
+    certainty-equivalence ones fill the processes as they free up)."""
     spec = rep.spec(key)
-    summaries = {}
-    for variant in spec.variants:
-        summaries[variant] = _tune_variant(rep, spec, variant)
-    return summaries
+    plans = {variant: _plan(rep, spec, variant) for variant in spec.variants}
+    jobs, meta = {}, {}
+    for variant, plan in plans.items():
+        for k, seed, fp, ckpt, resume in plan["todo"]:
+            jobs[variant, k] = (plan["func"], spec, seed, ckpt, resume)
+            meta[variant, k] = (seed, fp)
+    for (variant, k), res in rep.independent_runs("table2", _abc_run, jobs):  # saved as each ends
+        plans[variant]["runs"][k] = _finish_run(
+            plans[variant]["folder"], variant, spec, k, *meta[variant, k], res
+        )
+    return {variant: _summarize(spec, variant, plan) for variant, plan in plans.items()}
 
 
-def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
+def _plan(rep, spec: ExperimentSpec, variant: str) -> dict:
+    """Variant ``variant``'s objective, its saved runs (on resume) and the runs still to do."""
     folder = rep.out / "table2" / variant
     folder.mkdir(parents=True, exist_ok=True)
-    plant = make_plant(spec)
-    controller = AdaptiveBackstepping(variant=variant)
     func = ClosedLoopObjective(
-        plant, controller, parse_reference(spec.reference),
+        make_plant(spec), AdaptiveBackstepping(variant=variant), parse_reference(spec.reference),
         objective=rep.objective(spec),
         integrator=spec.integrator(),
     )  # fmt: skip
     seeds = np.random.SeedSequence(spec.seed).spawn(spec.n_runs)
     runs: dict[int, dict] = {}
     todo = []
-    t0 = time.perf_counter()
     for k, seed in enumerate(seeds, start=1):
         done = folder / f"run{k}.json"
         name = f"table2[{variant}] run {k}/{spec.n_runs}"
@@ -60,11 +68,13 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
             continue
         ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, name)
         todo.append((k, seed, fp, ckpt, rep.resume and ckpt.exists()))
-    jobs = {k: (func, spec, seed, ckpt, resume) for k, seed, fp, ckpt, resume in todo}
-    meta = {k: (seed, fp) for k, seed, fp, _ckpt, _resume in todo}
-    for k, res in rep.independent_runs(f"table2[{variant}]", _abc_run, jobs):  # saved as each ends
-        runs[k] = _finish_run(folder, variant, spec, k, *meta[k], res)
-    runs = [runs[k] for k in sorted(runs)]
+    return {"folder": folder, "func": func, "runs": runs, "todo": todo}
+
+
+def _summarize(spec: ExperimentSpec, variant: str, plan: dict) -> dict:
+    """The variant's summary.json (written last: the variant is complete) and convergence."""
+    folder = plan["folder"]
+    runs = [plan["runs"][k] for k in sorted(plan["runs"])]
     objs = np.array([r["objective"] for r in runs])
     best = runs[int(np.argmin(objs))]
     summary = {
@@ -80,7 +90,8 @@ def _tune_variant(rep, spec: ExperimentSpec, variant: str) -> dict:
             "gamma_a": best["gamma_a"],
         },
         "paper": spec.paper_values,
-        "wall_time_s": time.perf_counter() - t0,
+        # the runs' own wall times, added (they may have run side by side in processes)
+        "wall_time_s": float(sum(r["wall_time_s"] for r in runs)),
     }
     write_convergence(folder / "convergence.csv", runs)
     _write_json(folder / "summary.json", summary)  # last: the variant is complete
@@ -201,8 +212,8 @@ def section(rep, produced):
             f"{spec.max_cycles} cycles ({runs[0]['nfev']} evaluations each); best Obj "
             f"{_fmt(s['best']['objective'])} at lambda = {_fmt(s['best']['lam'])}, gamma_a = "
             f"{_fmt(s['best']['gamma_a'], 3)}. The runs {agree} with each other "
-            f"(relative spread of Obj {spread:.2e}, threshold 1e-3). Wall time "
-            f"{s['wall_time_s']:.1f} s."
+            f"(relative spread of Obj {spread:.2e}, threshold 1e-3). The runs took "
+            f"{s['wall_time_s']:.1f} s in all (their wall times added)."
         )
     body.append("\n" + _findings(rep, spec, summaries, produced))
     return {"title": "Table 2: ABC tuning runs", "body": "\n".join(body), "figures": figures,

@@ -1,0 +1,98 @@
+"""The numba cache is dropped exactly when a source its compiled code depends on changes."""
+
+from __future__ import annotations
+
+import ast
+import shutil
+from pathlib import Path
+
+import ehss._numba_cache as nc
+
+ROOT = Path(nc.__file__).resolve().parent
+_NUMBA = ("njit", "jit", "cfunc", "vectorize", "guvectorize")
+
+
+def _module(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _compiles(tree) -> bool:
+    """Does the module decorate or wrap a function with numba?"""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and ast.unparse(node.func).split(".")[-1] in _NUMBA:
+            return True
+        if isinstance(node, ast.FunctionDef):
+            for d in node.decorator_list:
+                if ast.unparse(d.func if isinstance(d, ast.Call) else d).split(".")[-1] in _NUMBA:
+                    return True
+    return False
+
+
+def _imports(mod: str, path: Path, tree, modules: dict) -> set:
+    """Package modules that ``mod`` imports names from (relative imports)."""
+    pkg = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level > 0:
+            base = pkg.split(".") if pkg else []
+            if node.level > 1:
+                base = base[: len(base) - (node.level - 1)]
+            target = ".".join(base + (node.module.split(".") if node.module else []))
+            for alias in node.names:
+                sub = f"{target}.{alias.name}".strip(".")
+                if sub in modules:
+                    out.add(sub)
+                elif target in modules:
+                    out.add(target)
+    return out
+
+
+def test_kernel_sources_are_the_import_closure_of_every_compiling_module():
+    modules = {_module(p): p for p in ROOT.rglob("*.py")}
+    trees = {m: ast.parse(p.read_text()) for m, p in modules.items()}
+    seeds = {m for m, t in trees.items() if _compiles(t)}
+    assert {"plant", "kernels.sdirk", "controllers.backstepping", "analysis.identify"} <= seeds
+    closure, stack = set(), sorted(seeds)
+    while stack:
+        m = stack.pop()
+        if m not in closure:
+            closure.add(m)
+            stack.extend(_imports(m, modules[m], trees[m], modules))
+    listed = {modules[m].relative_to(ROOT).as_posix() for m in closure}
+    assert listed == set(nc.KERNEL_SOURCES)
+    assert all((ROOT / name).is_file() for name in nc.KERNEL_SOURCES)
+
+
+def test_source_hash_changes_with_a_kernel_source_and_only_then(tmp_path, monkeypatch):
+    copy = tmp_path / "ehss"
+    shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(nc, "_ROOT", copy)
+    before = nc.source_hash()
+    assert before == nc.source_hash()
+    (copy / "experiments" / "runner.py").write_text("# edited\n", encoding="utf-8")
+    (copy / "cli.py").write_text("# edited\n", encoding="utf-8")
+    assert nc.source_hash() == before
+    with open(copy / "controllers" / "backstepping.py", "a", encoding="utf-8") as fh:
+        fh.write("\n# edited\n")
+    assert nc.source_hash() != before
+
+
+def test_a_changed_kernel_source_drops_the_cache_files(tmp_path, monkeypatch):
+    copy = tmp_path / "ehss"
+    shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(nc, "_ROOT", copy)
+    monkeypatch.setattr(nc, "_STAMP", copy / "__pycache__" / "numba-source.sha256")
+    nc.ensure_consistent()
+    cached = copy / "kernels" / "__pycache__" / "sdirk.sdirk_run-1.py311.nbi"
+    cached.parent.mkdir(parents=True)
+    cached.write_bytes(b"index")
+    nc.ensure_consistent()  # nothing changed: kept
+    assert cached.exists()
+    (copy / "report.py").write_text("# edited\n", encoding="utf-8")
+    nc.ensure_consistent()  # not a kernel source: kept
+    assert cached.exists()
+    with open(copy / "plant.py", "a", encoding="utf-8") as fh:
+        fh.write("\n# edited\n")
+    nc.ensure_consistent()
+    assert not cached.exists()
