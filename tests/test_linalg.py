@@ -14,8 +14,8 @@ from ehss.controllers.adaptive_robust import AdaptiveRobust
 from ehss.kernels.common import closed_loop, fd_jacobian
 from ehss.kernels.linalg import _apply, _inverse, _lu, _solve
 from ehss.objective import Objective
-from ehss.plant import plant_from_name
-from ehss.simulate import Integrator, _prepare
+from ehss.plant import P_PD, plant_from_name
+from ehss.simulate import Integrator, _prepare, simulate
 
 
 def iteration_matrices(ctrl, hs=(1e-7, 1e-5, 1e-3, 0.2)):
@@ -89,3 +89,38 @@ def test_inverse_with_row_exchanges_and_a_singular_matrix():
     np.testing.assert_allclose(W, np.linalg.inv(A), rtol=1e-14, atol=1e-15)
     S = np.array([[1.0, 2.0], [2.0, 4.0]])
     assert not _lu(S.copy(), np.empty(2, dtype=np.int64))
+
+
+def test_pressure_column_of_the_jacobian_keeps_the_steep_side_of_the_orifice_kink():
+    """Pinned at supply (the adaptive robust law's first microseconds, u ~ 80 A) the load
+    pressure settles a few hundredths of a pascal below P_d, where the valve flow stops: a
+    difference step of 0.45 Pa toward P_d lands on the flat side. fd_jacobian steps the
+    pressure toward zero, and its d(xi3')/d(xi3) is the steep slope below the kink (to
+    1 %, against a 1e-4 Pa step), which the forward step misses by far."""
+    plant = plant_from_name("vibrator-ground")
+    ctrl = AdaptiveRobust().with_gains([200.0, 44.9, 1e4, 4.16e-3])
+    integ = Integrator()
+    res = simulate(plant, ctrl, R.step(0.2), objective=Objective(t_final=1e-5, sample_dt=1e-5),
+                   integrator=integ, refine=1)  # fmt: skip
+    pp, rp, cp, dp, x0, atol = _prepare(plant, ctrl, R.step(0.2), Objective(), integ)
+    y, t = res.x[-1].copy(), 1e-5
+    gap = pp[P_PD] - y[2]  # P_d - xi3 [Pa]
+    n = y.size
+    f0, J, yt, fp = np.empty(n), np.empty((n, n)), np.empty(n), np.empty(n)
+    closed_loop(t, y, pp, rp, cp, dp, f0)
+    step = 1.4901161193847656e-08 * abs(y[2])
+    assert res.u[-1] > 10.0 and 0.0 < gap < step  # the case: u > 0, nearer the kink than a step
+    fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, 1e-7, J, yt, fp)
+
+    def rate(x3):
+        z = y.copy()
+        z[2] = x3
+        out = np.empty(n)
+        closed_loop(t, z, pp, rp, cp, dp, out)
+        return out[2]
+
+    steep = (f0[2] - rate(y[2] - 1e-4)) / 1e-4
+    forward = (rate(y[2] + step) - f0[2]) / step
+    assert steep < -1e8  # [1/s]: the pinned pressure's time constant is nanoseconds
+    assert J[2, 2] == pytest.approx(steep, rel=1e-2)
+    assert abs(forward - steep) > 0.5 * abs(steep)

@@ -19,6 +19,7 @@ from ..plant import (
     P_SNX,
     P_SQX,
     P_SSEED,
+    X_PRESS,
     acceleration_at,
     hash_normal,
     plant_rhs_acc,
@@ -70,12 +71,23 @@ def _box_correction(y, dy, cp, yt, held):
 
 @nb.njit(cache=True)
 def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
-    """Forward-difference Jacobian of the closed loop at (t, y), f0 = f(t, y)."""
+    """One-sided difference Jacobian of the closed loop at (t, y), f0 = f(t, y).
+
+    Every column steps forward except the load pressure's, which steps toward zero
+    pressure: away from the orifice law's kink at |xi3| = P_d, where the valve flow stops.
+    A loop that pins the pressure at supply (the adaptive robust law's first milliseconds)
+    sits a few hundredths of a pascal below that kink, closer than the step (0.45 Pa); a
+    forward step lands on the flat side and the Jacobian misses the steep slope that Newton
+    needs (0.52x the adaptive robust law's batch time with the step toward zero; the
+    others unchanged, docs/numerics.md).
+    """
     n = y.shape[0]
     sq = 1.4901161193847656e-08
     for c in range(n):
         yt[:] = y
         d = sq * max(abs(y[c]), atol[c] / rtol)
+        if c == X_PRESS and y[c] > 0.0:
+            d = -d
         yt[c] += d
         closed_loop(t, yt, pp, rp, cp, dp, fp)
         for i in range(n):
