@@ -329,6 +329,32 @@ def test_robust_tuning_problems_in_processes_equal_serial(tmp_path):
         assert conv[0] == conv[1]
 
 
+def test_table2_and_beyond_share_one_pool_and_equal_serial(tmp_path, capsys):
+    """`reproduce table2 beyond` with run_workers = 2 puts both experiments' runs into one
+    pool (beyond's longer runs first); every saved run and summary is that of the
+    one-process reproduction, and provenance and report say the two ran side by side."""
+    from ehss.experiments import reproduce
+
+    cfg = {"all": dict(TINY["all"], tune_controllers=["pid"])}
+    for t, n in (("s", 1), ("p", 2)):
+        reproduce(["table2", "beyond"], out=tmp_path / t, quick=True, config=cfg, run_workers=n)
+    err = capsys.readouterr().err
+    assert "table2 + beyond: 6 runs side by side in 2 processes" in err
+    runs = sorted(f.relative_to(tmp_path / "s") for f in (tmp_path / "s").rglob("run*.json")
+                  if "ckpt" not in f.name)  # fmt: skip
+    assert len(runs) == 6
+    for rel in runs:
+        a, b = (json.loads((tmp_path / t / rel).read_text()) for t in ("s", "p"))
+        a.pop("wall_time_s"), b.pop("wall_time_s")
+        assert a == b, rel
+    for rel in ("table2/paper", "table2/certainty-equivalence", "beyond/pid"):
+        a, b = (json.loads((tmp_path / t / rel / "summary.json").read_text()) for t in "sp")
+        assert a["best"] == b["best"]
+    prov = {t: json.loads((tmp_path / t / "provenance.json").read_text()) for t in "sp"}
+    assert prov["s"]["side_by_side"] == [] and prov["p"]["side_by_side"] == [["table2", "beyond"]]
+    assert "table2 and beyond ran side by side" in (tmp_path / "p" / "report.html").read_text()
+
+
 def test_figure_runs_side_by_side_in_processes_equal_serial(tmp_path, capsys):
     """With run_workers = 2 the reproduction computes the figure kinds' simulations (here
     fig5's and chattering's) in two processes before those kinds run; every saved run (time

@@ -409,21 +409,22 @@ def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
 
 
 def test_a_failed_bdf_start_up_falls_back_to_sdirk_from_zero():
-    """Scenario 127 of the robustness study (a perturbed plant) under the Table 2 gains of
-    one 2026-12-17 run: BDF underflows at t = 3.8 ms, where the load pressure leaves P_d.
-    That is no verdict on the loop: SDIRK runs from t = 0 instead, as with bdf_startup = 0,
-    and the failed attempt's RHS evaluations are counted."""
+    """Scenario 8 of the robustness study (a perturbed plant) under Table 2-like gains: BDF
+    underflows at t = 4.4 ms, where the load pressure leaves P_d. That is no verdict on the
+    loop: SDIRK runs from t = 0 instead, as with bdf_startup = 0, and the failed attempt's
+    RHS evaluations are counted. (The 2026-12-17 case of this test, scenario 127, no
+    longer fails since the Jacobian's pressure column steps away from the orifice kink.)"""
     from ehss.uncertainty.space import apply
 
     changes = {
-        "params.mass": 59.134227314453355, "params.bulk_modulus": 1852371953.8873181,
-        "params.supply_pressure": 35510607.900659814, "load.theta[0]": 13950.468891814924,
-        "load.theta[1]": 53696.42394441269, "load.theta[2]": 106.43333939051796,
-        "load.theta[3]": 8.460630575577198e-11, "params.leakage": 3.371460128238698e-12,
-        "params.leakage_gain": 9116.1162247658,
+        "params.mass": 66.28247323663904, "params.bulk_modulus": 2597561492.1927514,
+        "params.supply_pressure": 33682920.95545438, "load.theta[0]": 11547.984837477423,
+        "load.theta[1]": 42725.49983411496, "load.theta[2]": 95.3374361185871,
+        "load.theta[3]": 8.280696702252042e-11, "params.leakage": 4.803113892312406e-12,
+        "params.leakage_gain": 7312.457112414361,
     }  # fmt: skip
     plant = apply(PLANT, changes)
-    ctrl = paper(15.999999986368545, 8.636848924694774e-08)
+    ctrl = paper(16.0, 8.6e-08)
     ob = Objective(t_final=1.0)
     bdf = simulate(
         plant, ctrl, STEP, objective=Objective(t_final=0.01), integrator=Integrator("bdf")
@@ -508,17 +509,21 @@ def test_step_rate_recogniser_cuts_chattering_and_leaves_smooth_runs_alone():
 
 def test_step_rate_recogniser_ends_a_stalled_start_up():
     """With the recogniser on, a start-up whose mean step stays below 1 ns over 2 000 steps
-    has stalled (status UNDERFLOW): this ARC candidate spent its whole 20 000-step budget
-    before t = 3.3 us (measured: 323 388 RHS), and stops after 2 000 steps of BDF and 2 000 of
-    SDIRK from t = 0 (about a tenth of the cost)."""
+    has stalled (status UNDERFLOW). This ARC candidate's start-up stalled by itself (its
+    whole 20 000-step budget before t = 3.3 us, 323 388 RHS) until the Jacobian's pressure
+    column stepped away from the orifice kink (docs/numerics.md); the stall is now forced
+    with h_max = 0.5 ns. The run stops after 2 000 steps of BDF and 2 000 of SDIRK from
+    t = 0, about a tenth of the cost of spending the budget."""
     arc = AdaptiveRobust().with_gains([26.738, 484.99, 7027.99, 0.05758])
-    on = Integrator(max_steps=20000, max_step_rate=20000.0)
-    a = simulate(PLANT, arc, STEP, integrator=on)
-    b = simulate(PLANT, arc, STEP, integrator=Integrator(max_steps=20000))
+    tiny = {"max_steps": 20000, "h_max": 5e-10, "h_init": 5e-10}
+    a = simulate(PLANT, arc, STEP, integrator=Integrator(max_step_rate=20000.0, **tiny))
+    b = simulate(PLANT, arc, STEP, integrator=Integrator(**tiny))
     assert b.status == int(Status.MAX_STEPS) and b.stats["failure_time_s"] < 1e-5
     assert a.status == int(Status.UNDERFLOW) and a.stats["steps"] == 2000
     assert a.stats["failure_time_s"] < 2000 * 1e-9
     assert a.stats["rhs_evaluations"] < 0.2 * b.stats["rhs_evaluations"]
+    # unforced, the candidate now completes within the budget
+    assert simulate(PLANT, arc, STEP, integrator=Integrator(max_steps=20000)).success
 
 
 def test_failed_zoh_run_reports_steps_taken():

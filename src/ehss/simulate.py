@@ -108,7 +108,8 @@ class Integrator:
         Inside the start-up window, a run whose mean step is below 1 ns after 2 000 or
         more steps has stalled and fails with status UNDERFLOW (the hard start of the paper
         variant averages 1 us; stalled candidates of the adaptive robust law spent the
-        whole budget in 3 us). Default inf (off); the experiments' tuning runs use
+        whole budget in 3 us until the Jacobian's pressure column stepped away from the
+        orifice kink, docs/numerics.md). Default inf (off); the experiments' tuning runs use
         ``ExperimentSpec.tuning_max_step_rate``.
     """
 

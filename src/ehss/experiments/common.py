@@ -168,6 +168,11 @@ def _numba_threads(n: int):
     numba.set_num_threads(n)
 
 
+def call(fn, *args):
+    """``fn(*args)``: for :func:`in_processes` jobs that each bring their own function."""
+    return fn(*args)
+
+
 def in_processes(fn, jobs: dict, n_workers: int):
     """Yield ``(key, fn(*args))`` for each ``key: args`` of ``jobs`` as it finishes, computed
     in up to ``n_workers`` fresh processes (the package's start method,

@@ -85,6 +85,11 @@ def _timing_table(rep, provenance: dict) -> dict:
     caption = "Wall time on this machine" + (
         " (resumed: only what ran this time)" if rep.resume else ""
     )
+    for group in provenance.get("side_by_side", []):
+        caption += (
+            f"; {' and '.join(group)} ran side by side in one pool of processes, each "
+            "timed from the pool's start to its last run (the times overlap)"
+        )
     return {"caption": caption, "header": ["experiment", "wall time [s]", "target"], "rows": rows}
 
 

@@ -37,6 +37,7 @@ from .common import (
     _log,
     _read_json,
     _write_json,
+    call,
     fingerprint,
     git_revision,
     in_processes,
@@ -152,6 +153,8 @@ class Reproduction:
     run_workers: int | None = None
     client: object = None  # a connected distributed.Client for scheduler, if any
     timings: dict = field(default_factory=dict)
+    # groups of entries whose independent runs shared one pool (their timings overlap)
+    side_by_side: list = field(default_factory=list)
     specs: dict = field(default_factory=dict)
     _sims: dict = field(default_factory=dict, repr=False)
 
@@ -190,6 +193,42 @@ class Reproduction:
         else:
             for key, args in jobs.items():
                 yield key, fn(*args, self.progress, kw)
+
+    def run_sets(self, sets: dict) -> dict:
+        """Run the :class:`~.handlers.RunSet` of each entry ``key: set`` of ``sets``; returns
+        ``{key: (what it produced, seconds)}``.
+
+        Several sets whose runs would go to processes (:meth:`independent_runs`) share one
+        pool, the sets with the longest runs (``cost_s``) first: each entry's seconds are
+        then those from the pool's start until its last run ended, and the group is noted in
+        ``side_by_side``. Otherwise one set after the other, each its own seconds. Each run
+        is the same computation either way."""
+        kw = self.eval_kwargs()
+        total = sum(len(s.jobs) for s in sets.values())
+        out = {}
+        if len(sets) > 1 and self.run_workers > 1 and total > 1 and kw.get("vectorized"):
+            jobs = {}
+            for key, rs in sorted(sets.items(), key=lambda item: -item[1].cost_s):
+                for k, args in rs.jobs.items():
+                    jobs[key, k] = (rs.fn, *args, False, kw)
+            n = min(self.run_workers, total)
+            _log(f"{' + '.join(sets)}: {total} runs side by side in {n} processes")
+            left = {key: len(rs.jobs) for key, rs in sets.items()}
+            ended = dict.fromkeys(sets, 0.0)
+            t0 = time.perf_counter()
+            for (key, k), res in in_processes(call, jobs, n):
+                sets[key].finish(k, res)
+                left[key] -= 1
+                if left[key] == 0:
+                    ended[key] = time.perf_counter() - t0
+            self.side_by_side.append(list(sets))
+            return {key: (rs.done(), ended[key]) for key, rs in sets.items()}
+        for key, rs in sets.items():
+            t0 = time.perf_counter()
+            for k, res in self.independent_runs(rs.label, rs.fn, rs.jobs):
+                rs.finish(k, res)
+            out[key] = (rs.done(), time.perf_counter() - t0)
+        return out
 
     def run(self, key: str):
         """Run registry entry ``key`` through its kind's handler; returns what it produced."""
@@ -359,6 +398,17 @@ def reproduce(
             client.close()
 
 
+def _independent_group(keys: list) -> list:
+    """The leading entries of ``keys`` (in run order) whose kinds give independent runs
+    (``Handler.independent``), when there are two or more of them; else []."""
+    group = []
+    for key in keys:
+        if HANDLERS[REGISTRY[key].kind].independent is None:
+            break
+        group.append(key)
+    return group if len(group) > 1 else []
+
+
 def _prefetch_figure_runs(rep: Reproduction, keys: list) -> None:
     """Before the first of consecutive kinds that plan their simulations (the figures, in
     run order), compute all those runs side by side (:meth:`Reproduction.prefetch`): they
@@ -386,13 +436,25 @@ def _reproduce(
     produced: dict = {}
     # Kinds run in their handler's order (Table 2 first: the figures use its tuned gains).
     order = sorted(keys, key=lambda k: HANDLERS[REGISTRY[k].kind].order)
-    for i, key in enumerate(order):
+    i = 0
+    while i < len(order):
+        group = _independent_group(order[i:])
+        for key in group or order[i : i + 1]:
+            _log(f"{key} ({REGISTRY[key].paper_ref}): start")
+        if group:  # consecutive entries of independent runs: one pool (Reproduction.run_sets)
+            sets = {key: HANDLERS[REGISTRY[key].kind].independent(rep, key) for key in group}
+            for key, (value, seconds) in rep.run_sets(sets).items():
+                produced[key], rep.timings[key] = value, seconds
+                _log(f"{key}: done in {seconds:.1f} s")
+            i += len(group)
+            continue
+        key = order[i]
         t0 = time.perf_counter()
-        _log(f"{key} ({REGISTRY[key].paper_ref}): start")
         _prefetch_figure_runs(rep, order[i:])
         produced[key] = rep.run(key)
         rep.timings[key] = time.perf_counter() - t0
         _log(f"{key}: done in {rep.timings[key]:.1f} s")
+        i += 1
     rep.timings["total"] = time.perf_counter() - t_all
     provenance = {
         "package": "ehss",
@@ -403,6 +465,7 @@ def _reproduce(
         "workers": scheduler or workers,
         "experiments": order,
         "wall_time_s": {k: round(v, 2) for k, v in rep.timings.items()},
+        "side_by_side": rep.side_by_side,
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
     _write_json(rep.out / "config.json", {k: s.to_dict() for k, s in rep.specs.items()})

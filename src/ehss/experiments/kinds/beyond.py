@@ -23,11 +23,12 @@ from ..common import (
     reload_run,
     write_convergence,
 )
-from ..handlers import register_kind
+from ..handlers import RunSet, register_kind
 from .table2 import _checkpoint_for
 
 
-def run(rep, key) -> dict:
+def runs(rep, key) -> RunSet:
+    """Every tuned controller's runs as one set."""
     spec = rep.spec(key)
     plans = {name: _plan(rep, spec, name) for name in spec.tune_controllers}
     jobs, fps = {}, {}
@@ -35,9 +36,20 @@ def run(rep, key) -> dict:
         for k, seed, fp, ckpt, resume in plan["todo"]:
             jobs[name, k] = (plan["func"], name, spec, seed, ckpt, resume)
             fps[name, k] = fp
-    for (name, k), res in rep.independent_runs("beyond", _abc_run, jobs):  # saved as each ends
-        plans[name]["runs"][k] = _finish_run(plans[name], spec, name, k, fps[name, k], res)
-    return {name: _summarize(name, plan) for name, plan in plans.items()}
+
+    def finish(job, res):  # saved as each run ends
+        name, k = job
+        plans[name]["runs"][k] = _finish_run(plans[name], spec, name, k, fps[job], res)
+
+    def done():
+        return {name: _summarize(name, plan) for name, plan in plans.items()}
+
+    n = spec.n_runs * max(1, len(spec.tune_controllers))
+    return RunSet("beyond", _abc_run, jobs, finish, done, spec.expected_time_s / n)
+
+
+def run(rep, key) -> dict:
+    return rep.run_sets({key: runs(rep, key)})[key][0]
 
 
 def _plan(rep, spec, name: str) -> dict:
@@ -157,4 +169,4 @@ def section(rep, produced):
     }  # fmt: skip
 
 
-register_kind("beyond", run=run, section=section, order=5)
+register_kind("beyond", run=run, section=section, order=5, independent=runs)

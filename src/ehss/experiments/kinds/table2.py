@@ -24,13 +24,12 @@ from ..common import (
     reload_run,
     write_convergence,
 )
-from ..handlers import register_kind
+from ..handlers import RunSet, register_kind
 from ..registry import REGISTRY, ExperimentSpec
 
 
-def run(rep, key) -> dict:
-    """Both variants' runs, all in one ``Reproduction.independent_runs`` (one pool of
-    processes by default: the paper variant's longer runs first, then the
+def runs(rep, key) -> RunSet:
+    """Both variants' runs as one set (the paper variant's longer runs first, then the
     certainty-equivalence ones fill the processes as they free up)."""
     spec = rep.spec(key)
     plans = {variant: _plan(rep, spec, variant) for variant in spec.variants}
@@ -39,11 +38,22 @@ def run(rep, key) -> dict:
         for k, seed, fp, ckpt, resume in plan["todo"]:
             jobs[variant, k] = (plan["func"], spec, seed, ckpt, resume)
             meta[variant, k] = (seed, fp)
-    for (variant, k), res in rep.independent_runs("table2", _abc_run, jobs):  # saved as each ends
+
+    def finish(job, res):  # saved as each run ends
+        variant, k = job
         plans[variant]["runs"][k] = _finish_run(
-            plans[variant]["folder"], variant, spec, k, *meta[variant, k], res
+            plans[variant]["folder"], variant, spec, k, *meta[job], res
         )
-    return {variant: _summarize(spec, variant, plan) for variant, plan in plans.items()}
+
+    def done():
+        return {variant: _summarize(spec, variant, plan) for variant, plan in plans.items()}
+
+    n = spec.n_runs * len(spec.variants)
+    return RunSet("table2", _abc_run, jobs, finish, done, spec.expected_time_s / n)
+
+
+def run(rep, key) -> dict:
+    return rep.run_sets({key: runs(rep, key)})[key][0]
 
 
 def _plan(rep, spec: ExperimentSpec, variant: str) -> dict:
@@ -220,7 +230,7 @@ def section(rep, produced):
             "tables": tables}  # fmt: skip
 
 
-register_kind("table2", run=run, section=section, order=0)
+register_kind("table2", run=run, section=section, order=0, independent=runs)
 
 
 def _findings(rep, spec, summaries, produced) -> str:
