@@ -713,10 +713,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="run the independent tuning runs (Table 2, beyond, robust-tuning) in N "
-        "processes, each with an equal share of the cores (default: the usable cores, 1 "
-        "with --quick; same results; on two cores Table 2 took 0.87x, beyond 0.70x and "
-        "robust-tuning 0.84x the wall time with 2)",
+        help="run the independent tuning runs (Table 2, beyond, robust-tuning) and the "
+        "figures' simulations in N processes, each with an equal share of the cores "
+        "(default: the usable cores, 1 with --quick; same results; on two cores Table 2 "
+        "took 0.87x, beyond 0.70x, robust-tuning 0.84x and the figures 0.56x the wall time "
+        "with 2)",
     )
     r.add_argument(
         "--scheduler",

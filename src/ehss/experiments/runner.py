@@ -370,9 +370,10 @@ def reproduce(
     ``scheduler``, a Dask scheduler that does not answer within ``scheduler_timeout``
     seconds is a ValueError. Saved results of another configuration are redone on resume.
     ``run_workers`` > 1 runs the independent tuning runs (Table 2, ``beyond``,
-    ``robust-tuning``) in that many processes, each with an equal share of the cores as
-    threads (same results; on two cores with 2: Table 2 in 0.87x the wall time, ``beyond``
-    in 0.70x, ``robust-tuning`` in 0.84x, docs/numerics.md); default (None)
+    ``robust-tuning``; Table 2's and ``beyond``'s in one pool) and the figures' simulations
+    in that many processes, each with an equal share of the cores as threads (same results;
+    on two cores with 2: Table 2 in 0.87x the wall time, ``beyond`` in 0.70x,
+    ``robust-tuning`` in 0.84x, the figures in 0.56x, docs/numerics.md); default (None)
     :func:`default_run_workers`: the usable cores, 1 with ``quick``.
     """
     keys = list(keys)
