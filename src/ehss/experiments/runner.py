@@ -323,12 +323,14 @@ class Reproduction:
         :meth:`simulation` calls find them. One process, or fewer than two runs to do: nothing
         here (the kinds simulate them one after the other as before). Each run is the same
         computation either way (the single-run kernels do not use threads)."""
+        if self.run_workers <= 1:
+            return
         todo = {}
         for spec, label, controller in requests:
             path, fp = self._sim_key(spec, label, controller)
             if path not in todo and self._reusable(path, fp) is None:
                 todo[path] = (spec, label, controller, fp, self.objective(spec))
-        if self.run_workers <= 1 or len(todo) < 2:
+        if len(todo) < 2:
             return
         n = min(self.run_workers, len(todo))
         _log(f"figures: {len(todo)} simulations in {n} processes")
