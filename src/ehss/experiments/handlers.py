@@ -10,10 +10,11 @@ that use its gains). A kind whose runs are single simulations may also give
 ``rep.simulation`` for, so that the runner can compute those of consecutive such kinds
 side by side in processes first (``Reproduction.prefetch``). A kind whose work is
 independent tuning runs that read nothing another experiment writes (Table 2, ``beyond``)
-may give ``independent(rep, key)``: a :class:`RunSet`; the runner puts the runs of
-consecutive such kinds into one pool of processes (``Reproduction.run_sets``), the longest
-first, so that no core idles while a short experiment waits for its last run. Adding an experiment
-kind is one module under ``experiments/kinds/`` plus one import line there.
+gives ``independent(rep, key)`` instead of ``run``: a :class:`RunSet`; the runner puts
+the runs of consecutive such kinds into one pool of processes (``Reproduction.run_sets``),
+the longest first, so that no core idles while a short experiment waits for its last run.
+Adding an experiment kind is one module under ``experiments/kinds/`` plus one import line
+there.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ class RunSet:
 @dataclass(frozen=True)
 class Handler:
     kind: str
-    run: Callable
+    run: Callable | None  # None for a kind of independent runs (Reproduction.run_sets)
     section: Callable
     order: int = 50
     plan: Callable | None = None
@@ -53,10 +54,13 @@ HANDLERS: dict[str, Handler] = {}
 
 
 def register_kind(
-    kind: str, *, run: Callable, section: Callable, order: int = 50,
+    kind: str, *, run: Callable | None = None, section: Callable, order: int = 50,
     plan: Callable | None = None, independent: Callable | None = None,
 ) -> Handler:  # fmt: skip
-    """Register (or replace) the handler of an experiment kind."""
+    """Register (or replace) the handler of an experiment kind: ``run`` or, for a kind of
+    independent runs, ``independent``."""
+    if (run is None) == (independent is None):
+        raise ValueError(f"kind {kind!r}: give exactly one of run and independent")
     HANDLERS[kind] = Handler(kind=kind, run=run, section=section, order=order, plan=plan,
                              independent=independent)  # fmt: skip
     return HANDLERS[kind]

@@ -179,6 +179,12 @@ class Reproduction:
             return {"workers": self.client or self.scheduler or self.workers, "vectorized": False}
         return {"vectorized": True}
 
+    def _pooled(self, n_jobs: int, kw: dict) -> bool:
+        """Do ``n_jobs`` independent runs go to processes (:func:`~.common.in_processes`)?
+        Where there are several, ``run_workers`` > 1, and candidates go to the compiled batch
+        (``kw``, :meth:`eval_kwargs`), not to a pool or cluster of their own."""
+        return self.run_workers > 1 and n_jobs > 1 and kw.get("vectorized", False)
+
     def independent_runs(self, label: str, fn, jobs: dict):
         """Yield ``(key, fn(*args, progress, eval_kwargs))`` for each ``key: args`` of
         ``jobs`` (an experiment's independent tuning runs), as each finishes: in
@@ -186,7 +192,7 @@ class Reproduction:
         runs and candidates go to the compiled batch, else one after the other here (with
         the progress bar). Each run is the same computation either way."""
         kw = self.eval_kwargs()
-        if self.run_workers > 1 and len(jobs) > 1 and kw.get("vectorized", False):
+        if self._pooled(len(jobs), kw):
             n = min(self.run_workers, len(jobs))
             _log(f"{label}: {len(jobs)} runs in {n} processes")
             yield from in_processes(fn, {k: (*a, False, kw) for k, a in jobs.items()}, n)
@@ -205,8 +211,7 @@ class Reproduction:
         is the same computation either way."""
         kw = self.eval_kwargs()
         total = sum(len(s.jobs) for s in sets.values())
-        out = {}
-        if len(sets) > 1 and self.run_workers > 1 and total > 1 and kw.get("vectorized"):
+        if len(sets) > 1 and self._pooled(total, kw):
             jobs = {}
             for key, rs in sorted(sets.items(), key=lambda item: -item[1].cost_s):
                 for k, args in rs.jobs.items():
@@ -223,6 +228,7 @@ class Reproduction:
                     ended[key] = time.perf_counter() - t0
             self.side_by_side.append(list(sets))
             return {key: (rs.done(), ended[key]) for key, rs in sets.items()}
+        out = {}
         for key, rs in sets.items():
             t0 = time.perf_counter()
             for k, res in self.independent_runs(rs.label, rs.fn, rs.jobs):
@@ -231,8 +237,12 @@ class Reproduction:
         return out
 
     def run(self, key: str):
-        """Run registry entry ``key`` through its kind's handler; returns what it produced."""
-        return HANDLERS[self.spec(key).kind].run(self, key)
+        """Run registry entry ``key`` through its kind's handler (a kind of independent runs
+        through :meth:`run_sets`); returns what it produced."""
+        handler = HANDLERS[self.spec(key).kind]
+        if handler.independent is not None:
+            return self.run_sets({key: handler.independent(self, key)})[key][0]
+        return handler.run(self, key)
 
     def tuned_gains(self, variant: str) -> tuple[tuple[float, float], str]:
         """Best ABC gains of Table 2 for ``variant`` if run, else the paper's optimum."""
@@ -401,29 +411,24 @@ def reproduce(
             client.close()
 
 
-def _independent_group(keys: list) -> list:
-    """The leading entries of ``keys`` (in run order) whose kinds give independent runs
-    (``Handler.independent``), when there are two or more of them; else []."""
-    group = []
+def _leading(keys: list, hook: str) -> list:
+    """The leading entries of ``keys`` (in run order) whose kinds give ``hook`` (a
+    :class:`~.handlers.Handler` field: ``plan`` or ``independent``)."""
+    out = []
     for key in keys:
-        if HANDLERS[REGISTRY[key].kind].independent is None:
+        if getattr(HANDLERS[REGISTRY[key].kind], hook) is None:
             break
-        group.append(key)
-    return group if len(group) > 1 else []
+        out.append(key)
+    return out
 
 
 def _prefetch_figure_runs(rep: Reproduction, keys: list) -> None:
-    """Before the first of consecutive kinds that plan their simulations (the figures, in
-    run order), compute all those runs side by side (:meth:`Reproduction.prefetch`): they
+    """At the first of consecutive kinds that plan their simulations (the figures, in run
+    order), compute all those runs side by side (:meth:`Reproduction.prefetch`): they
     depend on what came before them (the tuned gains of Table 2 and ``beyond``), not on each
     other. The time goes to the first of those entries in the log and provenance."""
-    batch = []
-    for key in keys:
-        plan = HANDLERS[REGISTRY[key].kind].plan
-        if plan is None:
-            break
-        batch.extend(plan(rep, key))
-    rep.prefetch(batch)
+    rep.prefetch([item for key in _leading(keys, "plan")
+                  for item in HANDLERS[REGISTRY[key].kind].plan(rep, key)])  # fmt: skip
 
 
 def _reproduce(
@@ -441,7 +446,8 @@ def _reproduce(
     order = sorted(keys, key=lambda k: HANDLERS[REGISTRY[k].kind].order)
     i = 0
     while i < len(order):
-        group = _independent_group(order[i:])
+        group = _leading(order[i:], "independent")
+        group = group if len(group) > 1 else []
         for key in group or order[i : i + 1]:
             _log(f"{key} ({REGISTRY[key].paper_ref}): start")
         if group:  # consecutive entries of independent runs: one pool (Reproduction.run_sets)
@@ -453,7 +459,8 @@ def _reproduce(
             continue
         key = order[i]
         t0 = time.perf_counter()
-        _prefetch_figure_runs(rep, order[i:])
+        if i == 0 or HANDLERS[REGISTRY[order[i - 1]].kind].plan is None:
+            _prefetch_figure_runs(rep, order[i:])  # once, at the first of a planning block
         produced[key] = rep.run(key)
         rep.timings[key] = time.perf_counter() - t0
         _log(f"{key}: done in {rep.timings[key]:.1f} s")

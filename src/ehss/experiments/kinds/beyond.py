@@ -48,10 +48,6 @@ def runs(rep, key) -> RunSet:
     return RunSet("beyond", _abc_run, jobs, finish, done, spec.expected_time_s / n)
 
 
-def run(rep, key) -> dict:
-    return rep.run_sets({key: runs(rep, key)})[key][0]
-
-
 def _plan(rep, spec, name: str) -> dict:
     """Controller ``name``'s objective, its saved runs and the runs still to do."""
     folder = rep.out / "beyond" / name
@@ -169,4 +165,4 @@ def section(rep, produced):
     }  # fmt: skip
 
 
-register_kind("beyond", run=run, section=section, order=5, independent=runs)
+register_kind("beyond", section=section, order=5, independent=runs)

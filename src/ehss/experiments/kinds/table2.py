@@ -52,10 +52,6 @@ def runs(rep, key) -> RunSet:
     return RunSet("table2", _abc_run, jobs, finish, done, spec.expected_time_s / n)
 
 
-def run(rep, key) -> dict:
-    return rep.run_sets({key: runs(rep, key)})[key][0]
-
-
 def _plan(rep, spec: ExperimentSpec, variant: str) -> dict:
     """Variant ``variant``'s objective, its saved runs (on resume) and the runs still to do."""
     folder = rep.out / "table2" / variant
@@ -230,7 +226,7 @@ def section(rep, produced):
             "tables": tables}  # fmt: skip
 
 
-register_kind("table2", run=run, section=section, order=0, independent=runs)
+register_kind("table2", section=section, order=0, independent=runs)
 
 
 def _findings(rep, spec, summaries, produced) -> str:
