@@ -67,7 +67,10 @@ P_DSTEP, P_DSTEPT = 29, 30  # d(t) += step for t >= step_time
 P_DNOISE, P_DNHOLD, P_DNSEED = 31, 32, 33  # d(t) += bounded piecewise-constant noise
 P_SNX, P_SNV, P_SNP, P_SNA = 34, 35, 36, 37  # sensor noise std of xi1, xi2, xi3, acceleration
 P_SQX, P_SDELAY, P_SSEED = 38, 39, 40  # position quantum [m], one-sample delay, noise seed
-N_PLANT = 41
+# Valve flow branch: 0 = the sign of u (the model); +1 / -1 = that branch's law extended across
+# u = 0 (set only by an integrator that locates the switch, kernels/sdirk.py).
+P_UMODE = 41
+N_PLANT = 42
 
 # The plant's states, named once: (xi1 [m], xi2 [m/s], xi3 [Pa]); controller states follow.
 STATE_LABELS = ("xi1", "xi2", "xi3")
@@ -559,10 +562,21 @@ def orifice_root(dp, p_lam):
 @nb.njit(cache=True, inline="always")
 def pressure_rate(xi2, xi3, u, p, pd):
     """Load-pressure rate xi3' [Pa/s] (MyEq4, third line) at supply difference ``pd`` [Pa];
-    the sqrt argument is clamped at 0."""
-    s = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
+    the sqrt argument is clamped at 0.
+
+    The law switches branch with the sign of u (which valve edges open): the flow's sqrt
+    argument and the leakage's |u| change there, so xi3' is continuous at u = 0 (both terms
+    meet at u = 0) but its slope in u jumps (by about half of it at Table 1's leakage gain).
+    With ``p[P_UMODE]`` = +1 or -1 the branch is frozen: that branch's expressions continued
+    across u = 0, smooth, for an integrator that ends its steps on the switch.
+    """
+    mode = p[P_UMODE]
+    if mode != 0.0:
+        s = mode
+    else:
+        s = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
     flow = p[P_K] * u * orifice_root(pd - s * xi3, p[P_PLAM])
-    leak = p[P_ALPHA] * xi3 / (1.0 + p[P_GAMMA] * abs(u))
+    leak = p[P_ALPHA] * xi3 / (1.0 + p[P_GAMMA] * (s * u))
     return 4.0 * p[P_B] / p[P_VT] * (flow - leak - p[P_S] * xi2)
 
 

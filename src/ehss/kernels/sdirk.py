@@ -13,7 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ..plant import P_PD
+from ..plant import P_PD, P_UMODE
 from .bdf import bdf_core
 from .common import (
     M_NREJ,
@@ -28,6 +28,7 @@ from .common import (
     _record,
     _track_u,
     closed_loop,
+    control_only,
     fd_jacobian,
     start_run,
 )
@@ -64,6 +65,12 @@ NEWTON_KAPPA = 0.01
 # references keep the substitutions, whose round-off is smaller (tests/test_linalg.py).
 INVERSE_RTOL = 1e-9
 
+
+# The valve switch u = 0 is located to this fraction of the step that crosses it.
+SWITCH_RTOL = 1e-9
+# A step shortened to end at the switch that ends short of it switches there when u has
+# fallen below this fraction of its value at the step's start.
+SWITCH_NEAR = 1e-2
 
 # After an interpolation check fails, this many steps land on the grid before crossing again.
 LAND_AFTER_MISS = 8
@@ -130,6 +137,37 @@ def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
     return c
 
 
+@nb.njit(cache=True)
+def _switch_time(t, h, y, f0, Y, f1, u0, u1, pp, rp, cp, dp, yt, scratch):
+    """Where u changes sign on a step [t, t + h] whose endpoint u values u0, u1 have
+    opposite signs: Illinois regula falsi on u at the step's cubic Hermite states (the
+    frozen-branch trajectory, smooth). Returns a time at or just past the switch [s]."""
+    a, b = t, t + h
+    ua, ub = u0, u1
+    side = 0
+    for _ in range(60):
+        if b - a <= SWITCH_RTOL * h:
+            break
+        c = b - ub * (b - a) / (ub - ua)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        _hermite(c, t, h, y, f0, Y, f1, yt)
+        uc = control_only(c, yt, pp, rp, cp, dp, scratch)
+        if uc == 0.0:
+            return c
+        if (uc > 0.0) == (ub > 0.0):
+            b, ub = c, uc
+            if side == 1:
+                ua *= 0.5
+            side = 1
+        else:
+            a, ua = c, uc
+            if side == -1:
+                ub *= 0.5
+            side = -1
+    return b
+
+
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
 def sdirk_run(
     x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
@@ -155,6 +193,9 @@ def sdirk_run(
     """
     n = x0.shape[0]
     pd = pp[P_PD]
+    # The plant vector with the valve's flow branch frozen between switches (P_UMODE).
+    pw = pp.copy()
+    pw[P_UMODE] = 0.0
     f0 = np.empty(n)
     f1 = np.empty(n)
     fp = np.empty(n)
@@ -195,14 +236,14 @@ def sdirk_run(
         j_next = n_start * refine + 1
         t = n_start * refine * dt_store
         y = y_end[:n].copy()
-        u = closed_loop(t, y, pp, rp, cp, dp, f0)
+        u = closed_loop(t, y, pw, rp, cp, dp, f0)
         nrhs = int(m[M_NRHS]) + 1
         nstep = int(m[M_NSTEP])
         nrej = int(m[M_NREJ])
         h = min(y_end[n], h_max)
     else:
         y, u, n_out, dt_store, ok = start_run(
-            x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
+            x0, t_final, pw, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
         )
         m[M_NRHS] += wasted
         if not ok:
@@ -213,6 +254,12 @@ def sdirk_run(
         h = h_init
         nstep = 0
         nrej = 0
+    # The valve's flow branch (the sign of u) is frozen over each step; a step whose end
+    # has the other sign is redone to end just past the switch, located on the step's
+    # interpolant, and the branch changes there: no step straddles the kink of xi3' in u.
+    mode = 1.0 if u >= 0.0 else -1.0
+    pw[P_UMODE] = mode
+    located = False  # the step being taken was shortened to end at a located switch
     win = np.array([-1.0, 0.0])
     t_end = n_out * dt_store
     need_jac = True
@@ -230,7 +277,7 @@ def sdirk_run(
             m[M_TFAIL] = t
             break
         if need_jac:
-            fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+            fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
             nrhs += n
             fresh = True
             need_jac = False
@@ -275,7 +322,7 @@ def sdirk_run(
                 ok = False
                 held[:] = False
                 for it in range(10):
-                    closed_loop(ts, Y, pp, rp, cp, dp, fp)
+                    closed_loop(ts, Y, pw, rp, cp, dp, fp)
                     nrhs += 1
                     for i in range(n):
                         dY[i] = base[i] + h * _SG * fp[i] - Y[i]
@@ -327,7 +374,7 @@ def sdirk_run(
                 nrej += 1
                 if not fresh:
                     # A stale Jacobian may be to blame: refresh it before shortening h.
-                    fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+                    fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
                     nrhs += n
                     fresh = True
                 else:
@@ -364,8 +411,25 @@ def sdirk_run(
         need_jac = theta_max > JAC_THETA
         fresh = False
         t_new = t + h
-        u = closed_loop(t_new, Y, pp, rp, cp, dp, f1)
+        u = closed_loop(t_new, Y, pw, rp, cp, dp, f1)
         nrhs += 1
+        switch = u * mode < 0.0
+        if switch and not located:
+            ts = _switch_time(t, h, y, f0, Y, f1, u0, u, pw, rp, cp, dp, yt, fp)
+            if ts - t > SWITCH_RTOL * h:
+                # redo the step to end at the switch (the same Jacobian)
+                located = True
+                h = ts - t
+                nrej += 1
+                continue
+            # the step starts on the switch: change the branch here and step again
+            mode = -mode
+            pw[P_UMODE] = mode
+            closed_loop(t, y, pw, rp, cp, dp, f0)
+            nrhs += 1
+            need_jac = True
+            nrej += 1
+            continue
         # Grid points strictly inside (t, t_new): u interpolated, checked, else redo.
         j_last = j_next
         while j_last <= n_out and j_last * dt_store < t_new - 1e-12 * max(1.0, t_new):
@@ -385,6 +449,7 @@ def sdirk_run(
                 land = LAND_AFTER_MISS
                 h = j_next * dt_store - t
                 nrej += 1
+                located = False  # a switch inside the shorter step is located again
                 continue
             for j in range(j_next, j_last):
                 tj = j * dt_store
@@ -396,6 +461,18 @@ def sdirk_run(
             t_new = j_next * dt_store
             _record(j_next, t_new, Y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
             j_next += 1
+        if located and not switch:
+            # ended a hair before the located switch (the interpolant's accuracy): switch
+            # here when u has fallen close to zero over the step, else step on as usual
+            switch = abs(u) <= SWITCH_NEAR * abs(u0)
+        located = False
+        if switch:
+            # this step ends at the located switch: the other branch from here on
+            mode = -mode
+            pw[P_UMODE] = mode
+            u = closed_loop(t_new, Y, pw, rp, cp, dp, f1)
+            nrhs += 1
+            need_jac = True
         th[0], th[1] = th[1], t
         uh[0], uh[1] = uh[1], u0
         x1_prev = y[0]
