@@ -16,8 +16,11 @@ from ehss.plant import (
     EHSSParams,
     LoadModel,
     Plant,
+    P_PD,
+    P_UMODE,
     orifice_root,
     plant_from_name,
+    pressure_rate,
 )
 
 # Table 1, written out again here so a wrong default in the package is caught.
@@ -150,6 +153,36 @@ def test_orifice_region_reaches_the_plant_rhs():
     x = (0.0, 0.0, PD * (1 + 1e-6))
     f = plant_from_name("nominal", disturbance=Disturbance.zero()).rhs(0.0, x, u)[2]
     assert f == pytest.approx(-c * ALPHA * x[2] / (1 + GAMMA * u), rel=1e-12)
+
+
+def test_valve_branch_switches_with_u_and_frozen_branches_continue_it_smoothly():
+    """xi3' switches branch at u = 0 (sqrt(P_d -+ xi3), |u| in the leakage): continuous,
+    with a slope jump in u computed here by hand; a frozen branch (P_UMODE = +-1, what SDIRK
+    integrates between located switches) is the model on its own side and smooth across 0."""
+    p = plant_from_name("nominal", disturbance=Disturbance.zero()).to_vector()
+    pd, xi2, xi3 = p[P_PD], 0.01, 2e6
+    assert p[P_UMODE] == 0.0  # the model's own switching by default
+
+    def rate(u, mode):
+        q = p.copy()
+        q[P_UMODE] = mode
+        return pressure_rate(xi2, xi3, u, q, pd)
+
+    for u in (1e-3, 1e-6):
+        assert rate(u, 1.0) == rate(u, 0.0) and rate(-u, -1.0) == rate(-u, 0.0)
+        assert rate(u, -1.0) != rate(u, 0.0)
+    assert rate(0.0, 1.0) == rate(0.0, -1.0) == rate(0.0, 0.0)
+    du = 1e-9
+    right = (rate(du, 0.0) - rate(0.0, 0.0)) / du
+    left = (rate(0.0, 0.0) - rate(-du, 0.0)) / du
+    c = 4 * B / VT
+    jump = c * (K * (math.sqrt(PD - xi3) - math.sqrt(PD + xi3)) + 2 * ALPHA * GAMMA * xi3)
+    assert right - left == pytest.approx(jump, rel=1e-4)
+    assert abs(jump) > 0.3 * abs(right)  # the leakage term makes it a large kink
+    for mode in (1.0, -1.0):  # one slope through 0
+        r = (rate(du, mode) - rate(0.0, mode)) / du
+        lft = (rate(0.0, mode) - rate(-du, mode)) / du
+        assert r == pytest.approx(lft, rel=1e-5)
 
 
 @pytest.mark.parametrize(

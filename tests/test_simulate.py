@@ -408,6 +408,34 @@ def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
     assert whole.objective == none.objective and whole.stats["steps"] == none.stats["steps"]
 
 
+def test_sdirk_ends_its_steps_on_the_valve_switch():
+    """u changes sign once in this lambda = 16 step response (near 0.21 s), where xi3' has
+    a kink in u (the orifice's branch and the leakage's |u|). SDIRK ends a step on the
+    located switch instead of straddling it: Obj and e1 as scipy Radau's (measured 2.8e-8
+    relative and 5.2e-9 m; 7 571 RHS evaluations against 10 156 when steps straddled)."""
+    ctrl = paper(16.0, 2.7069412997418423e-10)
+    run = simulate(PLANT, ctrl, STEP)
+    ref = simulate(PLANT, ctrl, STEP, integrator=RADAU)
+    assert run.success and ref.success
+    assert np.count_nonzero(np.diff(np.sign(run.u)) != 0) == 1
+    assert abs(run.objective - ref.objective) <= 2e-7 * ref.objective
+    assert np.max(np.abs(run.e1 - ref.e1)) < 5e-8
+
+
+def test_a_steep_valve_switch_in_the_start_up_is_located_without_underflow():
+    """SDIRK from t = 0 at (10.3413, 2.55e-8): at 3.8 ms u falls from +0.67 A to -1.26 A
+    within 4 ns. The step shortened to the located switch ends a hair short of it (the
+    interpolant is no better there), with u down to 0.8 % of its start: the branch changes
+    there (SWITCH_NEAR) instead of locating ever closer until the step size underflows
+    (what the first version of the switch location did). Agrees with rtol 1e-9."""
+    ctrl = paper(10.341313813140946, 2.553244960601728e-08)
+    run = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk", bdf_startup=0.0))
+    ref = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk", rtol=1e-9, bdf_startup=0.0))
+    assert run.success and ref.success
+    assert abs(run.objective - ref.objective) <= 1e-7 * ref.objective
+    assert np.max(np.abs(run.e1 - ref.e1)) < 1e-6
+
+
 def test_a_failed_bdf_start_up_falls_back_to_sdirk_from_zero():
     """Scenario 8 of the robustness study (a perturbed plant) under Table 2-like gains: BDF
     underflows at t = 4.4 ms, where the load pressure leaves P_d. That is no verdict on the

@@ -3,7 +3,8 @@ simplified Newton iterations on each stage and a filtered error estimate; the de
 Newton, unlike a Rosenbrock linearisation, copes with the paper variant's boundary layer
 M^2 h / (M |h| + eps), whose curvature is extreme, and with the orifice law pinned at
 supply pressure. Steps cross output points where u, interpolated directly from step
-endpoints, passes an error check, and land on them elsewhere.
+endpoints, passes an error check, and land on them elsewhere. Steps end on the valve
+switch u = 0, where the orifice law changes branch (located, not straddled).
 """
 
 from __future__ import annotations
@@ -190,6 +191,16 @@ def sdirk_run(
     point. u is never re-evaluated at interpolated states: the paper variant's high-gain
     law turns a state interpolation error of 1e-9 into a 1e-3 relative error of u^2.
     States on the grid (e1, storage) are cubic Hermite between step endpoints.
+
+    The valve switch: the orifice law changes branch with the sign of u (``P_UMODE`` in
+    :mod:`ehss.plant`), a kink of xi3' in u that a step straddling it cannot resolve
+    (simplified Newton on a Jacobian from one side contracts at rates near 1 and fails
+    again and again). Each step therefore runs on the branch of u at its start, continued
+    smoothly across u = 0; a step whose end has the other sign is redone to end at the
+    switch, located by regula falsi on u along the step's interpolant (``_switch_time``),
+    and the branch changes there. Every step integrates a smooth right-hand side, and the
+    solution is the model's (1.6e-7 relative in Obj at most on 40 Table 2 candidates; 12 %
+    fewer RHS evaluations at lambda = 16, docs/numerics.md).
     """
     n = x0.shape[0]
     pd = pp[P_PD]
@@ -260,6 +271,7 @@ def sdirk_run(
     mode = 1.0 if u >= 0.0 else -1.0
     pw[P_UMODE] = mode
     located = False  # the step being taken was shortened to end at a located switch
+    flips = 0  # branch changes at the current t without a step taken (a guard against Zeno)
     win = np.array([-1.0, 0.0])
     t_end = n_out * dt_store
     need_jac = True
@@ -413,7 +425,7 @@ def sdirk_run(
         t_new = t + h
         u = closed_loop(t_new, Y, pw, rp, cp, dp, f1)
         nrhs += 1
-        switch = u * mode < 0.0
+        switch = pw[P_UMODE] != 0.0 and u * mode < 0.0
         if switch and not located:
             ts = _switch_time(t, h, y, f0, Y, f1, u0, u, pw, rp, cp, dp, yt, fp)
             if ts - t > SWITCH_RTOL * h:
@@ -422,9 +434,12 @@ def sdirk_run(
                 h = ts - t
                 nrej += 1
                 continue
-            # the step starts on the switch: change the branch here and step again
+            # the step starts on the switch: change the branch here and step again; a branch
+            # that sends u straight back (twice) leaves this one step to the model's own
+            # switching (pw[P_UMODE] = 0), as without location
             mode = -mode
-            pw[P_UMODE] = mode
+            flips += 1
+            pw[P_UMODE] = mode if flips <= 2 else 0.0
             closed_loop(t, y, pw, rp, cp, dp, f0)
             nrhs += 1
             need_jac = True
@@ -466,9 +481,11 @@ def sdirk_run(
             # here when u has fallen close to zero over the step, else step on as usual
             switch = abs(u) <= SWITCH_NEAR * abs(u0)
         located = False
-        if switch:
-            # this step ends at the located switch: the other branch from here on
-            mode = -mode
+        flips = 0
+        if switch or pw[P_UMODE] == 0.0:
+            # this step ends at the located switch: the other branch from here on (or, after
+            # a step under the model's switching, the branch of u's sign)
+            mode = -mode if switch else (1.0 if u >= 0.0 else -1.0)
             pw[P_UMODE] = mode
             u = closed_loop(t_new, Y, pw, rp, cp, dp, f1)
             nrhs += 1
