@@ -11,13 +11,13 @@ from scipy.optimize import brentq
 
 from ehss import references as R
 from ehss.plant import (
+    P_PD,
+    P_UMODE,
     PAPER,
     Disturbance,
     EHSSParams,
     LoadModel,
     Plant,
-    P_PD,
-    P_UMODE,
     orifice_root,
     plant_from_name,
     pressure_rate,
