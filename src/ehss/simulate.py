@@ -9,7 +9,8 @@ Integrators (``Integrator.method``):
   amplify their error). The Newton iteration is what copes with the strongly nonlinear
   boundary layer of the paper variant's v and the orifice law at supply pressure, where a
   linearly implicit method crawls. Its first ``Integrator.bdf_startup`` seconds are
-  integrated by BDF.
+  integrated by BDF. Its steps end on the valve switch u = 0, where the orifice law changes
+  branch (located, each step on one smooth branch; kernels/sdirk.py).
 - ``"bdf"``: compiled variable-order BDF/NDF (orders 1-5) with box-constrained Newton for
   the estimates, 3-10x fewer RHS evaluations on smooth, well-damped loops; ``auto`` runs it
   where the controller's ``auto_method`` says so (the certainty-equivalence reading), not
