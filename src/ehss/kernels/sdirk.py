@@ -199,7 +199,7 @@ def sdirk_run(
     smoothly across u = 0; a step whose end has the other sign is redone to end at the
     switch, located by regula falsi on u along the step's interpolant (``_switch_time``),
     and the branch changes there. Every step integrates a smooth right-hand side, and the
-    solution is the model's (1.6e-7 relative in Obj at most on 40 Table 2 candidates; 12 %
+    solution is the model's (1.3e-7 relative in Obj at most on 40 Table 2 candidates; 12 %
     fewer RHS evaluations at lambda = 16, docs/numerics.md).
     """
     n = x0.shape[0]
@@ -429,7 +429,8 @@ def sdirk_run(
         if switch and not located:
             ts = _switch_time(t, h, y, f0, Y, f1, u0, u, pw, rp, cp, dp, yt, fp)
             if ts - t > SWITCH_RTOL * h:
-                # redo the step to end at the switch (the same Jacobian)
+                # redo the step to end at the switch (its Jacobian kept unless Newton's
+                # contraction asked for a new one)
                 located = True
                 h = ts - t
                 nrej += 1
