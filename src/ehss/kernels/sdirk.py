@@ -268,8 +268,7 @@ def sdirk_run(
     # The valve's flow branch (the sign of u) is frozen over each step; a step whose end
     # has the other sign is redone to end just past the switch, located on the step's
     # interpolant, and the branch changes there: no step straddles the kink of xi3' in u.
-    mode = 1.0 if u >= 0.0 else -1.0
-    pw[P_UMODE] = mode
+    pw[P_UMODE] = 1.0 if u >= 0.0 else -1.0
     located = False  # the step being taken was shortened to end at a located switch
     flips = 0  # branch changes at the current t without a step taken (a guard against Zeno)
     win = np.array([-1.0, 0.0])
@@ -425,7 +424,7 @@ def sdirk_run(
         t_new = t + h
         u = closed_loop(t_new, Y, pw, rp, cp, dp, f1)
         nrhs += 1
-        switch = pw[P_UMODE] != 0.0 and u * mode < 0.0
+        switch = u * pw[P_UMODE] < 0.0  # never on a step under the model's switching (0)
         if switch and not located:
             ts = _switch_time(t, h, y, f0, Y, f1, u0, u, pw, rp, cp, dp, yt, fp)
             if ts - t > SWITCH_RTOL * h:
@@ -438,9 +437,8 @@ def sdirk_run(
             # the step starts on the switch: change the branch here and step again; a branch
             # that sends u straight back (twice) leaves this one step to the model's own
             # switching (pw[P_UMODE] = 0), as without location
-            mode = -mode
             flips += 1
-            pw[P_UMODE] = mode if flips <= 2 else 0.0
+            pw[P_UMODE] = -pw[P_UMODE] if flips <= 2 else 0.0
             closed_loop(t, y, pw, rp, cp, dp, f0)
             nrhs += 1
             need_jac = True
@@ -486,8 +484,7 @@ def sdirk_run(
         if switch or pw[P_UMODE] == 0.0:
             # this step ends at the located switch: the other branch from here on (or, after
             # a step under the model's switching, the branch of u's sign)
-            mode = -mode if switch else (1.0 if u >= 0.0 else -1.0)
-            pw[P_UMODE] = mode
+            pw[P_UMODE] = -pw[P_UMODE] if switch else (1.0 if u >= 0.0 else -1.0)
             u = closed_loop(t_new, Y, pw, rp, cp, dp, f1)
             nrhs += 1
             need_jac = True
