@@ -28,6 +28,7 @@ _STAMP = _ROOT / "__pycache__" / "numba-source.sha256"
 
 # Package modules, relative to the package root, whose source compiled code depends on.
 KERNEL_SOURCES = (
+    "_jit.py",
     "analysis/_control.py",
     "analysis/identify.py",
     "analysis/linearize.py",

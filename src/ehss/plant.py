@@ -40,6 +40,8 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from ._jit import LEAF
+
 __all__ = [
     "Disturbance",
     "EHSSParams",
@@ -459,26 +461,26 @@ def plant_from_name(name: str, params: EHSSParams = PAPER, **kw) -> Plant:
 # Compiled kernels. Argument order follows python-control: (t, x, u, params).
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def regressor(xi1, xi2, xi3):
     """phi(xi) = [1, xi1^2, xi2^2, xi3^2] (PAPER-SPEC 1, MyEq85)."""
     return 1.0, xi1 * xi1, xi2 * xi2, xi3 * xi3
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def stiffness(xi1, xi2, xi3, p):
     """True beta(xi) = theta^T phi(xi) [N/m]."""
     f0, f1, f2, f3 = regressor(xi1, xi2, xi3)
     return p[P_THETA] * f0 + p[P_THETA + 1] * f1 + p[P_THETA + 2] * f2 + p[P_THETA + 3] * f3
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def friction(xi2, p):
     """True b(xi) = b0 + Delta f(xi) [kg/s]."""
     return p[P_B0] + p[P_FC] + p[P_FA] * math.tanh(xi2 / p[P_FV])
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def hash_uniform(seed, k, channel):
     """Counter-based uniform in [0, 1) from (seed, k, channel): splitmix64 finaliser."""
     z = np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)
@@ -492,7 +494,7 @@ def hash_uniform(seed, k, channel):
     return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def hash_normal(seed, k, channel):
     """Standard normal from (seed, k, channel) by Box-Muller on two counter-based uniforms."""
     u1 = hash_uniform(seed, k, 2 * channel)
@@ -500,7 +502,7 @@ def hash_normal(seed, k, channel):
     return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def disturbance(t, p):
     """d(t) [m/s] (see :class:`Disturbance`); every extra term is exactly 0 by default."""
     d = p[P_D0]
@@ -514,7 +516,7 @@ def disturbance(t, p):
     return d
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def mass_at(t, p):
     """m_t(t) [kg] (:class:`Variation`); exactly p[P_M] when the amplitude is 0."""
     if p[P_MAMP] == 0.0:
@@ -522,7 +524,7 @@ def mass_at(t, p):
     return p[P_M] * (1.0 + p[P_MAMP] * math.sin(p[P_MW] * t + p[P_MPH]))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def pressure_difference_at(t, p):
     """P_d(t) = P_s(t) - P_r [Pa] (:class:`Variation`); exactly p[P_PD] when constant."""
     pd = p[P_PD]
@@ -536,20 +538,20 @@ def pressure_difference_at(t, p):
     return pd
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def acceleration(xi1, xi2, xi3, p):
     """Rod acceleration xi2' [m/s^2] at the constant mass p[P_M] (MyEq4); the paper's f(xi)."""
     return (p[P_S] * xi3 - friction(xi2, p) * xi2 - stiffness(xi1, xi2, xi3, p) * xi1) / p[P_M]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def acceleration_at(t, xi1, xi2, xi3, p):
     """Rod acceleration xi2' [m/s^2] of the true plant at time t (mass m_t(t))."""
     force = p[P_S] * xi3 - friction(xi2, p) * xi2 - stiffness(xi1, xi2, xi3, p) * xi1
     return force / mass_at(t, p)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def orifice_root(dp, p_lam):
     """sqrt(dp) [Pa^1/2] for dp >= p_lam; C1 quadratic below (laminar transition); 0 at dp <= 0."""
     if dp <= 0.0:
@@ -559,7 +561,7 @@ def orifice_root(dp, p_lam):
     return dp * (3.0 - dp / p_lam) / (2.0 * math.sqrt(p_lam))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def pressure_rate(xi2, xi3, u, p, pd):
     """Load-pressure rate xi3' [Pa/s] (MyEq4, third line) at supply difference ``pd`` [Pa];
     the sqrt argument is clamped at 0.
@@ -580,7 +582,7 @@ def pressure_rate(xi2, xi3, u, p, pd):
     return 4.0 * p[P_B] / p[P_VT] * (flow - leak - p[P_S] * xi2)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def saturate_current(u, p):
     """The valve current the plant receives [A]: u clipped to +-p[P_UMAX] (inf = none)."""
     umax = p[P_UMAX]
@@ -591,7 +593,7 @@ def saturate_current(u, p):
     return u
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def plant_rhs(t, x, u, p, out):
     """Write xi' (MyEq4) into ``out[0:3]``; x[0:3] = (xi1 [m], xi2 [m/s], xi3 [Pa]).
 
@@ -600,7 +602,7 @@ def plant_rhs(t, x, u, p, out):
     plant_rhs_acc(t, x, u, acceleration_at(t, x[X_POS], x[X_VEL], x[X_PRESS], p), p, out)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def plant_rhs_acc(t, x, u, acc, p, out):
     """:func:`plant_rhs` given the acceleration ``acc`` = ``acceleration_at(t, x, p)``
     [m/s^2] (the closed loop has it already: the law measures it)."""

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from ._jit import LEAF
+
 __all__ = ["SineSum", "step", "sine", "sum_of_sines", "parse_reference", "REFERENCE_KINDS"]
 
 MAX_TERMS = 8
@@ -118,7 +120,7 @@ def parse_reference(text: str) -> SineSum:
     return REFERENCE_KINDS[kind](value)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def reference_eval(t, rp):
     """(r, r', r'', r''') at t [s] from the flat vector of :meth:`SineSum.to_vector`."""
     r = rp[0]

@@ -43,6 +43,7 @@ from typing import ClassVar
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
 from ..plant import P_B, P_K, P_M, P_PD, P_S, P_VT, PAPER, EHSSParams
 from .base import Controller, Gains, check_design, check_sample_period, clip_to_box
 
@@ -190,7 +191,7 @@ class AdaptiveRobust(Controller):
         return v
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def alpha2_parts(t, x1, x2, thd, thk, thb, cp, dp, r, r1, r2, r3):
     """alpha2 [m/s^2] (the desired S xi3 / m) and its partial derivatives (docs/arc.md)."""
     m = dp[P_M]
@@ -219,7 +220,7 @@ def alpha2_parts(t, x1, x2, thd, thk, thb, cp, dp, r, r1, r2, r3):
     return E, E_x1, E_x2, E_t, E_thd, x1 / m, x2 / m, z1, z2, d2sq
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(**LEAF, inline="always")
 def _proj(rate, th, lo, hi, layer):
     """Discontinuous projection with a Lipschitz layer (width ``layer`` of the range)."""
     gap = hi - th if rate > 0.0 else th - lo
@@ -231,7 +232,7 @@ def _proj(rate, th, lo, hi, layer):
     return rate
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(**LEAF, error_model="numpy")
 def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
     """Valve current u [A] of the ARC law; z = theta_hat = (d_hat, beta0_hat, b_hat)."""
     x1, x2, x3 = y1, y2, y3
@@ -272,7 +273,7 @@ def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
     return num / (sm * Q * k * root)
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def project(z, cp):
     """Zero-order-hold analogue of Proj: keep theta_hat in its box."""
     clip_to_box(z, cp, A_THMIN, A_THMAX, 3)

@@ -33,6 +33,7 @@ from typing import ClassVar
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
 from ..plant import P_ALPHA, P_B, P_B0, P_K, P_M, P_PD, P_S, P_VT, PAPER, EHSSParams, regressor
 from .base import Controller, Gains, check_design, check_sample_period, clip_to_box
 
@@ -307,7 +308,7 @@ def fixed_gain_backstepping(
     return FixedGainBackstepping(gains=BacksteppingGains(lam=lam, gamma_a=gamma_a), **kw)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(**LEAF, error_model="numpy")
 def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
     """Valve current u [A] (MyEq2ccc) and estimate rates written to ``zdot``.
 
@@ -427,7 +428,7 @@ def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
     return u
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def project(z, cp):
     """Zero-order-hold analogue of Proj: keep theta_hat in its box (projection law only)."""
     if cp[C_LAW] == 0.0:

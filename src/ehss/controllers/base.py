@@ -35,10 +35,12 @@ from typing import ClassVar
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
+
 __all__ = ["Gains", "Controller", "check_sample_period", "check_design", "clip_to_box"]
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def clip_to_box(z, cp, lo_slot, hi_slot, n):
     """Clip z[0:n] into [cp[lo_slot + i], cp[hi_slot + i]]: the zero-order-hold analogue of
     a projection (a sampled update may step over a bound that the continuous law would

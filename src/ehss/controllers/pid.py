@@ -48,6 +48,7 @@ from typing import ClassVar
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
 from ..plant import P_K, P_PD, P_S, PAPER, EHSSParams
 from .base import Controller, Gains, check_design, check_sample_period
 
@@ -154,7 +155,7 @@ class PID(Controller):
         return v
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(**LEAF, error_model="numpy")
 def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
     """Valve current u [A] of the PID; z = (I, w), rates into zdot."""
     kp, ki, kd, tau = cp[I_KP], cp[I_KI], cp[I_KD], cp[I_TAU]

@@ -22,6 +22,8 @@ import math  # noqa: F401  (used by the generated dispatch)
 
 import numba as nb
 
+from .._jit import LEAF
+
 __all__ = ["REGISTRY", "register", "code_of", "controller_from_name", "control_law"]
 
 _ENTRIES = (
@@ -94,7 +96,7 @@ def _generate():
     law.append("    return math.nan")
     proj.append("    return")
     exec(compile("\n".join(law) + "\n\n\n" + "\n".join(proj) + "\n", __file__, "exec"), ns)
-    opts = {"cache": True, "error_model": "numpy"}
+    opts = {**LEAF, "error_model": "numpy"}
     return nb.njit(**opts)(ns["control_law"]), nb.njit(**opts)(ns["project_states"])
 
 

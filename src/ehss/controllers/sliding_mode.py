@@ -31,6 +31,7 @@ from typing import ClassVar
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
 from ..plant import P_ALPHA, P_B, P_B0, P_K, P_M, P_PD, P_S, P_VT, PAPER, EHSSParams, regressor
 from .base import Controller, Gains, check_design, check_sample_period
 
@@ -109,7 +110,7 @@ class SlidingMode(Controller):
         return v
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(**LEAF, error_model="numpy")
 def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
     """Valve current u [A] of the sliding-mode law (measured y, acc; design model dp)."""
     xi1, xi2, xi3 = y1, y2, y3

@@ -28,6 +28,7 @@ import math
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
 from ..plant import P_PD
 from .common import (
     M_NREJ,
@@ -59,7 +60,7 @@ _ALPHA = (1.0 - _KAPPA) * _GAMMA
 _ERRC = _KAPPA * _GAMMA + 1.0 / np.arange(1, MAX_ORDER + 2)
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _compute_r(order, factor, out):
     """The (order+1)^2 matrix that maps differences at step h to differences at factor*h."""
     for j in range(order + 1):
@@ -72,7 +73,7 @@ def _compute_r(order, factor, out):
                 out[i, j] = out[i - 1, j] * (i - 1 - factor * j) / i
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _change_d(D, order, factor, R, U, RU, tmp):
     """Rescale the difference array D to a new step size h * factor (in place)."""
     _compute_r(order, factor, R)
@@ -96,7 +97,7 @@ def _change_d(D, order, factor, R, U, RU, tmp):
             D[j, c] = tmp[j, c]
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _dense(tj, t_new, h, order, D, out):
     """The interpolating polynomial of the last accepted step (t_new - h, t_new] at tj."""
     n = D.shape[1]

@@ -8,6 +8,7 @@ import math
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
 from ..controllers.registry import control_law, project_states
 from ..plant import (
     N_PLANT_STATES,
@@ -40,7 +41,7 @@ N_METRICS = 16
 PRESSURE_MARGIN = 1e-4
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def closed_loop(t, x, pp, rp, cp, dp, out):
     """Write x' of plant + controller states into ``out``; return the applied u [A].
 
@@ -55,7 +56,7 @@ def closed_loop(t, x, pp, rp, cp, dp, out):
     return u
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _box_correction(y, dy, cp, yt, held):
     """Cut the Newton correction ``dy`` of the controller states (x[NP:]) where y + dy
     would leave their admissible box; mark the components so cut in ``held``."""
@@ -69,7 +70,7 @@ def _box_correction(y, dy, cp, yt, held):
             dy[c] = yt[c] - y[c]
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
     """One-sided difference Jacobian of the closed loop at (t, y), f0 = f(t, y).
 
@@ -84,7 +85,8 @@ def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
     n = y.shape[0]
     sq = 1.4901161193847656e-08
     for c in range(n):
-        yt[:] = y
+        for i in range(n):
+            yt[i] = y[i]
         d = sq * max(abs(y[c]), atol[c] / rtol)
         if c == X_PRESS and y[c] > 0.0:
             d = -d
@@ -94,7 +96,7 @@ def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
             J[i, c] = (fp[i] - f0[i]) / d
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def control_only(t, x, pp, rp, cp, dp, scratch):
     """The applied u [A] at (t, x) without the plant's rates (scratch receives z')."""
     r, r1, r2, r3 = reference_eval(t, rp)
@@ -103,7 +105,7 @@ def control_only(t, x, pp, rp, cp, dp, scratch):
     return saturate_current(u, pp)
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def sampled_control(k, t, x, pp, rp, cp, dp, zdot, held):
     """The digital controller at sample k: measure (noise, quantisation), compute, apply.
 
@@ -158,7 +160,7 @@ def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m):
         m[M_SS] = e1
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _track_u(u, y, pd, m):
     """Per accepted step: peak current, total variation of u, peak |xi3| / P_d."""
     if abs(u) > m[M_UMAX]:
@@ -171,7 +173,7 @@ def _track_u(u, y, pd, m):
         m[M_PMAX] = p
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _check_state(t, y, u, pd, cap, m):
     """Flag a run that ends here: non-finite state or u, |xi3| >= P_d (PAPER-SPEC 1, 5), or
     the partial objective at or above ``cap`` (abandoned: the value is a lower bound)."""
@@ -204,7 +206,7 @@ STALL_STEPS = 2000
 STALL_STEP = 1e-9
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _rate_ok(t, nstep, win, max_rate, m):
     """Per accepted step: False (status CHATTER) once more than ``max_rate * RATE_WINDOW``
     steps fall inside one window after the start-up. ``win`` = (window start [s], steps

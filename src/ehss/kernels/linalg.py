@@ -7,8 +7,10 @@ import math
 
 import numba as nb
 
+from .._jit import LEAF
 
-@nb.njit(cache=True)
+
+@nb.njit(**LEAF)
 def _lu(a, piv):
     """In-place LU with partial pivoting of a small dense matrix; False if singular."""
     n = a.shape[0]
@@ -37,7 +39,7 @@ def _lu(a, piv):
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _solve(a, piv, b):
     """Solve in place with the factors of :func:`_lu`."""
     n = a.shape[0]
@@ -59,7 +61,7 @@ def _solve(a, piv, b):
         b[i] = s / a[i, i]
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _inverse(a, piv, w):
     """Write into ``w`` the inverse of the matrix whose factors :func:`_lu` left in ``a``.
 
@@ -98,7 +100,7 @@ def _inverse(a, piv, w):
                     w[i, j] -= f * w[k, j]
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _apply(w, b, tmp):
     """b <- w b in place (``tmp``: scratch of b's length)."""
     n = b.shape[0]
@@ -111,7 +113,7 @@ def _apply(w, b, tmp):
         b[i] = tmp[i]
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _norm(v, y, atol, rtol):
     s = 0.0
     for i in range(v.shape[0]):

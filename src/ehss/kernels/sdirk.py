@@ -14,6 +14,7 @@ import math
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
 from ..plant import P_PD, P_UMODE
 from .bdf import bdf_core
 from .common import (
@@ -79,7 +80,7 @@ LAND_AFTER_MISS = 8
 U_SCALE = 1e-2
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _hermite_weights(s):
     """Cubic Hermite basis at s = (tj - t) / h: weights of y, h f0, Y, h f1."""
     return (
@@ -90,7 +91,7 @@ def _hermite_weights(s):
     )
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _hermite(tj, t, h, y, f0, Y, f1, out):
     """Cubic Hermite state at tj in [t, t + h] from both endpoints and their slopes."""
     h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
@@ -98,7 +99,7 @@ def _hermite(tj, t, h, y, f0, Y, f1, out):
         out[i] = h00 * y[i] + h10 * h * f0[i] + h01 * Y[i] + h11 * h * f1[i]
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _x1_between_ok(tj, b, xb, t, h, y, f0, Y, f1, tol):
     """Is the cubic Hermite xi1 at tj in (t, t + h) within ``tol`` [m]?
 
@@ -111,7 +112,7 @@ def _x1_between_ok(tj, b, xb, t, h, y, f0, Y, f1, tol):
     return abs((xb - hb) * w) <= tol
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _quadratic(x, b, ub, t, u0, t_new, u1):
     """Lagrange quadratic through (b, ub), (t, u0), (t_new, u1), evaluated at x."""
     return (
@@ -121,7 +122,7 @@ def _quadratic(x, b, ub, t, u0, t_new, u1):
     )
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
     """u at tj in (t, t_new) by the cubic through four step endpoints (th[0], th[1], t, t_new).
 
@@ -138,7 +139,7 @@ def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
     return c
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _switch_time(t, h, y, f0, Y, f1, u0, u1, pp, rp, cp, dp, yt, scratch):
     """Where u changes sign on a step [t, t + h] whose endpoint u values u0, u1 have
     opposite signs: Illinois regula falsi on u at the step's cubic Hermite states (the

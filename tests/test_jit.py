@@ -1,0 +1,44 @@
+"""The hot compiled functions run without numba's reference-counting runtime (ehss._jit)."""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+import pytest
+
+from ehss._jit import LEAF
+from ehss.controllers import backstepping, registry
+from ehss.kernels import bdf, common, linalg, sdirk
+from ehss.plant import plant_rhs_acc, pressure_rate
+from ehss.references import reference_eval
+
+# What every RHS evaluation, Newton iteration and grid point of SDIRK and BDF calls.
+HOT = (
+    common.closed_loop, common.control_only, common.fd_jacobian, common._box_correction,
+    common._check_state, common._rate_ok, common._track_u, registry.control_law,
+    registry.project_states, backstepping.law, linalg._lu, linalg._solve, linalg._inverse,
+    linalg._apply, linalg._norm, sdirk._u_between, sdirk._hermite, sdirk._switch_time,
+    bdf._change_d, bdf._dense, plant_rhs_acc, pressure_rate, reference_eval,
+)  # fmt: skip
+
+
+def test_the_hot_path_is_compiled_without_reference_counting():
+    """Each of these took about a dozen atomic reference-count updates per closed-loop
+    evaluation with the runtime on (docs/numerics.md, 2026-12-21)."""
+    on = [f.py_func.__qualname__ for f in HOT if f.targetoptions.get("_nrt", True)]
+    assert on == []
+
+
+def test_a_leaf_function_that_allocates_is_refused_at_compile_time():
+    @nb.njit(**{**LEAF, "cache": False})
+    def allocates(n):
+        return np.empty(n).sum()
+
+    @nb.njit(**{**LEAF, "cache": False})
+    def indexes_a_view(x):  # views of an argument need no reference count of their own
+        v = x[2:]
+        return v[0] + v.shape[0]
+
+    assert indexes_a_view(np.arange(5.0)) == 2.0 + 3
+    with pytest.raises(nb.core.errors.NumbaError):
+        allocates(3)
