@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import csv
 import importlib.util
+import math
 import re
 from pathlib import Path
 
@@ -95,6 +96,33 @@ def test_response_csv(runs, tmp_path):
     other = _fake(1.0, 1.0, t=np.linspace(0.0, 2.0, 101))
     with pytest.raises(ValueError, match="share one time grid"):
         report.write_response_csv([results[0], other], ["a", "b"], tmp_path / "bad.csv")
+
+
+def test_response_csv_is_the_csv_modules_bytes_with_empty_cells_for_missing_numbers(tmp_path):
+    """The fast writer gives exactly what ``csv.writer`` over f"{v:.12g}" cells gave,
+    including a failed run's empty tail, signed zeros, infinities and extreme magnitudes."""
+    t = np.linspace(0.0, 2.0, 2001)
+    a, b = _fake(5.0, 8.0, t), _fake(2.0, 1.0, t)
+    a.u[:4] = [-0.0, 1e-300, -3.25e12, np.inf]
+    a.x[5:9, 0] = [np.nan, 1.0 / 3.0, -2.0 / 3.0, 123456789.123456789]
+    failed = SimulationResult(
+        t=t[:700], x=b.x[:700], u=b.u[:700], r=b.r[:700], state_labels=b.state_labels,
+        metrics={}, success=False, status=1, message="pressure limit",
+        stats={"failure_time_s": float(t[699])}, settings={},
+    )  # fmt: skip
+    path = report.write_response_csv([a, failed], ["x", "y"], tmp_path / "r.csv")
+    cols = [t, a.r, a.x[:, 0], a.e1, a.u]
+    cols += [np.concatenate([v, np.full(t.size - 700, np.nan)]) for v in
+             (failed.x[:, 0], failed.e1, failed.u)]  # fmt: skip
+    ref = tmp_path / "ref.csv"
+    with open(ref, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "r_m", "x_xi1_m", "x_e1_m", "x_u_A", "y_xi1_m", "y_e1_m", "y_u_A"])
+        for row in np.column_stack(cols):
+            w.writerow(["" if math.isnan(v) else f"{v:.12g}" for v in row])
+    assert path.read_bytes() == ref.read_bytes()
+    rows = list(csv.reader(open(path)))
+    assert rows[1 + 699][5] != "" and rows[1 + 700][5:] == ["", "", ""]
 
 
 def test_argument_errors(runs, tmp_path):
