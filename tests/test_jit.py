@@ -39,6 +39,28 @@ def test_a_leaf_function_that_allocates_is_refused_at_compile_time():
         v = x[2:]
         return v[0] + v.shape[0]
 
+    @nb.njit(cache=False)  # a law with a plain decorator, allocating nothing
+    def plain(z, dz):
+        dz[0] = -z[0]
+        return z[0] * z[0] + z[1] * z[1]
+
+    @nb.njit(cache=False)  # a law with a plain decorator that allocates a temporary
+    def plain_allocating(z, dz):
+        dz[0] = -z[0]
+        return np.sum(z * z)
+
+    @nb.njit(**{**LEAF, "cache": False})
+    def dispatch(x, out):  # the registry's dispatch is LEAF: its callees compile as LEAF too
+        return plain(x[1:], out[1:])
+
+    @nb.njit(**{**LEAF, "cache": False})
+    def dispatch_allocating(x, out):
+        return plain_allocating(x[1:], out[1:])
+
     assert indexes_a_view(np.arange(5.0)) == 2.0 + 3
+    out = np.zeros(3)
+    assert dispatch(np.array([9.0, 2.0, 3.0]), out) == 13.0 and out[1] == -2.0
+    with pytest.raises(nb.core.errors.NumbaError):
+        dispatch_allocating(np.array([9.0, 2.0, 3.0]), out)
     with pytest.raises(nb.core.errors.NumbaError):
         allocates(3)

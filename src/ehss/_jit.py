@@ -9,8 +9,11 @@ runtime, every call of the closed loop made about a dozen atomic increments and 
 without them, bit for bit the same (docs/numerics.md, 2026-12-21). A ``LEAF`` function
 may take arrays, index them and pass views of them on (the caller holds the arrays for the
 whole call); it may not create one (``np.empty``, slice assignment ``a[:] = b``, an array
-expression): numba then refuses to compile it ("NRT required but not enabled"). Functions
-that allocate (the run kernels' work arrays) keep the default.
+expression): numba then refuses to compile it ("NRT required but not enabled"), and the
+same holds for every function a ``LEAF`` function calls, which numba compiles in the
+caller's mode whatever its own decorator says (so a control law must not allocate: the
+registry's dispatch is ``LEAF``). Functions that allocate (the run kernels' work arrays)
+keep the default and call ``LEAF`` functions freely.
 
 ``_nrt`` is numba's own option for this (a target option of ``njit``, present in every
 numba this package supports).

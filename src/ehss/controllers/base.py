@@ -22,6 +22,14 @@ A controller is a frozen dataclass deriving from :class:`Controller` with
   rates of ``z`` go into ``zdot``; and optionally ``project(z, cp)`` that keeps ``z`` in its
   admissible set after a zero-order-hold update.
 
+  A law must not allocate arrays (``np.empty``, array expressions, slice assignment): the
+  registry's dispatch is compiled without numba's reference-counting runtime
+  (:data:`ehss._jit.LEAF`, 0.74x a paper-variant run, docs/numerics.md), and numba compiles
+  the functions it calls the same way, whatever their own decorator says; one that
+  allocates is refused at compile time ("NRT required but not enabled"). Indexing and
+  views of ``z``, ``cp``, ``dp`` and ``zdot`` are fine. The package's laws say so
+  themselves: ``numba.njit(**LEAF, error_model="numpy")``.
+
 Adding a controller is one new module plus one line in :mod:`ehss.controllers.registry`.
 """
 
