@@ -121,7 +121,7 @@ def test_response_csv_is_the_csv_modules_bytes_with_empty_cells_for_missing_numb
         for row in np.column_stack(cols):
             w.writerow(["" if math.isnan(v) else f"{v:.12g}" for v in row])
     assert path.read_bytes() == ref.read_bytes()
-    rows = list(csv.reader(open(path)))
+    rows = list(csv.reader(path.read_text().splitlines()))
     assert rows[1 + 699][5] != "" and rows[1 + 700][5:] == ["", "", ""]
 
 

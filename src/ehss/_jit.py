@@ -5,15 +5,15 @@ control laws, the plant, the small linear algebra and the integrators' helpers. 
 without numba's reference-counting runtime (NRT), such a function neither increments nor
 decrements the reference count of each array it receives or slices on every call; with the
 runtime, every call of the closed loop made about a dozen atomic increments and decrements
-(17 % of a paper-variant run's samples in ``perf``), and the runs are 0.75-0.84x as long
-without them, bit for bit the same (docs/numerics.md, 2026-12-21). A ``LEAF`` function
-may take arrays, index them and pass views of them on (the caller holds the arrays for the
-whole call); it may not create one (``np.empty``, slice assignment ``a[:] = b``, an array
-expression): numba then refuses to compile it ("NRT required but not enabled"), and the
-same holds for every function a ``LEAF`` function calls, which numba compiles in the
-caller's mode whatever its own decorator says (so a control law must not allocate: the
-registry's dispatch is ``LEAF``). Functions that allocate (the run kernels' work arrays)
-keep the default and call ``LEAF`` functions freely.
+(17 % of a paper-variant run's samples in ``perf``), and the runs are 0.61-0.85x as long
+without them (paper variant 0.74x), bit for bit the same (docs/numerics.md, 2026-12-21). A
+``LEAF`` function may take arrays, index them and pass views of them on (the caller holds
+the arrays for the whole call); it may not create one (``np.empty``, slice assignment
+``a[:] = b``, an array expression): numba then refuses to compile it ("NRT required but
+not enabled"), and the same holds for every function a ``LEAF`` function calls, which
+numba compiles in the caller's mode whatever its own decorator says (so a control law must
+not allocate: the registry's dispatch is ``LEAF``). Functions that allocate (the run
+kernels' work arrays) keep the default and call ``LEAF`` functions freely.
 
 ``_nrt`` is numba's own option for this (a target option of ``njit``, present in every
 numba this package supports).

@@ -84,14 +84,15 @@ def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
     """
     n = y.shape[0]
     sq = 1.4901161193847656e-08
+    for i in range(n):
+        yt[i] = y[i]
     for c in range(n):
-        for i in range(n):
-            yt[i] = y[i]
         d = sq * max(abs(y[c]), atol[c] / rtol)
         if c == X_PRESS and y[c] > 0.0:
             d = -d
         yt[c] += d
         closed_loop(t, yt, pp, rp, cp, dp, fp)
+        yt[c] = y[c]  # the closed loop only reads yt: one component to restore per column
         for i in range(n):
             J[i, c] = (fp[i] - f0[i]) / d
 
