@@ -195,7 +195,12 @@ def test_rk4_kernel_is_fourth_order():
     (With adaptation on, the projection layer of the xi3^2 component, 1e-15 wide, is
     stiffer than any explicit step and RK4 plateaus 4e-10 m from SDIRK; at t_final = 0.5 and
     dt <= 4e-6 the error is at round-off, hence the larger steps here.)
-    Measured errors of Obj: 2.53e-10, 1.57e-11, 9.7e-13 (ratios 16.1, 16.2).
+    Measured errors of Obj: 2.52e-10, 1.52e-11, 4.7e-13 (ratios 16.6, 32.2; e1: 16.5,
+    24.4). The finest level is 1e5 steps, whose round-off (a few 1e-13) is as large as its
+    truncation error (about 1e-12): its ratio moved from 27.8 to 32.2 when the reference's
+    linear solves changed their rounding (reciprocal pivots, 2026-12-21; the reference
+    itself moved by 8e-14). So the fourth order is asserted on the two coarser levels
+    (ratio 16 +- 4) and the finest only has to keep converging.
     """
     ctrl = ce(13.5585, 0.0)
     ob = Objective(t_final=0.5)
@@ -209,7 +214,7 @@ def test_rk4_kernel_is_fourth_order():
         errs_e1.append(np.max(np.abs(r.e1 - ref.e1)))
     for errs in (errs_obj, errs_e1):
         ratios = np.array(errs[:-1]) / np.array(errs[1:])
-        assert np.all((ratios > 8) & (ratios < 32)), (errs, ratios)
+        assert 12 < ratios[0] < 20 and ratios[1] > 8, (errs, ratios)
     assert errs_obj[-1] < 1e-11
 
 

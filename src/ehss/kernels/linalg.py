@@ -12,7 +12,13 @@ from .._jit import LEAF
 
 @nb.njit(**LEAF)
 def _lu(a, piv):
-    """In-place LU with partial pivoting of a small dense matrix; False if singular."""
+    """In-place LU with partial pivoting of a small dense matrix; False if singular.
+
+    The diagonal keeps the *reciprocals* of U's pivots (computed here anyway): the back
+    substitution of :func:`_solve` then multiplies where it would divide, which takes the
+    divisions, one per row and each waiting for the last, off its chain of dependent
+    operations. :func:`_inverse` multiplied by the same reciprocals already.
+    """
     n = a.shape[0]
     for k in range(n):
         p = k
@@ -30,6 +36,7 @@ def _lu(a, piv):
                 a[k, j] = a[p, j]
                 a[p, j] = tmp
         inv = 1.0 / a[k, k]
+        a[k, k] = inv
         for i in range(k + 1, n):
             a[i, k] *= inv
             f = a[i, k]
@@ -41,7 +48,7 @@ def _lu(a, piv):
 
 @nb.njit(**LEAF)
 def _solve(a, piv, b):
-    """Solve in place with the factors of :func:`_lu`."""
+    """Solve in place with the factors of :func:`_lu` (reciprocal pivots on the diagonal)."""
     n = a.shape[0]
     for k in range(n):
         p = piv[k]
@@ -58,7 +65,7 @@ def _solve(a, piv, b):
         s = b[i]
         for j in range(i + 1, n):
             s -= a[i, j] * b[j]
-        b[i] = s / a[i, i]
+        b[i] = s * a[i, i]
 
 
 @nb.njit(**LEAF)
@@ -90,7 +97,7 @@ def _inverse(a, piv, w):
                 for j in range(n):
                     w[i, j] -= f * w[k, j]
     for k in range(n - 1, -1, -1):  # U
-        d = 1.0 / a[k, k]
+        d = a[k, k]  # 1 / U_kk, as _lu left it
         for j in range(n):
             w[k, j] *= d
         for i in range(k):
