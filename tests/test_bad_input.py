@@ -249,6 +249,7 @@ def test_reproduce_refuses_an_unknown_experiment_among_known_ones(tmp_path, caps
         ("[fig5]\nmax_cycles = true\n", ["max_cycles", "integer", "True"]),
         ('[fig5]\ncontrollers = ["XYZ", "BSC"]\n', ["controllers", "XYZ", "ABC-BSC"]),
         ('[table2]\nvariants = ["papr"]\n', ["variants", "papr"]),
+        ("[all]\ntuning_h_max = 0.0\n", ["tuning_h_max", "> 0 [s]", "0.0"]),
     ],
 )
 def test_config_values_of_the_wrong_type_name_field_type_and_value(toml, needles, tmp_path,

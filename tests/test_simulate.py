@@ -7,6 +7,7 @@ Cost is kept small: SDIRK runs take milliseconds; the few scipy Radau references
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -411,6 +412,32 @@ def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
     whole = simulate(PLANT, ctrl, STEP, objective=ob, integrator=Integrator(bdf_startup=0.5))
     none = simulate(PLANT, ctrl, STEP, objective=ob, integrator=Integrator(bdf_startup=0.0))
     assert whole.objective == none.objective and whole.stats["steps"] == none.stats["steps"]
+
+
+@pytest.mark.parametrize("variant", ["paper", "certainty-equivalence"])
+def test_tuning_runs_step_up_to_one_second_at_the_same_accuracy(variant):
+    """The experiments tune with ``h_max`` = ``tuning_h_max`` (1 s; the Integrator's
+    default is 0.2 s): on the Table 2 step at lambda = 16 and at two points inside the box
+    the Obj stays within 2e-7 of SDIRK at rtol 1e-9 (measured: 7e-8 at most over 40
+    candidates), with fewer RHS evaluations in all; the robustness study, whose plants
+    vary in time, keeps the default."""
+    from ehss.experiments.registry import resolve
+
+    spec = resolve("table2")
+    tuning = spec.integrator()
+    assert tuning.h_max == spec.tuning_h_max == 1.0 > Integrator().h_max
+    robust = resolve("robustness")
+    assert robust.integrator(h_max=Integrator.h_max).h_max == Integrator().h_max
+    short = dataclasses.replace(tuning, h_max=Integrator().h_max)
+    rhs = {"long": 0, "short": 0}
+    for lam, gamma_a in ((16.0, 4.13e-8), (14.5, 3e-8), (10.5, 5e-9)):
+        ctrl = paper(lam, gamma_a, variant=variant)
+        ref = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk", rtol=1e-9))
+        for name, integ in (("long", tuning), ("short", short)):
+            r = simulate(PLANT, ctrl, STEP, integrator=integ)
+            assert r.success and abs(r.objective / ref.objective - 1) <= 2e-7
+            rhs[name] += r.stats["rhs_evaluations"]
+    assert rhs["long"] < rhs["short"]
 
 
 def test_sdirk_ends_its_steps_on_the_valve_switch():

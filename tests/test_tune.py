@@ -96,6 +96,7 @@ def test_table2_example_matches_the_registry_spec():
     assert (o.colony, o.max_cycles, o.seed, o.updating) == (
         spec.colony_size, spec.max_cycles, spec.seed, spec.updating)  # fmt: skip
     assert (p.integrator.rtol, p.integrator.max_steps) == (spec.tuning_rtol, spec.tuning_max_steps)
+    assert p.integrator.h_max == spec.tuning_h_max
     assert p.plant.disturbance.offset == spec.disturbance
     # the design model is the plant's nominal constants
     assert p.controller.design == p.plant.params

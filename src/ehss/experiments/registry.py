@@ -92,6 +92,13 @@ class ExperimentSpec:
     # "auto" is each controller's auto_method: SDIRK4 for the paper variant, BDF for the
     # certainty-equivalence reading; docs/numerics.md).
     tuning_method: str = "auto"
+    # Largest step of the tuning runs [s] (Integrator.h_max, whose default is 0.2 s). The
+    # Table 2 problem (a step, a constant disturbance) is at rest after about 1 s, where
+    # 0.2 s steps only pace the integrator: at 1.0 s, 0.94x the time per candidate at
+    # lambda = 16 (paper variant and certainty-equivalence alike), the Obj error against
+    # SDIRK at rtol 1e-9 unchanged (7.0e-8 at most over 40 candidates; docs/numerics.md).
+    # The robustness study, whose plants vary in time, keeps the Integrator's default.
+    tuning_h_max: float = 1.0
     # Landscape grid.
     grid_lam: int = 15
     grid_gamma: int = 7
@@ -150,19 +157,30 @@ class ExperimentSpec:
                 f"{self.key}.tuning_method must be one of {list(METHODS)}, got "
                 f"{self.tuning_method!r}"
             )
+        if not (math.isfinite(self.tuning_h_max) and self.tuning_h_max > 0):
+            raise ValueError(
+                f"{self.key}.tuning_h_max must be a finite step > 0 [s], got {self.tuning_h_max!r}"
+            )
         if self.panel not in ("output", "control"):
             raise ValueError(f"{self.key}.panel must be output|control, got {self.panel!r}")
 
-    def integrator(self, max_steps: int | None = None, max_step_rate: float | None = None):
+    def integrator(
+        self,
+        max_steps: int | None = None,
+        max_step_rate: float | None = None,
+        h_max: float | None = None,
+    ):
         """The Integrator of this experiment's runs: ``tuning_method`` at ``tuning_rtol``,
-        with the step budget ``max_steps`` (default ``tuning_max_steps``) and the chattering
-        recogniser ``max_step_rate`` (default ``tuning_max_step_rate``)."""
+        with the step budget ``max_steps`` (default ``tuning_max_steps``), the chattering
+        recogniser ``max_step_rate`` (default ``tuning_max_step_rate``) and the largest step
+        ``h_max`` [s] (default ``tuning_h_max``)."""
         from ..simulate import Integrator
 
         steps = self.tuning_max_steps if max_steps is None else max_steps
         rate = self.tuning_max_step_rate if max_step_rate is None else max_step_rate
+        h_max = self.tuning_h_max if h_max is None else h_max
         return Integrator(method=self.tuning_method, rtol=self.tuning_rtol, max_steps=steps,
-                          max_step_rate=rate)  # fmt: skip
+                          max_step_rate=rate, h_max=h_max)  # fmt: skip
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

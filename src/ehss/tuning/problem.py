@@ -38,8 +38,8 @@ quantity is SI and the unit is given beside each key. Only ``[controller]`` with
     [1/A] (default 0); ``[[objective.constraint]]`` ``metric`` (one of
     :data:`CONSTRAINT_METRICS`), ``max`` (in the metric's unit), ``mode`` ("penalty" |
     "reject"), ``weight`` (penalty per unit of excess, default 1); ``[objective.integrator]``
-    ``method``, ``rtol``, ``max_steps``, ``max_step_rate``, ``bdf_startup`` [s] of
-    :class:`~ehss.simulate.Integrator`.
+    ``method``, ``rtol``, ``max_steps``, ``max_step_rate``, ``bdf_startup`` [s], ``h_max``
+    [s] of :class:`~ehss.simulate.Integrator`.
 ``[uncertainty]``
     The table of :mod:`ehss.uncertainty.spec` (sampler, n, seed, parameters, ``aggregate``:
     nominal | mean | worst | cvar with alpha | mean+kstd with k) plus
@@ -322,6 +322,7 @@ class TuningProblem:
                     "rtol": self.integrator.rtol,
                     "max_steps": self.integrator.max_steps,
                     "bdf_startup": self.integrator.bdf_startup,
+                    "h_max": self.integrator.h_max,
                     **(
                         {"max_step_rate": self.integrator.max_step_rate}
                         if math.isfinite(self.integrator.max_step_rate)
@@ -539,7 +540,9 @@ def _objective(ctx: _Ctx, data, references):
                                 f"non-zero amplitude, got {bad}")  # fmt: skip
     raw = data.get("integrator", {})
     ctx.keys(
-        "objective.integrator", raw, ("method", "rtol", "max_steps", "max_step_rate", "bdf_startup")
+        "objective.integrator",
+        raw,
+        ("method", "rtol", "max_steps", "max_step_rate", "bdf_startup", "h_max"),
     )
     ivals = {}
     if "method" in raw:
@@ -555,6 +558,10 @@ def _objective(ctx: _Ctx, data, references):
     if "bdf_startup" in raw:
         ivals["bdf_startup"] = ctx.number(
             "objective.integrator.bdf_startup", raw["bdf_startup"], low=0, unit="s"
+        )
+    if "h_max" in raw:
+        ivals["h_max"] = ctx.number(
+            "objective.integrator.h_max", raw["h_max"], low=0, strict=True, unit="s"
         )
     integrator = ctx.build("objective.integrator", Integrator, ivals)
     if integrator.method == "radau":
@@ -741,6 +748,8 @@ rtol = 1e-7
 max_steps = 20000               # a candidate past this step budget is a recorded failure
 max_step_rate = 20000.0         # [steps/s] after the start-up; above it: chattering, failed
 # bdf_startup = 0.01            # [s] SDIRK's first 10 ms run by BDF (0: SDIRK from t = 0)
+# h_max = 0.2                   # [s] the largest step (the experiments tune at 1.0 s on
+                                # a step reference; keep 0.2 s where the plant varies in time)
 
 # [uncertainty]                 # robust tuning: scenarios of the true plant
 # sampler = "lhs"

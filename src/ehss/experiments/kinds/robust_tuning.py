@@ -41,7 +41,8 @@ def _problem(spec, tuned: dict, robust: bool) -> dict:
         "objective": {"t_final": spec.t_final,
                       "integrator": {"method": spec.tuning_method, "rtol": spec.tuning_rtol,
                                      "max_steps": spec.tuning_max_steps,
-                                     "max_step_rate": spec.tuning_max_step_rate}},
+                                     "max_step_rate": spec.tuning_max_step_rate,
+                                     "h_max": spec.tuning_h_max}},
         "optimizer": {"colony": spec.colony_size, "max_cycles": spec.max_cycles,
                       "seed": spec.seed, "updating": spec.updating},
     }  # fmt: skip

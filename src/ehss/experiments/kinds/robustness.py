@@ -24,7 +24,7 @@ import numpy as np
 from ...io import write_json_atomic
 from ...plant import Disturbance, Sensors, Variation
 from ...references import parse_reference
-from ...simulate import simulate_batch
+from ...simulate import Integrator, simulate_batch
 from ...uncertainty import robustness_study, uncertainty_from_dict
 from ..common import _fmt, _log, make_plant
 from ..handlers import register_kind
@@ -78,8 +78,12 @@ def run(rep, key) -> dict:
     refs = {r: parse_reference(r) for r in spec.robust_references}
     prov = {"controllers": ", ".join(ctrls), "scenarios": f"{len(scenarios)} {uspec.sampler}"}
     # a chattering continuous loop is cut at the budget (recorded as a failure with that
-    # reason); a digital loop takes t_final / sample_period steps and is not bounded
-    integ = spec.integrator(spec.robust_max_steps, spec.robust_max_step_rate)
+    # reason); a digital loop takes t_final / sample_period steps and is not bounded. The
+    # largest step is the Integrator's default, not the tuning runs': plants here vary in
+    # time (supply drops, mass changes), which a long step could pass over.
+    integ = spec.integrator(
+        spec.robust_max_steps, spec.robust_max_step_rate, h_max=Integrator.h_max
+    )
     study = robustness_study(
         ctrls, plant, scenarios, refs, objective=objective, integrator=integ,
         out=folder / "constant", progress=rep.progress, log=_log,
