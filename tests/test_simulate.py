@@ -415,29 +415,33 @@ def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
 
 
 @pytest.mark.parametrize("variant", ["paper", "certainty-equivalence"])
-def test_tuning_runs_step_up_to_one_second_at_the_same_accuracy(variant):
-    """The experiments tune with ``h_max`` = ``tuning_h_max`` (1 s; the Integrator's
-    default is 0.2 s): on the Table 2 step at lambda = 16 and at two points inside the box
-    the Obj stays within 2e-7 of SDIRK at rtol 1e-9 (measured: 7e-8 at most over 40
-    candidates), with fewer RHS evaluations in all; the robustness study, whose plants
-    vary in time, keeps the default."""
+def test_table2_tuning_runs_step_longer_at_the_same_accuracy(variant):
+    """Table 2 tunes with ``h_max`` = 1 s (``tuning_h_max``; the Integrator's default is
+    0.2 s) and a 0.1 s BDF start-up (``tuning_bdf_startup``; default 0.01 s): at lambda = 16
+    and at two points inside the box the Obj stays within 2e-7 of SDIRK at rtol 1e-9
+    (measured: 1.8e-7 at most at the optimum against rtol 1e-10 from t = 0, 4.9e-8 with the
+    defaults), with fewer RHS evaluations in all; the robustness study, whose plants vary in
+    time, and the other experiments keep the defaults."""
     from ehss.experiments.registry import resolve
 
-    spec = resolve("table2")
-    tuning = spec.integrator()
-    assert tuning.h_max == spec.tuning_h_max == 1.0 > Integrator().h_max
-    robust = resolve("robustness")
-    assert robust.integrator(h_max=Integrator.h_max).h_max == Integrator().h_max
-    short = dataclasses.replace(tuning, h_max=Integrator().h_max)
-    rhs = {"long": 0, "short": 0}
+    tuning = resolve("table2").integrator()
+    assert (tuning.h_max, tuning.bdf_startup) == (1.0, 0.1)
+    defaults = dataclasses.replace(
+        tuning, h_max=Integrator().h_max, bdf_startup=Integrator().bdf_startup
+    )
+    assert resolve("beyond").integrator().bdf_startup == Integrator().bdf_startup
+    assert resolve("robustness").integrator(h_max=Integrator.h_max) == dataclasses.replace(
+        resolve("robustness").integrator(), h_max=Integrator().h_max
+    )
+    rhs = {"tuning": 0, "defaults": 0}
     for lam, gamma_a in ((16.0, 4.13e-8), (14.5, 3e-8), (10.5, 5e-9)):
         ctrl = paper(lam, gamma_a, variant=variant)
         ref = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk", rtol=1e-9))
-        for name, integ in (("long", tuning), ("short", short)):
+        for name, integ in (("tuning", tuning), ("defaults", defaults)):
             r = simulate(PLANT, ctrl, STEP, integrator=integ)
             assert r.success and abs(r.objective / ref.objective - 1) <= 2e-7
             rhs[name] += r.stats["rhs_evaluations"]
-    assert rhs["long"] < rhs["short"]
+    assert rhs["tuning"] < rhs["defaults"]
 
 
 def test_sdirk_ends_its_steps_on_the_valve_switch():

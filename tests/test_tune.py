@@ -97,6 +97,7 @@ def test_table2_example_matches_the_registry_spec():
         spec.colony_size, spec.max_cycles, spec.seed, spec.updating)  # fmt: skip
     assert (p.integrator.rtol, p.integrator.max_steps) == (spec.tuning_rtol, spec.tuning_max_steps)
     assert p.integrator.h_max == spec.tuning_h_max
+    assert p.integrator.bdf_startup == spec.tuning_bdf_startup
     assert p.plant.disturbance.offset == spec.disturbance
     # the design model is the plant's nominal constants
     assert p.controller.design == p.plant.params

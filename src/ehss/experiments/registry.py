@@ -99,6 +99,14 @@ class ExperimentSpec:
     # SDIRK at rtol 1e-9 unchanged (7.0e-8 at most over 40 candidates; docs/numerics.md).
     # The robustness study, whose plants vary in time, keeps the Integrator's default.
     tuning_h_max: float = 1.0
+    # SDIRK's BDF start-up in the tuning runs [s] (Integrator.bdf_startup, default 0.01 s).
+    # Table 2 sets 0.1 s: the adaptive backstepping law after its first 10 ms costs SDIRK
+    # about 1 350 RHS evaluations up to 0.1 s against BDF's 460 at lambda = 16, and the Hopf
+    # chattering that BDF would damp sets in after 0.35 s (measured over 80 + 120 candidates:
+    # 0.93x per candidate, statuses unchanged but at the Hopf boundary lambda 12.6-12.9,
+    # where the tolerance itself decides; Obj within 1.6e-7 of SDIRK at rtol 1e-9). PID and
+    # the adaptive robust law keep 10 ms (ARC 1.18x the time with 0.1 s; docs/numerics.md).
+    tuning_bdf_startup: float = 0.01
     # Landscape grid.
     grid_lam: int = 15
     grid_gamma: int = 7
@@ -161,6 +169,11 @@ class ExperimentSpec:
             raise ValueError(
                 f"{self.key}.tuning_h_max must be a finite step > 0 [s], got {self.tuning_h_max!r}"
             )
+        if not (math.isfinite(self.tuning_bdf_startup) and self.tuning_bdf_startup >= 0):
+            raise ValueError(
+                f"{self.key}.tuning_bdf_startup must be a finite time >= 0 [s] (0: off), got "
+                f"{self.tuning_bdf_startup!r}"
+            )
         if self.panel not in ("output", "control"):
             raise ValueError(f"{self.key}.panel must be output|control, got {self.panel!r}")
 
@@ -173,14 +186,16 @@ class ExperimentSpec:
         """The Integrator of this experiment's runs: ``tuning_method`` at ``tuning_rtol``,
         with the step budget ``max_steps`` (default ``tuning_max_steps``), the chattering
         recogniser ``max_step_rate`` (default ``tuning_max_step_rate``) and the largest step
-        ``h_max`` [s] (default ``tuning_h_max``)."""
+        ``h_max`` [s] (default ``tuning_h_max``); SDIRK's BDF start-up is
+        ``tuning_bdf_startup``."""
         from ..simulate import Integrator
 
         steps = self.tuning_max_steps if max_steps is None else max_steps
         rate = self.tuning_max_step_rate if max_step_rate is None else max_step_rate
         h_max = self.tuning_h_max if h_max is None else h_max
         return Integrator(method=self.tuning_method, rtol=self.tuning_rtol, max_steps=steps,
-                          max_step_rate=rate, h_max=h_max)  # fmt: skip
+                          max_step_rate=rate, h_max=h_max,
+                          bdf_startup=self.tuning_bdf_startup)  # fmt: skip
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -202,7 +217,7 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="table2", kind="table2", paper_ref="Table 2",
             title="Minimum objective with optimal parameters, 8 independent ABC runs",
-            paper_values=_TABLE2_PAPER, expected_time_s=140.0,
+            paper_values=_TABLE2_PAPER, expected_time_s=140.0, tuning_bdf_startup=0.1,
         ),
         ExperimentSpec(
             key="beyond", kind="beyond", paper_ref="(beyond the paper)",

@@ -42,7 +42,8 @@ def _problem(spec, tuned: dict, robust: bool) -> dict:
                       "integrator": {"method": spec.tuning_method, "rtol": spec.tuning_rtol,
                                      "max_steps": spec.tuning_max_steps,
                                      "max_step_rate": spec.tuning_max_step_rate,
-                                     "h_max": spec.tuning_h_max}},
+                                     "h_max": spec.tuning_h_max,
+                                     "bdf_startup": spec.tuning_bdf_startup}},
         "optimizer": {"colony": spec.colony_size, "max_cycles": spec.max_cycles,
                       "seed": spec.seed, "updating": spec.updating},
     }  # fmt: skip
