@@ -16,9 +16,11 @@ Configurations (``--configs``):
   check);
 - ``sdirk``: SDIRK from t = 0 with the chattering recogniser (``tuning_max_step_rate``) and
   the former ``h_max`` of 0.05 s: the tuning integrator of the first 2026-12-17 session;
-- ``now``: the registry's ``spec.integrator()``: ``auto``, i.e. SDIRK after its 10 ms BDF
-  start-up (``Integrator.bdf_startup``) for the paper variant and BDF (box-constrained
+- ``prev``: the tuning integrator until 2026-12-21: ``auto``, i.e. SDIRK after its 10 ms
+  BDF start-up (``Integrator.bdf_startup``) for the paper variant and BDF (box-constrained
   Newton) for the certainty-equivalence reading, with the recogniser and ``h_max`` 0.2 s;
+- ``now``: the registry's ``spec.integrator()``: ``prev`` with ``h_max`` 1 s
+  (``tuning_h_max``) and a 0.1 s BDF start-up (``tuning_bdf_startup``);
 - ``bdf``: BDF for both variants (docs/numerics.md says why not for the paper variant);
 - ``now-nomemo``: ``now`` with the optimizer's memo of repeated points off
   (``bee_colony(memoize=False)``; every other configuration runs with it, the default).
@@ -44,10 +46,12 @@ from ehss.tuning import ClosedLoopObjective
 
 def integrators(spec):
     now = spec.integrator()
+    prev = dataclasses.replace(now, h_max=0.2, bdf_startup=0.01)
     sdirk = dataclasses.replace(now, method="sdirk", bdf_startup=0.0, h_max=0.05)
     return {
         "before": dataclasses.replace(sdirk, max_step_rate=math.inf),
         "sdirk": sdirk,
+        "prev": prev,
         "now": now,
         "bdf": dataclasses.replace(now, method="bdf"),
         "now-nomemo": now,
@@ -59,7 +63,7 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=None, help="runs per variant (default: spec)")
     ap.add_argument("--variants", nargs="+", default=None)
     ap.add_argument("--configs", nargs="+", default=["before", "now"],
-                    choices=["before", "sdirk", "now", "bdf", "now-nomemo"])  # fmt: skip
+                    choices=["before", "sdirk", "prev", "now", "bdf", "now-nomemo"])  # fmt: skip
     args = ap.parse_args(argv)
     spec = resolve("table2")
     n_runs = spec.n_runs if args.runs is None else args.runs
