@@ -11,7 +11,7 @@ import pytest
 from ehss.cli import main
 from ehss.experiments import REGISTRY, load_config, resolve, ultimate_bound
 from ehss.experiments.runner import Reproduction
-from ehss.simulate import SimulationResult
+from ehss.simulate import Integrator, SimulationResult
 
 TINY = {"all": {"t_final": 0.5, "n_runs": 2, "colony_size": 4, "max_cycles": 1,
                 "grid_lam": 2, "grid_gamma": 2, "tuning_max_steps": 3000}}  # fmt: skip
@@ -69,6 +69,9 @@ def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
         assert {"ABC-BSC (paper)", "ABC-BSC (CE)", "BSC", "SMC", "PID", "ARC"} == labels
         assert len(s["evidence"]["varying"]) == 4 and len(s["digital"]) == 12
         assert "Ledger of the paper" in html.read_text()
+        # its plants vary in time: the Integrator's h_max, not the tuning runs' 1 s
+        summary = json.loads((tmp_path / "robustness" / "constant" / "summary.json").read_text())
+        assert summary["integrator"]["h_max"] == Integrator().h_max < spec.tuning_h_max
     elif spec.kind == "robust-tuning":
         for name in ("gains", "gains_k_o_epsilon"):
             best = json.loads((tmp_path / "robust_tuning" / name / "best.json").read_text())

@@ -420,8 +420,8 @@ def test_table2_tuning_runs_step_longer_at_the_same_accuracy(variant):
     0.2 s) and a 0.1 s BDF start-up (``tuning_bdf_startup``; default 0.01 s): at lambda = 16
     and at two points inside the box the Obj stays within 2e-7 of SDIRK at rtol 1e-9
     (measured: 1.8e-7 at most at the optimum against rtol 1e-10 from t = 0, 4.9e-8 with the
-    defaults), with fewer RHS evaluations in all; the robustness study, whose plants vary in
-    time, and the other experiments keep the defaults."""
+    defaults), with fewer RHS evaluations in all. `beyond` keeps the 10 ms start-up (the
+    robustness study's h_max: tests/test_cli_experiments.py)."""
     from ehss.experiments.registry import resolve
 
     tuning = resolve("table2").integrator()
@@ -430,9 +430,6 @@ def test_table2_tuning_runs_step_longer_at_the_same_accuracy(variant):
         tuning, h_max=Integrator().h_max, bdf_startup=Integrator().bdf_startup
     )
     assert resolve("beyond").integrator().bdf_startup == Integrator().bdf_startup
-    assert resolve("robustness").integrator(h_max=Integrator.h_max) == dataclasses.replace(
-        resolve("robustness").integrator(), h_max=Integrator().h_max
-    )
     rhs = {"tuning": 0, "defaults": 0}
     for lam, gamma_a in ((16.0, 4.13e-8), (14.5, 3e-8), (10.5, 5e-9)):
         ctrl = paper(lam, gamma_a, variant=variant)
