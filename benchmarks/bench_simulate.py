@@ -16,9 +16,15 @@ the kernels are cached on disk):
    SDIRK from t = 0.
    ``--variant`` picks the controller variant (``auto`` is SDIRK for the paper variant, BDF for the
    certainty-equivalence reading; both columns are printed).
-3. The batch path (all cores) with its settings, and a chattering candidate alone.
+3. The batch path (all cores) with its settings, among them Table 2's tuning integrator
+   (the registry's ``resolve("table2").integrator()``) on one core per candidate, and a
+   chattering candidate alone.
 4. Memory: a batch of ``--memory-rows`` (10 000) rows; peak resident memory
    (``resource.getrusage``) after each section.
+5. Table 2's wall time at the paper's budget: ``ehss reproduce table2`` (the library call
+   :func:`ehss.experiments.reproduce`, its default processes) into a temporary directory,
+   with each run's time and best Obj (``--table2-runs 0`` skips it; fewer runs per variant
+   give a shorter check).
 
 How CVODE gets the right-hand side: scikit-sundae (1.2) accepts only a Python callable (its
 Cython wrapper calls ``rhsfn(t, y, yp, userdata)`` as a Python object; there is no C function
@@ -39,6 +45,7 @@ import numba as nb
 import numpy as np
 
 from ehss.controllers import AdaptiveBackstepping
+from ehss.experiments.registry import resolve
 from ehss.kernels import closed_loop as CLOSED_LOOP
 from ehss.kernels import control_only as CONTROL_ONLY
 from ehss.objective import Objective
@@ -155,6 +162,32 @@ def ehss_run(plant, controller, reference, objective, integrator, repeat=3):
     return best, res
 
 
+def table2_wall(n_runs: int) -> None:
+    """Section 5: Table 2 at the paper's budget through ``ehss.experiments.reproduce``."""
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from ehss.experiments import reproduce
+
+    config = {"table2": {"n_runs": n_runs}} if n_runs != 8 else None
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        reproduce(["table2"], out=tmp, config=config)
+        wall = time.perf_counter() - t0
+        print(f"\n5. Table 2 ({n_runs} runs per variant, colony 50, 100 cycles): {wall:.1f} s "
+              f"wall in all (`ehss reproduce table2`, with its report)")  # fmt: skip
+        for v in ("paper", "certainty-equivalence"):
+            runs = [json.loads(f.read_text()) for f in sorted(Path(tmp, "table2", v).glob(
+                "run*[0-9].json"))]  # fmt: skip
+            obj = [r["objective"] for r in runs]
+            w = [r["wall_time_s"] for r in runs]
+            print(f"  {v}: runs {min(w):.1f}-{max(w):.1f} s ({sum(w):.1f} s of process time), "
+                  f"best Obj {min(obj):.10f}-{max(obj):.10f}, lambda "
+                  f"{sorted({round(r['lam'], 6) for r in runs})}")  # fmt: skip
+    print(f"peak RSS {peak_rss_mib():.0f} MiB")
+
+
 def peak_rss_mib() -> float:
     """Peak resident set size of this process so far [MiB] (Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -170,6 +203,10 @@ def main(argv=None):
     ap.add_argument(
         "--memory-rows", type=int, default=10_000, help="rows of the memory check (0: skip)"
     )
+    ap.add_argument(
+        "--table2-runs", type=int, default=8,
+        help="runs per variant of the Table 2 timing (default 8: the paper's; 0: skip)",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     plant = plant_from_name("vibrator-ground")
     ref = step(0.2)
@@ -181,6 +218,7 @@ def main(argv=None):
     # SDIRK from t = 0 (no BDF start-up): its own start-up and steady part are split below
     tuning_pure = dataclasses.replace(tuning, bdf_startup=0.0)
     tuning_bdf = dataclasses.replace(tuning, method="bdf")
+    table2_integ = resolve("table2").integrator()
     # warm-up / compile
     simulate(plant, ctrl, ref, integrator=Integrator(rtol=1e-5))
     simulate_batch(plant, ctrl, ref, [[13.0, 1e-9], [14.0, 1e-8]])
@@ -333,6 +371,7 @@ def main(argv=None):
                 ctrl,
                 dataclasses.replace(tuning, max_step_rate=TUNING_MAX_STEP_RATE),
             ),
+            ("Table 2's tuning integrator (registry)", ctrl, table2_integ),
             ("g_bound='smooth' (chattering fix)", ctrl.replace(g_bound="smooth"), default),
         ):
             b = simulate_batch(plant, c, ref, G, integrator=integ)
@@ -363,6 +402,23 @@ def main(argv=None):
             f" steps in all) in {b.wall_time:.1f} s = {b.wall_time / n * 1e3:.2f} ms per row "
             f"on all cores; peak RSS {before:.0f} MiB before, {peak_rss_mib():.0f} MiB after"
         )
+    if not args.skip_batch:
+        # Table 2's tuning integrator, one run per candidate on one core: what ABC pays
+        rows = []
+        for lam, gam in G:
+            res = simulate(plant, ctrl.with_gains([lam, gam]), ref, integrator=table2_integ)
+            rows.append((res.stats["wall_time_s"], res.stats["rhs_evaluations"], res.status))
+        R = np.array(rows, dtype=float)
+        ok = R[:, 2] == 0
+        at16 = ok & (G[:, 0] == 16.0)
+        print(
+            f"\n3. Table 2's tuning integrator (h_max {table2_integ.h_max:g} s, BDF start-up "
+            f"{table2_integ.bdf_startup:g} s), one run per candidate, kernel time: "
+            f"{int(ok.sum())} of {len(G)} complete, ms {stats(R[ok, 0] * 1e3)};  rhs "
+            f"{stats(R[ok, 1], '.0f')}; at lambda = 16: {R[at16, 0].mean() * 1e3:.2f} ms"
+        )
+    if args.table2_runs:
+        table2_wall(args.table2_runs)
     if not args.skip_chatter:
         c = ctrl.with_gains([12.0, 1e-10])
         for rtol in (1e-6, 1e-7):
