@@ -18,7 +18,7 @@ HOT = (
     common._check_state, common._rate_ok, common._track_u, registry.control_law,
     registry.project_states, backstepping.law, linalg._lu, linalg._solve, linalg._inverse,
     linalg._apply, linalg._norm, sdirk._u_between, sdirk._hermite, sdirk._switch_time,
-    bdf._change_d, bdf._dense, plant_rhs_acc, pressure_rate, reference_eval,
+    bdf._change_d, bdf._dense, plant_rhs_acc, pressure_rate, reference_eval, common._record,
 )  # fmt: skip
 
 

@@ -142,11 +142,18 @@ def _init_metrics(m):
     m[M_UPREV] = np.nan
 
 
-@nb.njit(cache=True)
+@nb.njit(**LEAF)
 def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m):
-    """Sample point j (time t) of the output grid: objective, metrics, storage."""
+    """Sample point j (time t) of the output grid: objective, metrics, storage.
+
+    Compiled without numba's runtime (``LEAF``; the row is copied by a loop, a slice
+    assignment would need the runtime): called at each of a run's 2 000 grid points, it
+    took five reference-count updates on entry and five on exit, 13 % of a
+    certainty-equivalence run's samples with the other entries of the runtime
+    (docs/numerics.md)."""
     if store:
-        X[j, :] = y
+        for c in range(y.shape[0]):
+            X[j, c] = y[c]
         U[j] = u
     if j > 0 and j % refine == 0:
         r = reference_eval(t, rp)[0]
