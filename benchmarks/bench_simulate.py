@@ -170,7 +170,7 @@ def table2_wall(n_runs: int) -> None:
 
     from ehss.experiments import reproduce
 
-    config = {"table2": {"n_runs": n_runs}} if n_runs != 8 else None
+    config = {"table2": {"n_runs": n_runs}}
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         reproduce(["table2"], out=tmp, config=config)
@@ -204,8 +204,8 @@ def main(argv=None):
         "--memory-rows", type=int, default=10_000, help="rows of the memory check (0: skip)"
     )
     ap.add_argument(
-        "--table2-runs", type=int, default=8,
-        help="runs per variant of the Table 2 timing (default 8: the paper's; 0: skip)",
+        "--table2-runs", type=int, default=resolve("table2").n_runs,
+        help="runs per variant of the Table 2 timing (default: the paper's 8; 0: skip)",
     )  # fmt: skip
     args = ap.parse_args(argv)
     plant = plant_from_name("vibrator-ground")
@@ -367,7 +367,8 @@ def main(argv=None):
             ("default settings", ctrl, default),
             (f"tuning step budget {TUNING_MAX_STEPS}", ctrl, tuning),
             (
-                f"tuning budget + step-rate check {TUNING_MAX_STEP_RATE:g}/s (the experiments')",
+                f"tuning budget + step-rate check {TUNING_MAX_STEP_RATE:g}/s (the experiments' "
+                f"budget and recogniser; the Integrator's h_max and start-up)",
                 ctrl,
                 dataclasses.replace(tuning, max_step_rate=TUNING_MAX_STEP_RATE),
             ),
