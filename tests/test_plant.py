@@ -7,6 +7,8 @@ import re
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from ehss import references as R
@@ -14,10 +16,13 @@ from ehss.plant import (
     P_PD,
     P_UMODE,
     PAPER,
+    TANH_ONE,
+    TANH_SERIES,
     Disturbance,
     EHSSParams,
     LoadModel,
     Plant,
+    fast_tanh,
     orifice_root,
     plant_from_name,
     pressure_rate,
@@ -132,6 +137,29 @@ def test_orifice_law_is_sqrt_above_the_laminar_pressure_and_c1_at_it():
     assert np.all(vals <= np.sqrt(dps) + 1e-12)
     # laminar_pressure = 0 gives the paper's pure square root
     assert orifice_root(10.0, 0.0) == math.sqrt(10.0)
+
+
+@given(st.floats(min_value=-40.0, max_value=40.0, allow_nan=False))
+def test_fast_tanh_is_tanh_to_a_few_ulp(x):
+    exact = math.tanh(x)
+    assert abs(fast_tanh(x) - exact) <= 1.5e-15 * abs(exact)
+    assert fast_tanh(-x) == -fast_tanh(x)
+
+
+def test_fast_tanh_across_its_branches_and_at_the_edges():
+    # dense sweeps over each branch: the series, the exp formula, the saturated tail
+    xs = np.concatenate(
+        [
+            np.geomspace(1e-300, TANH_SERIES, 20001),
+            np.linspace(TANH_SERIES, TANH_ONE, 200001),
+            [np.nextafter(TANH_SERIES, 0.0), np.nextafter(TANH_ONE, 30.0), 19.06, 30.0],
+        ]
+    )
+    rel = [abs(fast_tanh(x) - math.tanh(x)) / math.tanh(x) for x in xs]
+    assert max(rel) <= 1.5e-15
+    assert fast_tanh(0.0) == 0.0
+    assert fast_tanh(math.inf) == 1.0 and fast_tanh(-math.inf) == -1.0
+    assert math.isnan(fast_tanh(math.nan))
 
 
 def test_orifice_region_reaches_the_plant_rhs():

@@ -474,10 +474,40 @@ def stiffness(xi1, xi2, xi3, p):
     return p[P_THETA] * f0 + p[P_THETA + 1] * f1 + p[P_THETA + 2] * f2 + p[P_THETA + 3] * f3
 
 
+# tanh by its Taylor series below this |x| (terms to x^11: truncation below 1.3e-17 relative).
+TANH_SERIES = 0.0625
+# tanh(x) rounds to +-1 in double precision from |x| = 19.06 on.
+TANH_ONE = 19.5
+
+
+@nb.njit(**LEAF, inline="always")
+def fast_tanh(x):
+    """tanh(x), within 1.5e-15 relative of ``math.tanh`` (measured: 9.9e-16, 4.5 ulp).
+
+    One ``exp`` (or a polynomial near 0) where the C library's tanh goes through
+    ``expm1``: 6.5-7 ns instead of 13-26 ns per call on the development machine, and the
+    friction law's tanh is evaluated in every closed-loop evaluation (16 % of a
+    certainty-equivalence run's compiled time went to it; docs/numerics.md).
+    """
+    ax = abs(x)
+    if ax < TANH_SERIES:
+        z = x * x
+        q = -1382.0 / 155925.0  # Horner on the odd series x - x^3/3 + 2 x^5/15 - ...
+        q = q * z + 62.0 / 2835.0
+        q = q * z - 17.0 / 315.0
+        q = q * z + 2.0 / 15.0
+        q = q * z - 1.0 / 3.0
+        return x + x * z * q
+    if ax > TANH_ONE:
+        return math.copysign(1.0, x)
+    e = math.exp(2.0 * ax)  # in (1.13, 3.1e16): (e - 1) / (e + 1) loses at most 3 bits
+    return math.copysign((e - 1.0) / (e + 1.0), x)
+
+
 @nb.njit(**LEAF, inline="always")
 def friction(xi2, p):
-    """True b(xi) = b0 + Delta f(xi) [kg/s]."""
-    return p[P_B0] + p[P_FC] + p[P_FA] * math.tanh(xi2 / p[P_FV])
+    """True b(xi) = b0 + Delta f(xi) [kg/s]; Delta f = c + a tanh(xi2 / v)."""
+    return p[P_B0] + p[P_FC] + p[P_FA] * fast_tanh(xi2 / p[P_FV])
 
 
 @nb.njit(**LEAF)

@@ -73,17 +73,34 @@ def _compute_r(order, factor, out):
                 out[i, j] = out[i - 1, j] * (i - 1 - factor * j) / i
 
 
+def _u_table():
+    """U = R(order, 1) of :func:`_compute_r` for every order, computed once (the same
+    operations in double precision, so the same numbers as computing it per call)."""
+    tab = np.zeros((MAX_ORDER + 1, MAX_ORDER + 1, MAX_ORDER + 1))
+    for order in range(MAX_ORDER + 1):
+        out = tab[order]
+        for j in range(order + 1):
+            out[0, j] = 1.0
+        for i in range(1, order + 1):
+            for j in range(1, order + 1):
+                out[i, j] = out[i - 1, j] * (i - 1 - 1.0 * j) / i
+    return tab
+
+
+_U = _u_table()
+
+
 @nb.njit(**LEAF)
-def _change_d(D, order, factor, R, U, RU, tmp):
-    """Rescale the difference array D to a new step size h * factor (in place)."""
+def _change_d(D, order, factor, R, RU, tmp):
+    """Rescale the difference array D to a new step size h * factor (in place); the
+    order's U = R(order, 1) comes from the table ``_U``."""
     _compute_r(order, factor, R)
-    _compute_r(order, 1.0, U)
     k = order + 1
     for i in range(k):
         for j in range(k):
             s = 0.0
             for q in range(k):
-                s += R[i, q] * U[q, j]
+                s += R[i, q] * _U[order, q, j]
             RU[i, j] = s
     n = D.shape[1]
     for j in range(k):  # D[:k] <- RU^T D[:k]
@@ -151,7 +168,6 @@ def bdf_core(
     piv = np.empty(n, dtype=np.int64)
     D = np.zeros((MAX_ORDER + 3, n))
     R = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
-    Ru = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
     RU = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
     tmp = np.empty((MAX_ORDER + 1, n))
     newton_tol = max(10.0 * 2.220446049250313e-16 / rtol, min(0.03, math.sqrt(rtol)))
@@ -184,7 +200,7 @@ def bdf_core(
             m[M_TFAIL] = t
             break
         if h_abs > h_max:
-            _change_d(D, order, h_max / h_abs, R, Ru, RU, tmp)
+            _change_d(D, order, h_max / h_abs, R, RU, tmp)
             h_abs = h_max
             n_equal = 0
             need_lu = True
@@ -196,7 +212,7 @@ def bdf_core(
                 m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
                 return
             if t + h_abs > t_end:
-                _change_d(D, order, (t_end - t) / h_abs, R, Ru, RU, tmp)
+                _change_d(D, order, (t_end - t) / h_abs, R, RU, tmp)
                 h_abs = t_end - t
                 n_equal = 0
                 need_lu = True
@@ -266,7 +282,7 @@ def bdf_core(
                 need_lu = True
             if not converged:
                 nrej += 1
-                _change_d(D, order, 0.5, R, Ru, RU, tmp)
+                _change_d(D, order, 0.5, R, RU, tmp)
                 h_abs *= 0.5
                 n_equal = 0
                 need_lu = True
@@ -279,7 +295,7 @@ def bdf_core(
             if err > 1.0:
                 nrej += 1
                 factor = max(MIN_FACTOR, safety * err ** (-1.0 / (order + 1)))
-                _change_d(D, order, factor, R, Ru, RU, tmp)
+                _change_d(D, order, factor, R, RU, tmp)
                 h_abs *= factor
                 n_equal = 0
                 need_lu = True  # the iteration matrix depends on h
@@ -342,7 +358,7 @@ def bdf_core(
             delta = 1
         order += delta
         factor = min(MAX_FACTOR, safety * best)
-        _change_d(D, order, factor, R, Ru, RU, tmp)
+        _change_d(D, order, factor, R, RU, tmp)
         h_abs *= factor
         n_equal = 0
         need_lu = True

@@ -274,6 +274,7 @@ def sdirk_run(
     flips = 0  # branch changes at the current t without a step taken (a guard against Zeno)
     win = np.array([-1.0, 0.0])
     t_end = n_out * dt_store
+    u_cross = np.empty(n_out + 1)  # u at the grid points a step crosses, as checked
     need_jac = True
     fresh = False
     # The two step endpoints (time, u) before t, for interpolating u; u0 = u(t).
@@ -453,12 +454,14 @@ def sdirk_run(
             ok = True
             for j in range(j_next, j_last):
                 tj = j * dt_store
+                uj = _u_between(tj, th, uh, t, u0, t_new, u, rtol)
                 if not (
-                    math.isfinite(_u_between(tj, th, uh, t, u0, t_new, u, rtol))
+                    math.isfinite(uj)
                     and _x1_between_ok(tj, th[1], x1_prev, t, h, y, f0, Y, f1, atol[0])
                 ):
                     ok = False
                     break
+                u_cross[j - j_next] = uj
             if not ok:
                 # u or xi1 not smooth enough over this step: redo it landing on the grid.
                 land = LAND_AFTER_MISS
@@ -468,9 +471,11 @@ def sdirk_run(
                 continue
             for j in range(j_next, j_last):
                 tj = j * dt_store
-                uj = _u_between(tj, th, uh, t, u0, t_new, u, rtol)
                 _hermite(tj, t, h, y, f0, Y, f1, yt)
-                _record(j, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+                _record(
+                    j, tj, yt, u_cross[j - j_next], rp, dt_obj, refine, t_late, g1, g2, store,
+                    X, U, m,
+                )  # fmt: skip
             j_next = j_last
         if j_next <= n_out and abs(t_new - j_next * dt_store) <= 1e-12 * max(1.0, t_new):
             t_new = j_next * dt_store
