@@ -17,7 +17,7 @@ HOT = (
     common.closed_loop, common.control_only, common.fd_jacobian, common._box_correction,
     common._check_state, common._rate_ok, common._track_u, registry.control_law,
     registry.project_states, backstepping.law, linalg._lu, linalg._solve, linalg._inverse,
-    linalg._apply, linalg._norm, sdirk._u_between, sdirk._hermite, sdirk._switch_time,
+    linalg._apply, linalg._norm, common._u_between, sdirk._hermite, sdirk._switch_time,
     bdf._change_d, bdf._dense, plant_rhs_acc, pressure_rate, reference_eval, common._record,
 )  # fmt: skip
 

@@ -9,9 +9,14 @@ the closed loop needs a few thousand RHS evaluations where SDIRK4's five stages 
 D of the interpolating polynomial, which is also the dense output: a step crosses the
 output grid freely and the state at a grid point is that polynomial, of the order the error
 control runs at (unlike a cubic Hermite between SDIRK's endpoints, it is as accurate as the
-step itself, so u may be re-evaluated there; tests compare Obj with Radau at 1e-6).
-u at each accepted step endpoint (peak current, total variation) is that of the last Newton
-iterate, whose state is within the Newton tolerance of the endpoint.
+step itself, so u may be re-evaluated there; tests compare Obj with Radau at 1e-6). u at a
+grid point inside a step is interpolated between step endpoints as SDIRK does it
+(``_u_between``: the cubic through four endpoints, checked against the quadratic through
+three) and comes from the law at the polynomial's state only where that check fails: one
+law evaluation per grid point, as many as the RHS evaluations of a smooth run, was a tenth
+of its time (docs/numerics.md). u at each accepted step endpoint (peak current, total
+variation, the interpolation) is that of the last Newton iterate, whose state is within the
+Newton tolerance of the endpoint.
 
 Box-constrained Newton: the controller states with a projection (the adaptive laws'
 estimates) never leave their box in the continuous solution, so every Newton correction is
@@ -41,6 +46,7 @@ from .common import (
     _rate_ok,
     _record,
     _track_u,
+    _u_between,
     closed_loop,
     control_only,
     fd_jacobian,
@@ -136,7 +142,8 @@ def bdf_run(
 
     Same arguments and outputs as :func:`ehss.kernels.sdirk.sdirk_run` (``startup`` is
     SDIRK's: this method is BDF throughout). Grid points inside an accepted step get the
-    state of the step's interpolating polynomial and u from the law at that state.
+    state of the step's interpolating polynomial and u interpolated between step endpoints
+    where that passes its check, else from the law at the polynomial's state.
     """
     y_end = np.empty(x0.shape[0] + 1)
     bdf_core(
@@ -194,6 +201,11 @@ def bdf_core(
     u_it = u
     nstep = 0
     nrej = 0
+    # The two step endpoints (time, u) before t, for interpolating u; u0 = u at t.
+    th = np.zeros(2)
+    uh = np.zeros(2)
+    n_hist = 0
+    u0 = u
     while j_next <= n_out:
         if nstep >= max_steps:
             m[M_STATUS] = ST_MAXSTEPS
@@ -309,20 +321,28 @@ def bdf_core(
         for i in range(order, -1, -1):
             for c in range(n):
                 D[i, c] += D[i + 1, c]
-        # grid points inside (t, t_new]: the step's polynomial, u from the law there
+        # grid points inside (t, t_new]: the step's polynomial; u interpolated between the
+        # step endpoints where its check passes, else from the law at the polynomial's state
         while j_next <= n_out and j_next * dt_store <= t_new + 1e-12 * max(1.0, t_new):
             tj = j_next * dt_store
             if abs(tj - t_new) <= 1e-12 * max(1.0, t_new):
                 for c in range(n):
                     yt[c] = y_new[c]
+                uj = control_only(tj, yt, pp, rp, cp, dp, fp)
             else:
                 _dense(tj, t_new, h_abs, order, D, yt)
-            uj = control_only(tj, yt, pp, rp, cp, dp, fp)
+                uj = _u_between(tj, th, uh, t, u0, t_new, u_it, rtol) if n_hist == 2 else math.nan
+                if not math.isfinite(uj):
+                    uj = control_only(tj, yt, pp, rp, cp, dp, fp)
             _record(j_next, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
             j_next += 1
         # u at the endpoint: that of the last Newton iterate, whose state is within the
         # Newton tolerance (a small fraction of the local error tolerance) of y_new
         u = u_it
+        th[0], th[1] = th[1], t
+        uh[0], uh[1] = uh[1], u0
+        u0 = u
+        n_hist = min(n_hist + 1, 2)
         t = t_new
         for c in range(n):
             y[c] = y_new[c]

@@ -36,6 +36,10 @@ M_OBJ, M_SE1, M_SU2, M_ISE, M_IAE, M_LATE, M_SS, M_UMAX, M_TV, M_PMAX = range(10
 M_NSTEP, M_NREJ, M_NRHS, M_STATUS, M_TFAIL, M_UPREV = range(10, 16)
 N_METRICS = 16
 
+# Absolute part of the tolerance of u [A] interpolated between step endpoints:
+# rtol * (|u| + U_SCALE).
+U_SCALE = 1e-2
+
 # |xi3| may exceed P_d by this fraction before a run counts as failed: the clamped orifice
 # law stops the valve flow at P_d, so a smaller excess is integration error, not physics.
 PRESSURE_MARGIN = 1e-4
@@ -166,6 +170,33 @@ def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m):
         if t > t_late and abs(e1) > m[M_LATE]:
             m[M_LATE] = abs(e1)
         m[M_SS] = e1
+
+
+@nb.njit(**LEAF)
+def _quadratic(x, b, ub, t, u0, t_new, u1):
+    """Lagrange quadratic through (b, ub), (t, u0), (t_new, u1), evaluated at x."""
+    return (
+        ub * (x - t) * (x - t_new) / ((b - t) * (b - t_new))
+        + u0 * (x - b) * (x - t_new) / ((t - b) * (t - t_new))
+        + u1 * (x - b) * (x - t) / ((t_new - b) * (t_new - t))
+    )
+
+
+@nb.njit(**LEAF)
+def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
+    """u at tj in (t, t_new) by the cubic through four step endpoints (th[0], th[1], t, t_new).
+
+    The error estimate is the difference to the quadratic through the last three; where it
+    exceeds rtol * (|u| + U_SCALE) the point is not trusted and NaN is returned.
+    """
+    a, b = th[0], th[1]
+    q = _quadratic(tj, b, uh[1], t, u0, t_new, u1)
+    # cubic: the Newton term through (a, uh[0]) added to the quadratic
+    qa = _quadratic(a, b, uh[1], t, u0, t_new, u1)
+    c = q + (uh[0] - qa) * (tj - b) * (tj - t) * (tj - t_new) / ((a - b) * (a - t) * (a - t_new))
+    if abs(c - q) > rtol * (abs(c) + U_SCALE):
+        return math.nan
+    return c
 
 
 @nb.njit(**LEAF)

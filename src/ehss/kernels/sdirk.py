@@ -29,6 +29,7 @@ from .common import (
     _rate_ok,
     _record,
     _track_u,
+    _u_between,
     closed_loop,
     control_only,
     fd_jacobian,
@@ -76,8 +77,6 @@ SWITCH_NEAR = 1e-2
 
 # After an interpolation check fails, this many steps land on the grid before crossing again.
 LAND_AFTER_MISS = 8
-# Absolute part of the interpolation tolerance for u [A]: rtol * (|u| + U_SCALE).
-U_SCALE = 1e-2
 
 
 @nb.njit(**LEAF)
@@ -110,33 +109,6 @@ def _x1_between_ok(tj, b, xb, t, h, y, f0, Y, f1, tol):
     hb = h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
     w = ((tj - t) * (tj - t - h)) ** 2 / ((b - t) * (b - t - h)) ** 2
     return abs((xb - hb) * w) <= tol
-
-
-@nb.njit(**LEAF)
-def _quadratic(x, b, ub, t, u0, t_new, u1):
-    """Lagrange quadratic through (b, ub), (t, u0), (t_new, u1), evaluated at x."""
-    return (
-        ub * (x - t) * (x - t_new) / ((b - t) * (b - t_new))
-        + u0 * (x - b) * (x - t_new) / ((t - b) * (t - t_new))
-        + u1 * (x - b) * (x - t) / ((t_new - b) * (t_new - t))
-    )
-
-
-@nb.njit(**LEAF)
-def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
-    """u at tj in (t, t_new) by the cubic through four step endpoints (th[0], th[1], t, t_new).
-
-    The error estimate is the difference to the quadratic through the last three; where it
-    exceeds rtol * (|u| + U_SCALE) the point is not trusted and NaN is returned.
-    """
-    a, b = th[0], th[1]
-    q = _quadratic(tj, b, uh[1], t, u0, t_new, u1)
-    # cubic: the Newton term through (a, uh[0]) added to the quadratic
-    qa = _quadratic(a, b, uh[1], t, u0, t_new, u1)
-    c = q + (uh[0] - qa) * (tj - b) * (tj - t) * (tj - t_new) / ((a - b) * (a - t) * (a - t_new))
-    if abs(c - q) > rtol * (abs(c) + U_SCALE):
-        return math.nan
-    return c
 
 
 @nb.njit(**LEAF)
