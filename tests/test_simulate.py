@@ -148,18 +148,33 @@ def test_error_controlled_methods_match_scipy_radau(label, ctrl):
         ), method
 
 
-def test_steps_cross_the_output_grid_where_u_is_smooth():
+@pytest.mark.parametrize("method", ["sdirk", "bdf"])
+def test_steps_cross_the_output_grid_where_u_is_smooth(method):
     """Steps are not forced onto the 2000 grid points: in the quiet stretch they cross
-    them (measured 847 steps for 2000 points, certainty-equivalence at (16, 1e-7)), and the
-    stored grid u agrees with u evaluated at the stored states there."""
+    them (measured 847 SDIRK and 620 BDF steps for 2000 points, certainty-equivalence at
+    (16, 1e-7)), and the stored grid u, interpolated between step endpoints by both
+    methods, agrees with u evaluated at the stored states there."""
     ctrl = ce(16.0, 1e-7)
-    a = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk"))
+    a = simulate(PLANT, ctrl, STEP, integrator=Integrator(method))
     assert a.success and a.stats["steps"] < len(a.t) / 2
     pp, rp, cp, dp, _, _ = _prepare(PLANT, ctrl, STEP, Objective(), Integrator())
     scratch = np.empty(a.x.shape[1])
     late = np.arange(1000, len(a.t), 50)  # t >= 10 s: steps of h_max, points interpolated
     u_law = [K.control_only(a.t[i], a.x[i].copy(), pp, rp, cp, dp, scratch) for i in late]
     assert np.allclose(a.u[late], u_law, rtol=1e-4, atol=1e-9)
+
+
+def test_bdf_grid_u_matches_radau():
+    """BDF's u on the grid (interpolated between step endpoints where its check passes, the
+    law at the step polynomial's state elsewhere) against Radau's (rtol 1e-8),
+    certainty-equivalence on the step: measured 1.8e-9 A at (16, 1e-7) and 1.5e-9 A at
+    (13.5585, 1e-10); 7.8e-9 and 3.2e-9 A when every point took the law."""
+    for gains in ((16.0, 1e-7), (13.5585, 1e-10)):
+        ctrl = ce(*gains)
+        a = simulate(PLANT, ctrl, STEP, integrator=Integrator("bdf"))
+        b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
+        assert a.success and b.success
+        assert np.max(np.abs(a.u - b.u)) < 5e-9
 
 
 def test_sampled_u_accurate_with_short_max_step():
