@@ -500,7 +500,7 @@ def fast_tanh(x):
         return x + x * z * q
     if ax > TANH_ONE:
         return math.copysign(1.0, x)
-    e = math.exp(2.0 * ax)  # in (1.13, 3.1e16): (e - 1) / (e + 1) loses at most 3 bits
+    e = math.exp(2.0 * ax)  # in [1.13, 8.7e16]: (e - 1) / (e + 1) loses at most 3 bits
     return math.copysign((e - 1.0) / (e + 1.0), x)
 
 
