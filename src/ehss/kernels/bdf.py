@@ -80,16 +80,12 @@ def _compute_r(order, factor, out):
 
 
 def _u_table():
-    """U = R(order, 1) of :func:`_compute_r` for every order, computed once (the same
-    operations in double precision, so the same numbers as computing it per call)."""
+    """U = R(order, 1) of :func:`_compute_r` for every order, computed once at import by
+    its Python function (no compilation; the same double-precision operations, so the
+    same numbers as computing it per call)."""
     tab = np.zeros((MAX_ORDER + 1, MAX_ORDER + 1, MAX_ORDER + 1))
     for order in range(MAX_ORDER + 1):
-        out = tab[order]
-        for j in range(order + 1):
-            out[0, j] = 1.0
-        for i in range(1, order + 1):
-            for j in range(1, order + 1):
-                out[i, j] = out[i - 1, j] * (i - 1 - 1.0 * j) / i
+        _compute_r.py_func(order, 1.0, tab[order])
     return tab
 
 
