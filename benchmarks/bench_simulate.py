@@ -25,6 +25,9 @@ the kernels are cached on disk):
    :func:`ehss.experiments.reproduce`, its default processes) into a temporary directory,
    with each run's time and best Obj (``--table2-runs 0`` skips it; fewer runs per variant
    give a shorter check).
+6. ``--spans`` (alone, in seconds): one run at a Table 2 optimum with Table 2's tuning
+   integrator to increasing end times, each span's kernel time and RHS evaluations as the
+   difference of two rows (where a run's time goes, without instrumenting the kernels).
 
 How CVODE gets the right-hand side: scikit-sundae (1.2) accepts only a Python callable (its
 Cython wrapper calls ``rhsfn(t, y, yp, userdata)`` as a Python object; there is no C function
@@ -59,6 +62,7 @@ BDF = Integrator(method="bdf")
 TUNING_MAX_STEPS = 20_000  # the experiments' tuning step budget (registry: tuning_max_steps)
 TUNING_MAX_STEP_RATE = 20_000.0  # their chattering recogniser (registry: tuning_max_step_rate)
 START_UP = 0.01  # s: what counts as the start-up of a run
+TABLE2_OPTIMUM = (16.0, 4.13e-8)  # (lambda, gamma_a): a Table 2 optimum (docs/numerics.md)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -188,6 +192,44 @@ def table2_wall(n_runs: int) -> None:
     print(f"peak RSS {peak_rss_mib():.0f} MiB")
 
 
+SPAN_ENDS = (2.1e-4, 5.2e-3, 6.1e-3, 0.01, 0.11, 0.2, 0.5, 1.0, 20.0)  # s
+
+
+def spans_table(plant, controller, reference, integrator, repeat=25) -> None:
+    """Section 6 (``--spans``): one run to increasing end times, so each span's share of a
+    run's kernel time and RHS evaluations is the difference of two rows.
+
+    Each row is a run of its own from t = 0 (best kernel time of ``repeat``); a row that
+    ends inside ``integrator.bdf_startup`` runs BDF alone to that time (the same settings as
+    the start-up, which ends its last step there), later rows the integrator itself, grid
+    10 ms. Where the time goes is then read off without instrumenting the kernels.
+    """
+    g = controller.gains
+    print(f"\n6. one run at (lambda, gamma_a) = ({g.lam:g}, {g.gamma_a:g}) to increasing end times "
+          f"(kernel time, best of {repeat}; {integrator.method}, BDF start-up "
+          f"{integrator.bdf_startup:g} s, h_max {integrator.h_max:g} s)")  # fmt: skip
+    print(f"{'end s':>9} | {'ms':>6} {'median':>6} | {'rhs':>5} {'steps':>5} {'rej':>4} | "
+          f"{'span ms':>7} {'span rhs':>8}")  # fmt: skip
+    prev_ms, prev_rhs = 0.0, 0
+    for t_end in SPAN_ENDS:
+        if t_end <= integrator.bdf_startup:
+            obj = Objective(t_final=t_end, sample_dt=t_end)
+            integ = dataclasses.replace(integrator, method="bdf", bdf_startup=0.0)
+        else:
+            obj = Objective(t_final=t_end, sample_dt=0.01)
+            integ = integrator
+        walls = []
+        for _ in range(repeat):
+            res = simulate(plant, controller, reference, objective=obj, integrator=integ)
+            walls.append(res.stats["wall_time_s"] * 1e3)
+        best, rhs = min(walls), res.stats["rhs_evaluations"]
+        flag = "" if res.status == 0 else f"  status {res.status}"
+        print(f"{t_end:9.2e} | {best:6.3f} {np.median(walls):6.3f} | {rhs:5d} "
+              f"{res.stats['steps']:5d} {res.stats['rejected']:4d} | {best - prev_ms:7.3f} "
+              f"{rhs - prev_rhs:8d}{flag}")  # fmt: skip
+        prev_ms, prev_rhs = best, rhs
+
+
 def peak_rss_mib() -> float:
     """Peak resident set size of this process so far [MiB] (Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -207,10 +249,19 @@ def main(argv=None):
         "--table2-runs", type=int, default=resolve("table2").n_runs,
         help="runs per variant of the Table 2 timing (default: the paper's 8; 0: skip)",
     )  # fmt: skip
+    ap.add_argument(
+        "--spans", action="store_true",
+        help="print only section 6: one run at the Table 2 optimum to increasing end times",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     plant = plant_from_name("vibrator-ground")
     ref = step(0.2)
     ctrl = AdaptiveBackstepping(variant=args.variant)
+    if args.spans:
+        c = ctrl.with_gains(list(TABLE2_OPTIMUM))
+        simulate(plant, c, ref, integrator=resolve("table2").integrator())  # compile / load
+        spans_table(plant, c, ref, resolve("table2").integrator())
+        return
     objective = Objective()
     start_obj = Objective(t_final=START_UP, sample_dt=START_UP)
     default = Integrator()
