@@ -257,10 +257,11 @@ def main(argv=None):
     plant = plant_from_name("vibrator-ground")
     ref = step(0.2)
     ctrl = AdaptiveBackstepping(variant=args.variant)
+    table2_integ = resolve("table2").integrator()
     if args.spans:
         c = ctrl.with_gains(list(TABLE2_OPTIMUM))
-        simulate(plant, c, ref, integrator=resolve("table2").integrator())  # compile / load
-        spans_table(plant, c, ref, resolve("table2").integrator())
+        simulate(plant, c, ref, integrator=table2_integ)  # compile / load
+        spans_table(plant, c, ref, table2_integ)
         return
     objective = Objective()
     start_obj = Objective(t_final=START_UP, sample_dt=START_UP)
@@ -269,7 +270,6 @@ def main(argv=None):
     # SDIRK from t = 0 (no BDF start-up): its own start-up and steady part are split below
     tuning_pure = dataclasses.replace(tuning, bdf_startup=0.0)
     tuning_bdf = dataclasses.replace(tuning, method="bdf")
-    table2_integ = resolve("table2").integrator()
     # warm-up / compile
     simulate(plant, ctrl, ref, integrator=Integrator(rtol=1e-5))
     simulate_batch(plant, ctrl, ref, [[13.0, 1e-9], [14.0, 1e-8]])
