@@ -79,6 +79,9 @@ if __name__ == "__main__":
     ap.add_argument("--n", type=int, default=8)
     ap.add_argument("--colony", type=int, default=10)
     a = ap.parse_args()
+    from ehss._warnings import install
+
+    install()  # a failed evaluation's warning as one line, as on the command line
     if a.what == "walltime":
         walltime(a.cycles or 1)
     else:

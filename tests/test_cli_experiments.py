@@ -392,3 +392,27 @@ def test_in_processes_shares_the_cores_among_its_processes():
         got = dict(in_processes(numba.get_num_threads, {k: () for k in range(n)}, n))
         assert sorted(got) == list(range(n))
         assert set(got.values()) == {max(1, cores // n)}
+
+
+def test_warnings_on_the_command_line_are_one_log_line_in_workers_too(capsys):
+    """Under ``ehss.cli.main`` a warning is one ``[ehss ...] warning:`` line (no source line),
+    the pools the experiments start inherit that, and the previous hook comes back after."""
+    import warnings
+
+    from ehss._warnings import active, one_line
+    from ehss.experiments.common import in_processes
+
+    before = warnings.showwarning
+    with one_line():
+        assert active()
+        with warnings.catch_warnings():
+            warnings.simplefilter("always")
+            warnings.warn("objective evaluation failed (test)", RuntimeWarning, stacklevel=1)
+        assert dict(in_processes(active, {0: ()}, 1)) == {0: True}
+    assert warnings.showwarning is before and not active()
+    assert dict(in_processes(active, {0: ()}, 1)) == {0: False}
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("[ehss ") and err[0].endswith(
+        "] warning: objective evaluation failed (test)"
+    )
+    assert main(["list"]) == 0 and warnings.showwarning is before

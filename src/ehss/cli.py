@@ -846,10 +846,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from ._warnings import one_line
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        with one_line():
+            return args.func(args)
     except ValueError as exc:
         print(f"ehss: error: {exc}", file=sys.stderr)
         return 2

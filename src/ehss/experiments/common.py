@@ -162,11 +162,16 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _numba_threads(n: int):
-    """Worker initializer: ``n`` numba threads per process (the pool is the parallelism)."""
+def _numba_threads(n: int, one_line_warnings: bool = False):
+    """Worker initializer: ``n`` numba threads per process (the pool is the parallelism);
+    warnings as one log line where the parent shows them so (the command line)."""
     import numba
 
     numba.set_num_threads(n)
+    if one_line_warnings:
+        from .._warnings import install
+
+        install()
 
 
 def call(fn, *args):
@@ -186,12 +191,13 @@ def in_processes(fn, jobs: dict, n_workers: int):
     """
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    from .._warnings import active
     from ..optimize._backends import pool_context
 
     n = min(n_workers, len(jobs))
     with ProcessPoolExecutor(
         n, mp_context=pool_context(), initializer=_numba_threads,
-        initargs=(max(1, usable_cores() // n),),
+        initargs=(max(1, usable_cores() // n), active()),
     ) as ex:  # fmt: skip
         futures = {ex.submit(fn, *args): key for key, args in jobs.items()}
         for fut in as_completed(futures):
