@@ -412,7 +412,9 @@ def test_warnings_on_the_command_line_are_one_log_line_in_workers_too(capsys):
     assert warnings.showwarning is before and not active()
     assert dict(in_processes(active, {0: ()}, 1)) == {0: False}
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("[ehss ") and err[0].endswith(
-        "] warning: objective evaluation failed (test)"
+    assert (
+        len(err) == 1
+        and err[0].startswith("[ehss ")
+        and err[0].endswith("] warning: objective evaluation failed (test)")
     )
     assert main(["list"]) == 0 and warnings.showwarning is before
