@@ -124,3 +124,41 @@ def test_pressure_column_of_the_jacobian_keeps_the_steep_side_of_the_orifice_kin
     assert steep < -1e8  # [1/s]: the pinned pressure's time constant is nanoseconds
     assert J[2, 2] == pytest.approx(steep, rel=1e-2)
     assert abs(forward - steep) > 0.5 * abs(steep)
+
+
+def test_position_column_of_the_jacobian_resolves_the_boundary_layer_approach():
+    """Just before the Table 2 optimum's second transit of the law's boundary layer (u about
+    5e-7 A at 0.2153 s), d(xi3')/d(xi1) changes by tens of percent over a position step of
+    1.5e-8 relative (3e-9 m). fd_jacobian's position and velocity columns step by 1e-11
+    relative: their entries agree with a central difference at 1e-12 relative to 1e-3,
+    where the sqrt(eps) forward step misses d(xi3')/d(xi1) by more than 10 %."""
+    from ehss.kernels.common import FD_REL_STEP, FD_REL_STEP_MECH
+
+    plant = plant_from_name("vibrator-ground")
+    ctrl = AdaptiveBackstepping(variant="paper").with_gains([16.0, 4.13e-8])
+    tight = Integrator(method="sdirk", rtol=1e-10, bdf_startup=0.0, max_steps=10**6)
+    t = 0.2153
+    res = simulate(plant, ctrl, R.step(0.2), objective=Objective(t_final=t, sample_dt=t / 10),
+                   integrator=tight)  # fmt: skip
+    pp, rp, cp, dp, x0, atol = _prepare(plant, ctrl, R.step(0.2), Objective(), Integrator())
+    y, n = res.x[-1].copy(), res.x.shape[1]
+    assert 0.0 < res.u[-1] < 1e-5  # [A]: the approach to the switch
+    f0, J, yt, fp = np.empty(n), np.empty((n, n)), np.empty(n), np.empty(n)
+    closed_loop(t, y, pp, rp, cp, dp, f0)
+    fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, 1e-7, J, yt, fp)
+
+    def rates(k, d):
+        z = y.copy()
+        z[k] += d
+        out = np.empty(n)
+        closed_loop(t, z, pp, rp, cp, dp, out)
+        return out
+
+    assert FD_REL_STEP_MECH < FD_REL_STEP
+    for k in (0, 1):
+        d = 1e-12 * max(abs(y[k]), atol[k] / 1e-7)
+        central = (rates(k, d) - rates(k, -d)) / (2.0 * d)
+        assert J[2, k] == pytest.approx(central[2], rel=1e-3)
+    d = FD_REL_STEP * max(abs(y[0]), atol[0] / 1e-7)
+    coarse = (rates(0, d)[2] - f0[2]) / d
+    assert abs(coarse - J[2, 0]) > 0.1 * abs(J[2, 0])

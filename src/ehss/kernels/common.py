@@ -30,6 +30,8 @@ from ..references import reference_eval
 from .status import ST_ABANDONED, ST_CHATTER, ST_NONFINITE, ST_PRESSURE, ST_UNDERFLOW
 
 NP = N_PLANT_STATES  # controller states start at x[NP]
+FD_REL_STEP = 1.4901161193847656e-08  # sqrt(machine epsilon): fd_jacobian's relative step
+FD_REL_STEP_MECH = 1e-11  # its relative step for the position and velocity columns
 
 # Metric slots (see objective.METRICS for names and units).
 M_OBJ, M_SE1, M_SU2, M_ISE, M_IAE, M_LATE, M_SS, M_UMAX, M_TV, M_PMAX = range(10)
@@ -78,20 +80,32 @@ def _box_correction(y, dy, cp, yt, held):
 def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
     """One-sided difference Jacobian of the closed loop at (t, y), f0 = f(t, y).
 
-    Every column steps forward except the load pressure's, which steps toward zero
-    pressure: away from the orifice law's kink at |xi3| = P_d, where the valve flow stops.
-    A loop that pins the pressure at supply (the adaptive robust law's first milliseconds)
-    sits a few hundredths of a pascal below that kink, closer than the step (0.45 Pa); a
-    forward step lands on the flat side and the Jacobian misses the steep slope that Newton
-    needs (0.52x the adaptive robust law's batch time with the step toward zero; the
-    others unchanged, docs/numerics.md).
+    Column c steps by ``s max(|y_c|, atol_c / rtol)``, with s = sqrt(machine epsilon)
+    (``FD_REL_STEP``) except for the position and the velocity, whose relative step is
+    ``FD_REL_STEP_MECH`` = 1e-11, and every column steps forward except the load
+    pressure's, which steps toward zero pressure.
+
+    The position and velocity reach the control laws through the tracking errors (e1 =
+    xi1 - r is about 1e-3 of xi1 near the set point) multiplied by the laws' high gains, and
+    the adaptive laws' ``M^2 / (M |h| + eps)`` varies on the scale of |h| itself as h
+    approaches its boundary layer: at the second transit of the Table 2 optimum (0.215 s)
+    a step of 1.5e-8 of the position (3e-9 m) gives d(xi3')/d(xi1) 23-32 % off, a step of
+    1e-10 of it or less within 2e-4 of each other (docs/numerics.md, fifth session of
+    2026-12-21). At 1e-11 the difference's round-off is about 1e-5 of the column.
+
+    The pressure column steps away from the orifice law's kink at |xi3| = P_d, where the
+    valve flow stops. A loop that pins the pressure at supply (the adaptive robust law's
+    first milliseconds) sits a few hundredths of a pascal below that kink, closer than the
+    step (0.45 Pa); a forward step lands on the flat side and the Jacobian misses the steep
+    slope that Newton needs (0.52x the adaptive robust law's batch time with the step
+    toward zero; the others unchanged, docs/numerics.md).
     """
     n = y.shape[0]
-    sq = 1.4901161193847656e-08
     for i in range(n):
         yt[i] = y[i]
     for c in range(n):
-        d = sq * max(abs(y[c]), atol[c] / rtol)
+        s = FD_REL_STEP_MECH if c < X_PRESS else FD_REL_STEP
+        d = s * max(abs(y[c]), atol[c] / rtol)
         if c == X_PRESS and y[c] > 0.0:
             d = -d
         yt[c] += d
