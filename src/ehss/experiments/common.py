@@ -162,7 +162,7 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _numba_threads(n: int, one_line_warnings: bool = False):
+def _init_worker(n: int, one_line_warnings: bool = False):
     """Worker initializer: ``n`` numba threads per process (the pool is the parallelism);
     warnings as one log line where the parent shows them so (the command line)."""
     import numba
@@ -196,7 +196,7 @@ def in_processes(fn, jobs: dict, n_workers: int):
 
     n = min(n_workers, len(jobs))
     with ProcessPoolExecutor(
-        n, mp_context=pool_context(), initializer=_numba_threads,
+        n, mp_context=pool_context(), initializer=_init_worker,
         initargs=(max(1, usable_cores() // n), active()),
     ) as ex:  # fmt: skip
         futures = {ex.submit(fn, *args): key for key, args in jobs.items()}
