@@ -8,7 +8,7 @@ import pytest
 
 from ehss._jit import LEAF
 from ehss.controllers import backstepping, registry
-from ehss.kernels import bdf, common, linalg, sdirk
+from ehss.kernels import bdf, common, linalg
 from ehss.plant import plant_rhs_acc, pressure_rate
 from ehss.references import reference_eval
 
@@ -17,8 +17,9 @@ HOT = (
     common.closed_loop, common.control_only, common.fd_jacobian, common._box_correction,
     common._check_state, common._rate_ok, common._track_u, registry.control_law,
     registry.project_states, backstepping.law, linalg._lu, linalg._solve, linalg._inverse,
-    linalg._apply, linalg._norm, common._u_between, sdirk._hermite, sdirk._switch_time,
-    bdf._change_d, bdf._dense, plant_rhs_acc, pressure_rate, reference_eval, common._record,
+    linalg._apply, linalg._norm, common._u_between, common._hermite, common._switch_time,
+    bdf._change_d, common._dense, bdf._accept_d, bdf._restart_d, plant_rhs_acc, pressure_rate,
+    reference_eval, common._record,
 )  # fmt: skip
 
 

@@ -489,19 +489,20 @@ def test_a_steep_valve_switch_in_the_start_up_is_located_without_underflow():
 
 
 def test_a_failed_bdf_start_up_falls_back_to_sdirk_from_zero():
-    """Scenario 8 of the robustness study (a perturbed plant) under Table 2-like gains: BDF
-    underflows at t = 4.4 ms, where the load pressure leaves P_d. That is no verdict on the
-    loop: SDIRK runs from t = 0 instead, as with bdf_startup = 0, and the failed attempt's
-    RHS evaluations are counted. (The 2026-12-17 case of this test, scenario 127, no
-    longer fails since the Jacobian's pressure column steps away from the orifice kink.)"""
+    """Scenario 190 of a 200-scenario draw of the robustness study's space (seed 1) under
+    Table 2-like gains: BDF underflows where the load pressure leaves P_d. That is no verdict
+    on the loop: SDIRK runs from t = 0 instead, as with bdf_startup = 0, and the failed
+    attempt's RHS evaluations are counted. (The earlier cases of this test, scenarios 127
+    and 8, no longer fail: since the Jacobian's pressure column steps away from the orifice
+    kink, and since BDF's Newton holds an estimate on its bound, docs/numerics.md.)"""
     from ehss.uncertainty.space import apply
 
     changes = {
-        "params.mass": 66.28247323663904, "params.bulk_modulus": 2597561492.1927514,
-        "params.supply_pressure": 33682920.95545438, "load.theta[0]": 11547.984837477423,
-        "load.theta[1]": 42725.49983411496, "load.theta[2]": 95.3374361185871,
-        "load.theta[3]": 8.280696702252042e-11, "params.leakage": 4.803113892312406e-12,
-        "params.leakage_gain": 7312.457112414361,
+        "params.mass": 65.74942024832453, "params.bulk_modulus": 2048067467.499392,
+        "params.supply_pressure": 25037879.49571291, "load.theta[0]": 14031.44912813825,
+        "load.theta[1]": 53645.661095780204, "load.theta[2]": 82.65669414882409,
+        "load.theta[3]": 1.0036279688116887e-10, "params.leakage": 3.85595854225791e-12,
+        "params.leakage_gain": 8689.998489847196,
     }  # fmt: skip
     plant = apply(PLANT, changes)
     ctrl = paper(16.0, 8.6e-08)

@@ -23,7 +23,14 @@ estimates) never leave their box in the continuous solution, so every Newton cor
 cut where it would take them out (``project_states``), and a component held at its bound
 by that cut is left out of the step's error estimate. Without it, a thin estimate box
 (theta_hat3: width 1e-9, atol 1e-16) crossed by long high-order steps gave Obj errors up
-to 5e-5 relative at some points, unseen by the error estimate (docs/numerics.md).
+to 5e-5 relative at some points, unseen by the error estimate (docs/numerics.md). A
+component so held stays on its bound while its projected rate is zero (it points outward):
+its residual is then not iterated, as in SDIRK's stages.
+
+The valve switch, as in SDIRK: each step integrates the orifice branch of u at its start
+(``P_UMODE``), a step whose end has the other sign is redone to end at u = 0, located on the
+step's polynomial (``_switch_time``), and BDF restarts at order 1 on the new branch (the
+solution has a kink there, which the history's polynomial does not represent).
 """
 
 from __future__ import annotations
@@ -34,17 +41,23 @@ import numba as nb
 import numpy as np
 
 from .._jit import LEAF
-from ..plant import P_PD
+from ..controllers.registry import project_states
+from ..plant import P_PD, P_UMODE
 from .common import (
     M_NREJ,
     M_NRHS,
     M_NSTEP,
     M_STATUS,
     M_TFAIL,
+    NP,
+    SWITCH_NEAR,
+    SWITCH_RTOL,
     _box_correction,
     _check_state,
+    _dense,
     _rate_ok,
     _record,
+    _switch_time,
     _track_u,
     _u_between,
     closed_loop,
@@ -117,16 +130,29 @@ def _change_d(D, order, factor, R, RU, tmp):
 
 
 @nb.njit(**LEAF)
-def _dense(tj, t_new, h, order, D, out):
-    """The interpolating polynomial of the last accepted step (t_new - h, t_new] at tj."""
+def _accept_d(D, order, d):
+    """Update the differences for an accepted step with Newton's total correction ``d``
+    (D^{j+1} y_n = D^j y_n - D^j y_{n-1})."""
     n = D.shape[1]
     for c in range(n):
-        out[c] = D[0, c]
-    p = 1.0
-    for i in range(order):
-        p *= (tj - (t_new - h * i)) / (h * (1 + i))
+        D[order + 2, c] = d[c] - D[order + 1, c]
+        D[order + 1, c] = d[c]
+    for i in range(order, -1, -1):
         for c in range(n):
-            out[c] += D[i + 1, c] * p
+            D[i, c] += D[i + 1, c]
+
+
+@nb.njit(**LEAF)
+def _restart_d(D, y, f, h):
+    """Differences of a start at order 1 from state y with slope f and step h; returns 1."""
+    n = D.shape[1]
+    for c in range(n):
+        D[0, c] = y[c]
+        D[1, c] = f[c] * h
+    for i in range(2, D.shape[0]):
+        for c in range(n):
+            D[i, c] = 0.0
+    return 1
 
 
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
@@ -174,24 +200,29 @@ def bdf_core(
     RU = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
     tmp = np.empty((MAX_ORDER + 1, n))
     newton_tol = max(10.0 * 2.220446049250313e-16 / rtol, min(0.03, math.sqrt(rtol)))
-
+    D_saved = np.empty((MAX_ORDER + 3, n))
+    # The plant vector with the valve's flow branch frozen between switches (P_UMODE), as
+    # in SDIRK: every step integrates one branch, and steps end on the switch u = 0.
+    pw = pp.copy()
+    pw[P_UMODE] = 0.0
     y, u, n_out, dt_store, ok = start_run(
-        x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
+        x0, t_final, pw, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
     )
     if not ok:
         return
+    pw[P_UMODE] = 1.0 if u >= 0.0 else -1.0
+    located = False  # the step being taken was shortened to end at a located switch
+    flips = 0  # branch changes at the current t without a step taken (a guard against Zeno)
+    restart = False  # the accepted step ended on the switch: restart at order 1
     win = np.array([-1.0, 0.0])
     t = 0.0
     nrhs = 1
     t_end = n_out * dt_store
     j_next = 1
     h_abs = min(h_init, h_max, t_end)
-    for c in range(n):
-        D[0, c] = y[c]
-        D[1, c] = f0[c] * h_abs
-    order = 1
+    order = _restart_d(D, y, f0, h_abs)
     n_equal = 0
-    fd_jacobian(0.0, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+    fd_jacobian(0.0, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
     nrhs += n
     need_lu = True
     u_it = u
@@ -254,7 +285,7 @@ def bdf_core(
                 dn_old = -1.0
                 held[:] = False
                 for k in range(NEWTON_MAXITER):
-                    u_it = closed_loop(t_new, y_new, pp, rp, cp, dp, fp)
+                    u_it = closed_loop(t_new, y_new, pw, rp, cp, dp, fp)
                     nrhs += 1
                     n_iter = k + 1
                     finite = True
@@ -264,7 +295,21 @@ def bdf_core(
                             finite = False
                     if not finite:
                         break
+                    # Box-constrained Newton (as in SDIRK's stages): an estimate put on its
+                    # bound by the box stays there while its projected rate is zero, i.e.
+                    # points outward; its residual is then no equation to solve. (Else the
+                    # history's extrapolation, which does not know the bound, pulls it back
+                    # inside at the next iteration, and Newton fails however short the step.)
+                    for c in range(NP, n):
+                        if held[c]:
+                            if fp[c] != 0.0:
+                                held[c] = False
+                            else:
+                                dy[c] = 0.0
                     _solve(E, piv, dy)
+                    for c in range(NP, n):
+                        if held[c]:
+                            dy[c] = 0.0
                     _box_correction(y_new, dy, cp, yt, held)
                     dn = _norm(dy, y_pred, atol, rtol)
                     if not math.isfinite(dn):
@@ -283,8 +328,8 @@ def bdf_core(
                     dn_old = dn
                 if converged or current_jac:
                     break
-                closed_loop(t_new, y_pred, pp, rp, cp, dp, f0)
-                fd_jacobian(t_new, y_pred, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+                closed_loop(t_new, y_pred, pw, rp, cp, dp, f0)
+                fd_jacobian(t_new, y_pred, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
                 nrhs += n + 1
                 current_jac = True
                 need_lu = True
@@ -308,15 +353,45 @@ def bdf_core(
                 n_equal = 0
                 need_lu = True  # the iteration matrix depends on h
                 continue
+            switch = u_it * pw[P_UMODE] < 0.0  # never under the model's switching (0)
+            if switch and not located:
+                # locate u = 0 on the step's polynomial (the differences updated as if
+                # accepted, then restored) and redo the step to end there
+                for i in range(order + 3):
+                    for c in range(n):
+                        D_saved[i, c] = D[i, c]
+                _accept_d(D, order, d)
+                ts = _switch_time(
+                    t, h_abs, u0, u_it, pw, rp, cp, dp, yt, fp, y, f0, y_new, fp, D, order
+                )  # fmt: skip
+                for i in range(order + 3):
+                    for c in range(n):
+                        D[i, c] = D_saved[i, c]
+                if ts - t > SWITCH_RTOL * h_abs:
+                    located = True
+                    _change_d(D, order, (ts - t) / h_abs, R, RU, tmp)
+                    h_abs = ts - t
+                    n_equal = 0
+                    need_lu = True
+                    nrej += 1
+                    continue
+                # the step starts on the switch: the other branch from t (a branch that
+                # sends u straight back twice leaves this step to the model's switching)
+                flips += 1
+                pw[P_UMODE] = -pw[P_UMODE] if flips <= 2 else 0.0
+                closed_loop(t, y, pw, rp, cp, dp, f0)
+                order = _restart_d(D, y, f0, h_abs)
+                fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
+                nrhs += n + 1
+                n_equal = 0
+                need_lu = True
+                current_jac = True
+                nrej += 1
+                continue
             break
         # accepted: update the differences (D^{j+1} y_n = D^j y_n - D^j y_{n-1})
         n_equal += 1
-        for c in range(n):
-            D[order + 2, c] = d[c] - D[order + 1, c]
-            D[order + 1, c] = d[c]
-        for i in range(order, -1, -1):
-            for c in range(n):
-                D[i, c] += D[i + 1, c]
+        _accept_d(D, order, d)
         # grid points inside (t, t_new]: the step's polynomial; u interpolated between the
         # step endpoints where its check passes, else from the law at the polynomial's state
         while j_next <= n_out and j_next * dt_store <= t_new + 1e-12 * max(1.0, t_new):
@@ -324,17 +399,32 @@ def bdf_core(
             if abs(tj - t_new) <= 1e-12 * max(1.0, t_new):
                 for c in range(n):
                     yt[c] = y_new[c]
-                uj = control_only(tj, yt, pp, rp, cp, dp, fp)
+                uj = control_only(tj, yt, pw, rp, cp, dp, fp)
             else:
                 _dense(tj, t_new, h_abs, order, D, yt)
+                # the estimates' polynomial may swing out of their box between endpoints
+                # (an estimate held on a bound leaves a kink in the history); the solution
+                # does not
+                project_states(yt[NP:], cp)
                 uj = _u_between(tj, th, uh, t, u0, t_new, u_it, rtol) if n_hist == 2 else math.nan
                 if not math.isfinite(uj):
-                    uj = control_only(tj, yt, pp, rp, cp, dp, fp)
+                    uj = control_only(tj, yt, pw, rp, cp, dp, fp)
             _record(j_next, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
             j_next += 1
         # u at the endpoint: that of the last Newton iterate, whose state is within the
         # Newton tolerance (a small fraction of the local error tolerance) of y_new
         u = u_it
+        if located and not switch:
+            # ended a hair before the located switch: switch here when u has fallen close to
+            # zero over the step (SDIRK's rule)
+            switch = abs(u) <= SWITCH_NEAR * abs(u0)
+        located = False
+        flips = 0
+        if switch or pw[P_UMODE] == 0.0:
+            pw[P_UMODE] = -pw[P_UMODE] if switch else (1.0 if u >= 0.0 else -1.0)
+            u = closed_loop(t_new, y_new, pw, rp, cp, dp, f0)
+            nrhs += 1
+            restart = True
         th[0], th[1] = th[1], t
         uh[0], uh[1] = uh[1], u0
         u0 = u
@@ -346,6 +436,16 @@ def bdf_core(
         _track_u(u, y, pd, m)
         if not (_check_state(t, y, u, pd, cap, m) and _rate_ok(t, nstep, win, max_rate, m)):
             break
+        if restart:
+            # past the switch the solution has a kink (xi3' in u): the history's polynomial
+            # does not hold across it, so BDF restarts at order 1 on the new branch's slope
+            restart = False
+            order = _restart_d(D, y, f0, h_abs)
+            fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
+            nrhs += n
+            n_equal = 0
+            need_lu = True
+            continue
         if n_equal < order + 1:
             continue
         # order and step size for the next steps (orders k-1, k, k+1)

@@ -42,6 +42,12 @@ N_METRICS = 16
 # rtol * (|u| + U_SCALE).
 U_SCALE = 1e-2
 
+# The valve switch u = 0 is located to this fraction of the step that crosses it.
+SWITCH_RTOL = 1e-9
+# A step shortened to end at the switch that ends short of it switches there when u has
+# fallen below this fraction of its value at the step's start.
+SWITCH_NEAR = 1e-2
+
 # |xi3| may exceed P_d by this fraction before a run counts as failed: the clamped orifice
 # law stops the valve flow at P_d, so a smaller excess is integration error, not physics.
 PRESSURE_MARGIN = 1e-4
@@ -211,6 +217,75 @@ def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
     if abs(c - q) > rtol * (abs(c) + U_SCALE):
         return math.nan
     return c
+
+
+@nb.njit(**LEAF)
+def _hermite_weights(s):
+    """Cubic Hermite basis at s = (tj - t) / h: weights of y, h f0, Y, h f1."""
+    return (
+        (1.0 + 2.0 * s) * (1.0 - s) ** 2,
+        s * (1.0 - s) ** 2,
+        s * s * (3.0 - 2.0 * s),
+        s * s * (s - 1.0),
+    )
+
+
+@nb.njit(**LEAF)
+def _hermite(tj, t, h, y, f0, Y, f1, out):
+    """Cubic Hermite state at tj in [t, t + h] from both endpoints and their slopes."""
+    h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
+    for i in range(y.shape[0]):
+        out[i] = h00 * y[i] + h10 * h * f0[i] + h01 * Y[i] + h11 * h * f1[i]
+
+
+@nb.njit(**LEAF)
+def _dense(tj, t_new, h, order, D, out):
+    """The interpolating polynomial of the last accepted step (t_new - h, t_new] at tj."""
+    n = D.shape[1]
+    for c in range(n):
+        out[c] = D[0, c]
+    p = 1.0
+    for i in range(order):
+        p *= (tj - (t_new - h * i)) / (h * (1 + i))
+        for c in range(n):
+            out[c] += D[i + 1, c] * p
+
+
+@nb.njit(**LEAF)
+def _switch_time(t, h, u0, u1, pp, rp, cp, dp, yt, scratch, y, f0, Y, f1, D, order):
+    """Where u changes sign on a step [t, t + h] whose endpoint u values u0, u1 have
+    opposite signs: Illinois regula falsi on u at the step's interpolated states, on the
+    branch frozen over the step (smooth). The interpolant is SDIRK's cubic Hermite through
+    (y, f0) and (Y, f1) where ``order`` < 0, else BDF's polynomial of that order through
+    the differences ``D`` (the step's, updated). Returns a time at or just past the
+    switch [s]."""
+    a, b = t, t + h
+    ua, ub = u0, u1
+    side = 0
+    for _ in range(60):
+        if b - a <= SWITCH_RTOL * h:
+            break
+        c = b - ub * (b - a) / (ub - ua)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        if order < 0:
+            _hermite(c, t, h, y, f0, Y, f1, yt)
+        else:
+            _dense(c, t + h, h, order, D, yt)
+        uc = control_only(c, yt, pp, rp, cp, dp, scratch)
+        if uc == 0.0:
+            return c
+        if (uc > 0.0) == (ub > 0.0):
+            b, ub = c, uc
+            if side == 1:
+                ua *= 0.5
+            side = 1
+        else:
+            a, ua = c, uc
+            if side == -1:
+                ub *= 0.5
+            side = -1
+    return b
 
 
 @nb.njit(**LEAF)

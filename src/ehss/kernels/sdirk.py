@@ -24,14 +24,18 @@ from .common import (
     M_STATUS,
     M_TFAIL,
     NP,
+    SWITCH_NEAR,
+    SWITCH_RTOL,
     _box_correction,
     _check_state,
+    _hermite,
+    _hermite_weights,
     _rate_ok,
     _record,
+    _switch_time,
     _track_u,
     _u_between,
     closed_loop,
-    control_only,
     fd_jacobian,
     start_run,
 )
@@ -69,33 +73,8 @@ NEWTON_KAPPA = 0.01
 INVERSE_RTOL = 1e-9
 
 
-# The valve switch u = 0 is located to this fraction of the step that crosses it.
-SWITCH_RTOL = 1e-9
-# A step shortened to end at the switch that ends short of it switches there when u has
-# fallen below this fraction of its value at the step's start.
-SWITCH_NEAR = 1e-2
-
 # After an interpolation check fails, this many steps land on the grid before crossing again.
 LAND_AFTER_MISS = 8
-
-
-@nb.njit(**LEAF)
-def _hermite_weights(s):
-    """Cubic Hermite basis at s = (tj - t) / h: weights of y, h f0, Y, h f1."""
-    return (
-        (1.0 + 2.0 * s) * (1.0 - s) ** 2,
-        s * (1.0 - s) ** 2,
-        s * s * (3.0 - 2.0 * s),
-        s * s * (s - 1.0),
-    )
-
-
-@nb.njit(**LEAF)
-def _hermite(tj, t, h, y, f0, Y, f1, out):
-    """Cubic Hermite state at tj in [t, t + h] from both endpoints and their slopes."""
-    h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
-    for i in range(y.shape[0]):
-        out[i] = h00 * y[i] + h10 * h * f0[i] + h01 * Y[i] + h11 * h * f1[i]
 
 
 @nb.njit(**LEAF)
@@ -109,37 +88,6 @@ def _x1_between_ok(tj, b, xb, t, h, y, f0, Y, f1, tol):
     hb = h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
     w = ((tj - t) * (tj - t - h)) ** 2 / ((b - t) * (b - t - h)) ** 2
     return abs((xb - hb) * w) <= tol
-
-
-@nb.njit(**LEAF)
-def _switch_time(t, h, y, f0, Y, f1, u0, u1, pp, rp, cp, dp, yt, scratch):
-    """Where u changes sign on a step [t, t + h] whose endpoint u values u0, u1 have
-    opposite signs: Illinois regula falsi on u at the step's cubic Hermite states (the
-    frozen-branch trajectory, smooth). Returns a time at or just past the switch [s]."""
-    a, b = t, t + h
-    ua, ub = u0, u1
-    side = 0
-    for _ in range(60):
-        if b - a <= SWITCH_RTOL * h:
-            break
-        c = b - ub * (b - a) / (ub - ua)
-        if not (a < c < b):
-            c = 0.5 * (a + b)
-        _hermite(c, t, h, y, f0, Y, f1, yt)
-        uc = control_only(c, yt, pp, rp, cp, dp, scratch)
-        if uc == 0.0:
-            return c
-        if (uc > 0.0) == (ub > 0.0):
-            b, ub = c, uc
-            if side == 1:
-                ua *= 0.5
-            side = 1
-        else:
-            a, ua = c, uc
-            if side == -1:
-                ub *= 0.5
-            side = -1
-    return b
 
 
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
@@ -400,7 +348,7 @@ def sdirk_run(
         nrhs += 1
         switch = u * pw[P_UMODE] < 0.0  # never on a step under the model's switching (0)
         if switch and not located:
-            ts = _switch_time(t, h, y, f0, Y, f1, u0, u, pw, rp, cp, dp, yt, fp)
+            ts = _switch_time(t, h, u0, u, pw, rp, cp, dp, yt, fp, y, f0, Y, f1, K, -1)
             if ts - t > SWITCH_RTOL * h:
                 # redo the step to end at the switch (its Jacobian kept unless Newton's
                 # contraction asked for a new one)
