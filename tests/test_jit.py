@@ -18,8 +18,8 @@ HOT = (
     common._check_state, common._rate_ok, common._track_u, registry.control_law,
     registry.project_states, backstepping.law, linalg._lu, linalg._solve, linalg._inverse,
     linalg._apply, linalg._norm, common._u_between, common._hermite, common._switch_time,
-    bdf._change_d, common._dense, bdf._accept_d, bdf._restart_d, plant_rhs_acc, pressure_rate,
-    reference_eval, common._record,
+    bdf._change_d, common._dense, bdf._accept_d, bdf._restart_d, common._branch_after_step,
+    plant_rhs_acc, pressure_rate, reference_eval, common._record,
 )  # fmt: skip
 
 

@@ -50,9 +50,9 @@ from .common import (
     M_STATUS,
     M_TFAIL,
     NP,
-    SWITCH_NEAR,
     SWITCH_RTOL,
     _box_correction,
+    _branch_after_step,
     _check_state,
     _dense,
     _rate_ok,
@@ -414,14 +414,10 @@ def bdf_core(
         # u at the endpoint: that of the last Newton iterate, whose state is within the
         # Newton tolerance (a small fraction of the local error tolerance) of y_new
         u = u_it
-        if located and not switch:
-            # ended a hair before the located switch: switch here when u has fallen close to
-            # zero over the step (SDIRK's rule)
-            switch = abs(u) <= SWITCH_NEAR * abs(u0)
+        changed = _branch_after_step(pw, located, switch, u, u0)
         located = False
         flips = 0
-        if switch or pw[P_UMODE] == 0.0:
-            pw[P_UMODE] = -pw[P_UMODE] if switch else (1.0 if u >= 0.0 else -1.0)
+        if changed:
             u = closed_loop(t_new, y_new, pw, rp, cp, dp, f0)
             nrhs += 1
             restart = True

@@ -20,6 +20,7 @@ from ..plant import (
     P_SNX,
     P_SQX,
     P_SSEED,
+    P_UMODE,
     X_PRESS,
     acceleration_at,
     hash_normal,
@@ -286,6 +287,24 @@ def _switch_time(t, h, u0, u1, pp, rp, cp, dp, yt, scratch, y, f0, Y, f1, D, ord
                 ub *= 0.5
             side = -1
     return b
+
+
+@nb.njit(**LEAF)
+def _branch_after_step(pw, located, switch, u, u0):
+    """After an accepted step of SDIRK or BDF: the valve's flow branch from its end on.
+
+    ``switch``: u at the step's end has the other sign than the branch; ``located``: the
+    step was shortened to end at a located switch, and one that ends a hair before it (the
+    interpolant's accuracy) switches there when u has fallen close to zero over the step
+    (below ``SWITCH_NEAR`` of u0). After a step under the model's own switching
+    (``pw[P_UMODE]`` = 0) the branch is u's sign. Sets ``pw[P_UMODE]``; returns whether
+    the branch changed (u and the slope must then be evaluated on the new one)."""
+    if located and not switch:
+        switch = abs(u) <= SWITCH_NEAR * abs(u0)
+    if switch or pw[P_UMODE] == 0.0:
+        pw[P_UMODE] = -pw[P_UMODE] if switch else (1.0 if u >= 0.0 else -1.0)
+        return True
+    return False
 
 
 @nb.njit(**LEAF)

@@ -24,9 +24,9 @@ from .common import (
     M_STATUS,
     M_TFAIL,
     NP,
-    SWITCH_NEAR,
     SWITCH_RTOL,
     _box_correction,
+    _branch_after_step,
     _check_state,
     _hermite,
     _hermite_weights,
@@ -401,16 +401,10 @@ def sdirk_run(
             t_new = j_next * dt_store
             _record(j_next, t_new, Y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
             j_next += 1
-        if located and not switch:
-            # ended a hair before the located switch (the interpolant's accuracy): switch
-            # here when u has fallen close to zero over the step, else step on as usual
-            switch = abs(u) <= SWITCH_NEAR * abs(u0)
+        changed = _branch_after_step(pw, located, switch, u, u0)
         located = False
         flips = 0
-        if switch or pw[P_UMODE] == 0.0:
-            # this step ends at the located switch: the other branch from here on (or, after
-            # a step under the model's switching, the branch of u's sign)
-            pw[P_UMODE] = -pw[P_UMODE] if switch else (1.0 if u >= 0.0 else -1.0)
+        if changed:
             u = closed_loop(t_new, Y, pw, rp, cp, dp, f1)
             nrhs += 1
             need_jac = True
