@@ -19,7 +19,8 @@ HOT = (
     registry.project_states, backstepping.law, linalg._lu, linalg._solve, linalg._inverse,
     linalg._apply, linalg._norm, common._u_between, common._hermite, common._switch_time,
     bdf._change_d, common._dense, bdf._accept_d, bdf._restart_d, common._branch_after_step,
-    plant_rhs_acc, pressure_rate, reference_eval, common._record,
+    common._hold_residual, common._zero_held, plant_rhs_acc, pressure_rate, reference_eval,
+    common._record,
 )  # fmt: skip
 
 

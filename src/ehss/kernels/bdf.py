@@ -55,11 +55,13 @@ from .common import (
     _branch_after_step,
     _check_state,
     _dense,
+    _hold_residual,
     _rate_ok,
     _record,
     _switch_time,
     _track_u,
     _u_between,
+    _zero_held,
     closed_loop,
     control_only,
     fd_jacobian,
@@ -200,7 +202,7 @@ def bdf_core(
     RU = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
     tmp = np.empty((MAX_ORDER + 1, n))
     newton_tol = max(10.0 * 2.220446049250313e-16 / rtol, min(0.03, math.sqrt(rtol)))
-    D_saved = np.empty((MAX_ORDER + 3, n))
+    D_step = np.empty((MAX_ORDER + 3, n))  # the differences of a step being located
     # The plant vector with the valve's flow branch frozen between switches (P_UMODE), as
     # in SDIRK: every step integrates one branch, and steps end on the switch u = 0.
     pw = pp.copy()
@@ -295,21 +297,12 @@ def bdf_core(
                             finite = False
                     if not finite:
                         break
-                    # Box-constrained Newton (as in SDIRK's stages): an estimate put on its
-                    # bound by the box stays there while its projected rate is zero, i.e.
-                    # points outward; its residual is then no equation to solve. (Else the
-                    # history's extrapolation, which does not know the bound, pulls it back
-                    # inside at the next iteration, and Newton fails however short the step.)
-                    for c in range(NP, n):
-                        if held[c]:
-                            if fp[c] != 0.0:
-                                held[c] = False
-                            else:
-                                dy[c] = 0.0
+                    # an estimate held on its bound is not iterated (else the history's
+                    # extrapolation, which does not know the bound, pulls it back inside
+                    # at the next iteration, and Newton fails however short the step)
+                    _hold_residual(held, fp, dy)
                     _solve(E, piv, dy)
-                    for c in range(NP, n):
-                        if held[c]:
-                            dy[c] = 0.0
+                    _zero_held(held, dy)
                     _box_correction(y_new, dy, cp, yt, held)
                     dn = _norm(dy, y_pred, atol, rtol)
                     if not math.isfinite(dn):
@@ -355,18 +348,15 @@ def bdf_core(
                 continue
             switch = u_it * pw[P_UMODE] < 0.0  # never under the model's switching (0)
             if switch and not located:
-                # locate u = 0 on the step's polynomial (the differences updated as if
-                # accepted, then restored) and redo the step to end there
+                # locate u = 0 on the step's polynomial (a copy of the differences, updated
+                # as if accepted) and redo the step to end there
                 for i in range(order + 3):
                     for c in range(n):
-                        D_saved[i, c] = D[i, c]
-                _accept_d(D, order, d)
+                        D_step[i, c] = D[i, c]
+                _accept_d(D_step, order, d)
                 ts = _switch_time(
-                    t, h_abs, u0, u_it, pw, rp, cp, dp, yt, fp, y, f0, y_new, fp, D, order
+                    t, h_abs, u0, u_it, pw, rp, cp, dp, yt, fp, y, f0, y_new, fp, D_step, order
                 )  # fmt: skip
-                for i in range(order + 3):
-                    for c in range(n):
-                        D[i, c] = D_saved[i, c]
                 if ts - t > SWITCH_RTOL * h_abs:
                     located = True
                     _change_d(D, order, (ts - t) / h_abs, R, RU, tmp)

@@ -84,6 +84,28 @@ def _box_correction(y, dy, cp, yt, held):
 
 
 @nb.njit(**LEAF)
+def _hold_residual(held, fp, r):
+    """Box-constrained Newton (SDIRK's stages, BDF's step): an estimate that the box put on
+    its bound (``held``) stays there while its projected rate ``fp`` is zero, i.e. points
+    outward, and its residual ``r`` is then no equation to solve (zeroed); one whose rate
+    turns inward is released."""
+    for c in range(NP, held.shape[0]):
+        if held[c]:
+            if fp[c] != 0.0:
+                held[c] = False
+            else:
+                r[c] = 0.0
+
+
+@nb.njit(**LEAF)
+def _zero_held(held, dy):
+    """Zero the correction of the components held at their bound (the bound is exact)."""
+    for c in range(NP, held.shape[0]):
+        if held[c]:
+            dy[c] = 0.0
+
+
+@nb.njit(**LEAF)
 def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
     """One-sided difference Jacobian of the closed loop at (t, y), f0 = f(t, y).
 

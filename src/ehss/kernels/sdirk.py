@@ -30,11 +30,13 @@ from .common import (
     _check_state,
     _hermite,
     _hermite_weights,
+    _hold_residual,
     _rate_ok,
     _record,
     _switch_time,
     _track_u,
     _u_between,
+    _zero_held,
     closed_loop,
     fd_jacobian,
     start_run,
@@ -259,22 +261,12 @@ def sdirk_run(
                     nrhs += 1
                     for i in range(n):
                         dY[i] = base[i] + h * _SG * fp[i] - Y[i]
-                    # Box-constrained Newton: an estimate put on its bound by the box stays
-                    # there while its (projected) rate is zero, i.e. points outward; its
-                    # residual is then no equation to solve.
-                    for c in range(NP, n):
-                        if held[c]:
-                            if fp[c] != 0.0:
-                                held[c] = False
-                            else:
-                                dY[c] = 0.0
+                    _hold_residual(held, fp, dY)
                     if use_inverse:
                         _apply(Ei, dY, tmp)
                     else:
                         _solve(E, piv, dY)
-                    for c in range(NP, n):
-                        if held[c]:
-                            dY[c] = 0.0
+                    _zero_held(held, dY)
                     _box_correction(Y, dY, cp, yt, held)
                     for c in range(NP, n):
                         if held[c]:
@@ -324,9 +316,7 @@ def sdirk_run(
                 _apply(Ei, dY, tmp)
             else:
                 _solve(E, piv, dY)
-            for i in range(NP, n):
-                if step_held[i]:  # the bound is exact for a held component
-                    dY[i] = 0.0
+            _zero_held(step_held, dY)
             err = _norm(dY, Y, atol, rtol)
             if not math.isfinite(err):
                 h *= 0.25
