@@ -476,12 +476,15 @@ def simulate(
     else:
         method = resolve_method(controller, integrator)
         kernel = {"sdirk": _k.sdirk_run, "bdf": _k.bdf_run, "rodas": _k.rodas_run}[method]
+        # SDIRK and BDF compiled with the state size a constant where it is specialised
+        # (kernels/linalg.py); RODAS, off the tuning path, keeps its one generic version
+        dim = () if method == "rodas" else (_k.size_tag(x0.size),)
         kernel(
             x0, objective.t_final, pp, rp, cp, dp, integrator.rtol, atol, integrator.h_init,
             integrator.h_max, int(integrator.max_steps), float(integrator.max_step_rate),
             float(integrator.bdf_startup), objective.sample_dt, refine,
             objective.t_late, objective.weight_error, objective.weight_control, math.inf, True,
-            X, U, m,
+            X, U, m, *dim,
         )  # fmt: skip
     wall = time.perf_counter() - t0
     status = int(m[_k.M_STATUS])
@@ -668,7 +671,7 @@ def simulate_batch(
             float(integrator.bdf_startup), dt, hold,
             int(integrator.zoh_substeps),
             objective.sample_dt, 1, objective.t_late, objective.weight_error,
-            objective.weight_control, bool(grid), xg, ug, sub,
+            objective.weight_control, bool(grid), xg, ug, sub, _k.size_tag(X0.shape[1]),
         )  # fmt: skip
         out[run] = sub
         XG[run], UG[run] = xg, ug

@@ -27,6 +27,7 @@ def _cases():
     from . import references as R
     from .analysis.identify import simulate_open_loop
     from .controllers import AdaptiveBackstepping, BacksteppingGains, SlidingMode
+    from .controllers.pid import PID
     from .objective import Objective
     from .plant import plant_from_name
     from .simulate import Integrator, simulate, simulate_batch
@@ -34,7 +35,8 @@ def _cases():
     plant = plant_from_name("vibrator-ground")
     step = R.step(0.2)
     ob = Objective(t_final=0.01)
-    ctrl = AdaptiveBackstepping(gains=BacksteppingGains(16.0, 1e-8))
+    ctrl = AdaptiveBackstepping(gains=BacksteppingGains(16.0, 1e-8))  # 7 states: specialised
+    pid = PID()
 
     def run(**kw):
         return lambda: simulate(plant, ctrl, step, objective=ob, **kw)
@@ -51,6 +53,14 @@ def _cases():
         ("sdirk (with its bdf start-up)", run()),
         ("batch (thread-parallel)",
          lambda: simulate_batch(plant, ctrl, step, [[16.0, 1e-8]], objective=ob)),
+        # the same three for the state sizes without a specialisation (kernels/linalg.py:
+        # SPECIALISED_SIZES; the PID's five states)
+        ("bdf, generic state size",
+         lambda: simulate(plant, pid, step, objective=ob, integrator=Integrator("bdf"))),
+        ("sdirk, generic state size",
+         lambda: simulate(plant, pid, step, objective=ob, integrator=Integrator("sdirk"))),
+        ("batch, generic state size",
+         lambda: simulate_batch(plant, pid, step, [list(pid.gains.to_vector())], objective=ob)),
     ]  # fmt: skip
 
 

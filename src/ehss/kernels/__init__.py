@@ -44,13 +44,14 @@ from .common import (
     control_only,
 )
 from .fixed import fixed_run
+from .linalg import SPECIALISED_SIZES, size_tag
 from .rodas import rodas_run
 from .sdirk import sdirk_run
 from .status import MESSAGES, Status
 
 __all__ = [
     "batch_run", "sdirk_run", "bdf_run", "rodas_run", "fixed_run", "closed_loop", "control_only",
-    "Status", "MESSAGES", "N_METRICS", "PRESSURE_MARGIN",
+    "Status", "MESSAGES", "N_METRICS", "PRESSURE_MARGIN", "SPECIALISED_SIZES", "size_tag",
     "METHOD_SDIRK", "METHOD_FIXED", "METHOD_RODAS", "METHOD_BDF", "ADAPTIVE_METHODS",
     "M_OBJ", "M_SE1", "M_SU2", "M_ISE", "M_IAE", "M_LATE", "M_SS", "M_UMAX", "M_TV", "M_PMAX",
     "M_NSTEP", "M_NREJ", "M_NRHS", "M_STATUS", "M_TFAIL", "M_UPREV",

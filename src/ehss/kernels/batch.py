@@ -31,7 +31,7 @@ ADAPTIVE_METHODS = {"sdirk": METHOD_SDIRK, "rodas": METHOD_RODAS, "bdf": METHOD_
 @nb.njit(cache=True, parallel=True)
 def batch_run(
     X0, t_final, PP, rp, CP, DP, caps, method, rtol, atol, h_init, h_max, max_steps, max_rate,
-    startup, dt, hold, nsub, dt_obj, refine, t_late, g1, g2, grid, XG, UG, out,
+    startup, dt, hold, nsub, dt_obj, refine, t_late, g1, g2, grid, XG, UG, out, dim=None,
 ):  # fmt: skip
     """Run row i with initial state X0[i], plant PP[i], controller CP[i], design DP[i].
 
@@ -40,6 +40,8 @@ def batch_run(
     position [m] and applied current [A] on the objective grid go into XG[i], UG[i]
     (rows of a failed run hold what was reached, the rest is left as passed in).
     ``refine`` is 1 (a variable, so that the row kernels' specialisation is simulate's).
+    ``dim``: the state size as a compile-time constant for SDIRK and BDF
+    (:func:`ehss.kernels.linalg.size_tag`) or None.
     """
     n_rows = X0.shape[0]
     n = X0.shape[1]
@@ -51,12 +53,12 @@ def batch_run(
         if method == METHOD_SDIRK:
             sdirk_run(
                 X0[i], t_final, PP[i], rp, CP[i], DP[i], rtol, atol, h_init, h_max, max_steps,
-                max_rate, startup, dt_obj, refine, t_late, g1, g2, caps[i], grid, X, U, m,
+                max_rate, startup, dt_obj, refine, t_late, g1, g2, caps[i], grid, X, U, m, dim,
             )  # fmt: skip
         elif method == METHOD_BDF:
             bdf_run(
                 X0[i], t_final, PP[i], rp, CP[i], DP[i], rtol, atol, h_init, h_max, max_steps,
-                max_rate, startup, dt_obj, refine, t_late, g1, g2, caps[i], grid, X, U, m,
+                max_rate, startup, dt_obj, refine, t_late, g1, g2, caps[i], grid, X, U, m, dim,
             )  # fmt: skip
         elif method == METHOD_RODAS:
             rodas_run(

@@ -67,7 +67,7 @@ from .common import (
     fd_jacobian,
     start_run,
 )
-from .linalg import _lu, _norm, _solve
+from .linalg import _lu, _norm, _size, _solve
 from .status import ST_MAXSTEPS, ST_UNDERFLOW
 
 MAX_ORDER = 5
@@ -108,7 +108,7 @@ _U = _u_table()
 
 
 @nb.njit(**LEAF)
-def _change_d(D, order, factor, R, RU, tmp):
+def _change_d(D, order, factor, R, RU, tmp, dim=None):
     """Rescale the difference array D to a new step size h * factor (in place); the
     order's U = R(order, 1) comes from the table ``_U``."""
     _compute_r(order, factor, R)
@@ -119,7 +119,7 @@ def _change_d(D, order, factor, R, RU, tmp):
             for q in range(k):
                 s += R[i, q] * _U[order, q, j]
             RU[i, j] = s
-    n = D.shape[1]
+    n = D.shape[1] if dim is None else len(dim)
     for j in range(k):  # D[:k] <- RU^T D[:k]
         for c in range(n):
             s = 0.0
@@ -132,10 +132,10 @@ def _change_d(D, order, factor, R, RU, tmp):
 
 
 @nb.njit(**LEAF)
-def _accept_d(D, order, d):
+def _accept_d(D, order, d, dim=None):
     """Update the differences for an accepted step with Newton's total correction ``d``
     (D^{j+1} y_n = D^j y_n - D^j y_{n-1})."""
-    n = D.shape[1]
+    n = _size(dim, d)
     for c in range(n):
         D[order + 2, c] = d[c] - D[order + 1, c]
         D[order + 1, c] = d[c]
@@ -145,9 +145,9 @@ def _accept_d(D, order, d):
 
 
 @nb.njit(**LEAF)
-def _restart_d(D, y, f, h):
+def _restart_d(D, y, f, h, dim=None):
     """Differences of a start at order 1 from state y with slope f and step h; returns 1."""
-    n = D.shape[1]
+    n = _size(dim, y)
     for c in range(n):
         D[0, c] = y[c]
         D[1, c] = f[c] * h
@@ -160,30 +160,31 @@ def _restart_d(D, y, f, h):
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
 def bdf_run(
     x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
-    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
+    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, dim=None,
 ):  # fmt: skip
     """Integrate the closed loop with variable-order NDF/BDF; metrics into ``m``.
 
     Same arguments and outputs as :func:`ehss.kernels.sdirk.sdirk_run` (``startup`` is
     SDIRK's: this method is BDF throughout). Grid points inside an accepted step get the
     state of the step's interpolating polynomial and u interpolated between step endpoints
-    where that passes its check, else from the law at the polynomial's state.
+    where that passes its check, else from the law at the polynomial's state. ``dim``: the
+    state size as a compile-time constant (:func:`ehss.kernels.linalg.size_tag`) or None.
     """
     y_end = np.empty(x0.shape[0] + 1)
     bdf_core(
         x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
-        dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end,
+        dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end, dim,
     )  # fmt: skip
 
 
 @nb.njit(cache=True)
 def bdf_core(
     x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
-    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end,
+    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end, dim=None,
 ):  # fmt: skip
     """:func:`bdf_run` that also returns the state reached and the next step size [s] in
     ``y_end`` (n + 1 entries), for a method that continues from there (SDIRK's start-up)."""
-    n = x0.shape[0]
+    n = _size(dim, x0)
     pd = pp[P_PD]
     f0 = np.empty(n)
     fp = np.empty(n)
@@ -222,9 +223,9 @@ def bdf_core(
     t_end = n_out * dt_store
     j_next = 1
     h_abs = min(h_init, h_max, t_end)
-    order = _restart_d(D, y, f0, h_abs)
+    order = _restart_d(D, y, f0, h_abs, dim)
     n_equal = 0
-    fd_jacobian(0.0, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
+    fd_jacobian(0.0, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
     nrhs += n
     need_lu = True
     u_it = u
@@ -241,7 +242,7 @@ def bdf_core(
             m[M_TFAIL] = t
             break
         if h_abs > h_max:
-            _change_d(D, order, h_max / h_abs, R, RU, tmp)
+            _change_d(D, order, h_max / h_abs, R, RU, tmp, dim)
             h_abs = h_max
             n_equal = 0
             need_lu = True
@@ -253,7 +254,7 @@ def bdf_core(
                 m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
                 return
             if t + h_abs > t_end:
-                _change_d(D, order, (t_end - t) / h_abs, R, RU, tmp)
+                _change_d(D, order, (t_end - t) / h_abs, R, RU, tmp, dim)
                 h_abs = t_end - t
                 n_equal = 0
                 need_lu = True
@@ -278,14 +279,15 @@ def bdf_core(
                         for c in range(n):
                             E[i, c] = -cc * J[i, c]
                         E[i, i] += 1.0
-                    if not _lu(E, piv):
+                    if not _lu(E, piv, dim):
                         break
                     need_lu = False
                 for c in range(n):
                     y_new[c] = y_pred[c]
                     d[c] = 0.0
                 dn_old = -1.0
-                held[:] = False
+                for c in range(n):
+                    held[c] = False
                 for k in range(NEWTON_MAXITER):
                     u_it = closed_loop(t_new, y_new, pw, rp, cp, dp, fp)
                     nrhs += 1
@@ -300,11 +302,11 @@ def bdf_core(
                     # an estimate held on its bound is not iterated (else the history's
                     # extrapolation, which does not know the bound, pulls it back inside
                     # at the next iteration, and Newton fails however short the step)
-                    _hold_residual(held, fp, dy)
-                    _solve(E, piv, dy)
-                    _zero_held(held, dy)
-                    _box_correction(y_new, dy, cp, yt, held)
-                    dn = _norm(dy, y_pred, atol, rtol)
+                    _hold_residual(held, fp, dy, dim)
+                    _solve(E, piv, dy, dim)
+                    _zero_held(held, dy, dim)
+                    _box_correction(y_new, dy, cp, yt, held, dim)
+                    dn = _norm(dy, y_pred, atol, rtol, dim)
                     if not math.isfinite(dn):
                         break
                     rate = dn / dn_old if dn_old > 0.0 else -1.0
@@ -322,13 +324,13 @@ def bdf_core(
                 if converged or current_jac:
                     break
                 closed_loop(t_new, y_pred, pw, rp, cp, dp, f0)
-                fd_jacobian(t_new, y_pred, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
+                fd_jacobian(t_new, y_pred, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
                 nrhs += n + 1
                 current_jac = True
                 need_lu = True
             if not converged:
                 nrej += 1
-                _change_d(D, order, 0.5, R, RU, tmp)
+                _change_d(D, order, 0.5, R, RU, tmp, dim)
                 h_abs *= 0.5
                 n_equal = 0
                 need_lu = True
@@ -337,11 +339,11 @@ def bdf_core(
             for c in range(n):
                 # a component held at its bound by the box is exact there
                 dy[c] = 0.0 if held[c] else _ERRC[order] * d[c]
-            err = _norm(dy, y_new, atol, rtol)
+            err = _norm(dy, y_new, atol, rtol, dim)
             if err > 1.0:
                 nrej += 1
                 factor = max(MIN_FACTOR, safety * err ** (-1.0 / (order + 1)))
-                _change_d(D, order, factor, R, RU, tmp)
+                _change_d(D, order, factor, R, RU, tmp, dim)
                 h_abs *= factor
                 n_equal = 0
                 need_lu = True  # the iteration matrix depends on h
@@ -353,13 +355,13 @@ def bdf_core(
                 for i in range(order + 3):
                     for c in range(n):
                         D_step[i, c] = D[i, c]
-                _accept_d(D_step, order, d)
+                _accept_d(D_step, order, d, dim)
                 ts = _switch_time(
-                    t, h_abs, u0, u_it, pw, rp, cp, dp, yt, fp, y, f0, y_new, fp, D_step, order
+                    t, h_abs, u0, u_it, pw, rp, cp, dp, yt, fp, y, f0, y_new, fp, D_step, order, dim
                 )  # fmt: skip
                 if ts - t > SWITCH_RTOL * h_abs:
                     located = True
-                    _change_d(D, order, (ts - t) / h_abs, R, RU, tmp)
+                    _change_d(D, order, (ts - t) / h_abs, R, RU, tmp, dim)
                     h_abs = ts - t
                     n_equal = 0
                     need_lu = True
@@ -370,8 +372,8 @@ def bdf_core(
                 flips += 1
                 pw[P_UMODE] = -pw[P_UMODE] if flips <= 2 else 0.0
                 closed_loop(t, y, pw, rp, cp, dp, f0)
-                order = _restart_d(D, y, f0, h_abs)
-                fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
+                order = _restart_d(D, y, f0, h_abs, dim)
+                fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
                 nrhs += n + 1
                 n_equal = 0
                 need_lu = True
@@ -381,7 +383,7 @@ def bdf_core(
             break
         # accepted: update the differences (D^{j+1} y_n = D^j y_n - D^j y_{n-1})
         n_equal += 1
-        _accept_d(D, order, d)
+        _accept_d(D, order, d, dim)
         # grid points inside (t, t_new]: the step's polynomial; u interpolated between the
         # step endpoints where its check passes, else from the law at the polynomial's state
         while j_next <= n_out and j_next * dt_store <= t_new + 1e-12 * max(1.0, t_new):
@@ -391,7 +393,7 @@ def bdf_core(
                     yt[c] = y_new[c]
                 uj = control_only(tj, yt, pw, rp, cp, dp, fp)
             else:
-                _dense(tj, t_new, h_abs, order, D, yt)
+                _dense(tj, t_new, h_abs, order, D, yt, dim)
                 # the estimates' polynomial may swing out of their box between endpoints
                 # (an estimate held on a bound leaves a kink in the history); the solution
                 # does not
@@ -399,7 +401,7 @@ def bdf_core(
                 uj = _u_between(tj, th, uh, t, u0, t_new, u_it, rtol) if n_hist == 2 else math.nan
                 if not math.isfinite(uj):
                     uj = control_only(tj, yt, pw, rp, cp, dp, fp)
-            _record(j_next, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+            _record(j_next, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m, dim)
             j_next += 1
         # u at the endpoint: that of the last Newton iterate, whose state is within the
         # Newton tolerance (a small fraction of the local error tolerance) of y_new
@@ -420,14 +422,14 @@ def bdf_core(
             y[c] = y_new[c]
         nstep += 1
         _track_u(u, y, pd, m)
-        if not (_check_state(t, y, u, pd, cap, m) and _rate_ok(t, nstep, win, max_rate, m)):
+        if not (_check_state(t, y, u, pd, cap, m, dim) and _rate_ok(t, nstep, win, max_rate, m)):
             break
         if restart:
             # past the switch the solution has a kink (xi3' in u): the history's polynomial
             # does not hold across it, so BDF restarts at order 1 on the new branch's slope
             restart = False
-            order = _restart_d(D, y, f0, h_abs)
-            fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
+            order = _restart_d(D, y, f0, h_abs, dim)
+            fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
             nrhs += n
             n_equal = 0
             need_lu = True
@@ -438,13 +440,13 @@ def bdf_core(
         if order > 1:
             for c in range(n):
                 dy[c] = _ERRC[order - 1] * D[order, c]
-            e_m = _norm(dy, y, atol, rtol)
+            e_m = _norm(dy, y, atol, rtol, dim)
         else:
             e_m = math.inf
         if order < MAX_ORDER:
             for c in range(n):
                 dy[c] = _ERRC[order + 1] * D[order + 2, c]
-            e_p = _norm(dy, y, atol, rtol)
+            e_p = _norm(dy, y, atol, rtol, dim)
         else:
             e_p = math.inf
         f_m = e_m ** (-1.0 / order) if e_m > 0.0 else math.inf
@@ -460,7 +462,7 @@ def bdf_core(
             delta = 1
         order += delta
         factor = min(MAX_FACTOR, safety * best)
-        _change_d(D, order, factor, R, RU, tmp)
+        _change_d(D, order, factor, R, RU, tmp, dim)
         h_abs *= factor
         n_equal = 0
         need_lu = True

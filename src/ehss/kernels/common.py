@@ -28,6 +28,7 @@ from ..plant import (
     saturate_current,
 )
 from ..references import reference_eval
+from .linalg import _size
 from .status import ST_ABANDONED, ST_CHATTER, ST_NONFINITE, ST_PRESSURE, ST_UNDERFLOW
 
 NP = N_PLANT_STATES  # controller states start at x[NP]
@@ -70,10 +71,10 @@ def closed_loop(t, x, pp, rp, cp, dp, out):
 
 
 @nb.njit(**LEAF)
-def _box_correction(y, dy, cp, yt, held):
+def _box_correction(y, dy, cp, yt, held, dim=None):
     """Cut the Newton correction ``dy`` of the controller states (x[NP:]) where y + dy
     would leave their admissible box; mark the components so cut in ``held``."""
-    n = y.shape[0]
+    n = _size(dim, y)
     for c in range(NP, n):
         yt[c] = y[c] + dy[c]
     project_states(yt[NP:], cp)
@@ -84,12 +85,12 @@ def _box_correction(y, dy, cp, yt, held):
 
 
 @nb.njit(**LEAF)
-def _hold_residual(held, fp, r):
+def _hold_residual(held, fp, r, dim=None):
     """Box-constrained Newton (SDIRK's stages, BDF's step): an estimate that the box put on
     its bound (``held``) stays there while its projected rate ``fp`` is zero, i.e. points
     outward, and its residual ``r`` is then no equation to solve (zeroed); one whose rate
     turns inward is released."""
-    for c in range(NP, held.shape[0]):
+    for c in range(NP, _size(dim, held)):
         if held[c]:
             if fp[c] != 0.0:
                 held[c] = False
@@ -98,15 +99,15 @@ def _hold_residual(held, fp, r):
 
 
 @nb.njit(**LEAF)
-def _zero_held(held, dy):
+def _zero_held(held, dy, dim=None):
     """Zero the correction of the components held at their bound (the bound is exact)."""
-    for c in range(NP, held.shape[0]):
+    for c in range(NP, _size(dim, held)):
         if held[c]:
             dy[c] = 0.0
 
 
 @nb.njit(**LEAF)
-def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
+def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp, dim=None):
     """One-sided difference Jacobian of the closed loop at (t, y), f0 = f(t, y).
 
     Column c steps by ``s max(|y_c|, atol_c / rtol)``, with s = sqrt(machine epsilon)
@@ -129,7 +130,7 @@ def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp):
     slope that Newton needs (0.52x the adaptive robust law's batch time with the step
     toward zero; the others unchanged, docs/numerics.md).
     """
-    n = y.shape[0]
+    n = _size(dim, y)
     for i in range(n):
         yt[i] = y[i]
     for c in range(n):
@@ -190,7 +191,7 @@ def _init_metrics(m):
 
 
 @nb.njit(**LEAF)
-def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m):
+def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m, dim=None):
     """Sample point j (time t) of the output grid: objective, metrics, storage.
 
     Compiled without numba's runtime (``LEAF``; the row is copied by a loop, a slice
@@ -199,7 +200,7 @@ def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m):
     certainty-equivalence run's samples with the other entries of the runtime
     (docs/numerics.md)."""
     if store:
-        for c in range(y.shape[0]):
+        for c in range(_size(dim, y)):
             X[j, c] = y[c]
         U[j] = u
     if j > 0 and j % refine == 0:
@@ -254,17 +255,17 @@ def _hermite_weights(s):
 
 
 @nb.njit(**LEAF)
-def _hermite(tj, t, h, y, f0, Y, f1, out):
+def _hermite(tj, t, h, y, f0, Y, f1, out, dim=None):
     """Cubic Hermite state at tj in [t, t + h] from both endpoints and their slopes."""
     h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
-    for i in range(y.shape[0]):
+    for i in range(_size(dim, y)):
         out[i] = h00 * y[i] + h10 * h * f0[i] + h01 * Y[i] + h11 * h * f1[i]
 
 
 @nb.njit(**LEAF)
-def _dense(tj, t_new, h, order, D, out):
+def _dense(tj, t_new, h, order, D, out, dim=None):
     """The interpolating polynomial of the last accepted step (t_new - h, t_new] at tj."""
-    n = D.shape[1]
+    n = _size(dim, out)
     for c in range(n):
         out[c] = D[0, c]
     p = 1.0
@@ -275,7 +276,7 @@ def _dense(tj, t_new, h, order, D, out):
 
 
 @nb.njit(**LEAF)
-def _switch_time(t, h, u0, u1, pp, rp, cp, dp, yt, scratch, y, f0, Y, f1, D, order):
+def _switch_time(t, h, u0, u1, pp, rp, cp, dp, yt, scratch, y, f0, Y, f1, D, order, dim=None):
     """Where u changes sign on a step [t, t + h] whose endpoint u values u0, u1 have
     opposite signs: Illinois regula falsi on u at the step's interpolated states, on the
     branch frozen over the step (smooth). The interpolant is SDIRK's cubic Hermite through
@@ -292,9 +293,9 @@ def _switch_time(t, h, u0, u1, pp, rp, cp, dp, yt, scratch, y, f0, Y, f1, D, ord
         if not (a < c < b):
             c = 0.5 * (a + b)
         if order < 0:
-            _hermite(c, t, h, y, f0, Y, f1, yt)
+            _hermite(c, t, h, y, f0, Y, f1, yt, dim)
         else:
-            _dense(c, t + h, h, order, D, yt)
+            _dense(c, t + h, h, order, D, yt, dim)
         uc = control_only(c, yt, pp, rp, cp, dp, scratch)
         if uc == 0.0:
             return c
@@ -343,14 +344,14 @@ def _track_u(u, y, pd, m):
 
 
 @nb.njit(**LEAF)
-def _check_state(t, y, u, pd, cap, m):
+def _check_state(t, y, u, pd, cap, m, dim=None):
     """Flag a run that ends here: non-finite state or u, |xi3| >= P_d (PAPER-SPEC 1, 5), or
     the partial objective at or above ``cap`` (abandoned: the value is a lower bound)."""
     if not math.isfinite(u):
         m[M_STATUS] = ST_NONFINITE
         m[M_TFAIL] = t
         return False
-    for i in range(y.shape[0]):
+    for i in range(_size(dim, y)):
         if not math.isfinite(y[i]):
             m[M_STATUS] = ST_NONFINITE
             m[M_TFAIL] = t

@@ -1,5 +1,12 @@
 """Small dense linear algebra for the implicit methods (n <= 11): LU, solve, explicit
-inverse and its product, error norm."""
+inverse and its product, error norm.
+
+Every function takes an optional ``dim``, the state size as a compile-time constant
+(:func:`size_tag`): ``None`` (the default) reads the size from the arrays; a tuple of
+``n`` Nones makes ``n`` part of the argument types, so numba compiles a specialisation in
+which every loop bound is a constant and LLVM unrolls the loops (a 7 x 7 solve 0.55x, an LU
+0.6x; the same operations in the same order, so bit for bit the same results).
+"""
 
 from __future__ import annotations
 
@@ -9,9 +16,28 @@ import numba as nb
 
 from .._jit import LEAF
 
+# State sizes the integrators are compiled for with the size a constant (``size_tag``): the
+# adaptive backstepping law's 3 plant states + 4 estimates, the size of Table 2's and every
+# adaptive tuning run. Each size costs a compilation of the SDIRK, BDF and batch kernels
+# (about 40 s on a 2-core machine); other sizes run the generic code.
+SPECIALISED_SIZES = (7,)
+
+
+def size_tag(n: int):
+    """The ``dim`` argument of the kernels for a state of size ``n``: ``(None,) * n`` for a
+    specialised size, else ``None`` (the generic code)."""
+    return (None,) * n if n in SPECIALISED_SIZES else None
+
+
+@nb.njit(inline="always")
+def _size(dim, a):
+    """The state size: ``len(dim)`` (a constant) for a specialised ``dim``, else ``a``'s
+    first dimension."""
+    return a.shape[0] if dim is None else len(dim)
+
 
 @nb.njit(**LEAF)
-def _lu(a, piv):
+def _lu(a, piv, dim=None):
     """In-place LU with partial pivoting of a small dense matrix; False if singular.
 
     The diagonal keeps the *reciprocals* of U's pivots (computed here anyway): the back
@@ -19,7 +45,7 @@ def _lu(a, piv):
     divisions, one per row and each waiting for the last, off its chain of dependent
     operations. :func:`_inverse` multiplied by the same reciprocals already.
     """
-    n = a.shape[0]
+    n = _size(dim, a)
     for k in range(n):
         p = k
         big = abs(a[k, k])
@@ -47,9 +73,9 @@ def _lu(a, piv):
 
 
 @nb.njit(**LEAF)
-def _solve(a, piv, b):
+def _solve(a, piv, b, dim=None):
     """Solve in place with the factors of :func:`_lu` (reciprocal pivots on the diagonal)."""
-    n = a.shape[0]
+    n = _size(dim, a)
     for k in range(n):
         p = piv[k]
         if p != k:
@@ -69,7 +95,7 @@ def _solve(a, piv, b):
 
 
 @nb.njit(**LEAF)
-def _inverse(a, piv, w):
+def _inverse(a, piv, w, dim=None):
     """Write into ``w`` the inverse of the matrix whose factors :func:`_lu` left in ``a``.
 
     Column-oriented over all n right-hand sides at once, so that the n columns are
@@ -78,7 +104,7 @@ def _inverse(a, piv, w):
     (:func:`_apply`) costs a third of :func:`_solve` on this machine, whose
     substitutions are chains of dependent operations.
     """
-    n = a.shape[0]
+    n = _size(dim, a)
     for i in range(n):
         for j in range(n):
             w[i, j] = 0.0
@@ -108,9 +134,9 @@ def _inverse(a, piv, w):
 
 
 @nb.njit(**LEAF)
-def _apply(w, b, tmp):
+def _apply(w, b, tmp, dim=None):
     """b <- w b in place (``tmp``: scratch of b's length)."""
-    n = b.shape[0]
+    n = _size(dim, b)
     for i in range(n):
         s = 0.0
         for j in range(n):
@@ -121,8 +147,9 @@ def _apply(w, b, tmp):
 
 
 @nb.njit(**LEAF)
-def _norm(v, y, atol, rtol):
+def _norm(v, y, atol, rtol, dim=None):
+    n = _size(dim, v)
     s = 0.0
-    for i in range(v.shape[0]):
+    for i in range(n):
         s += (v[i] / (atol[i] + rtol * abs(y[i]))) ** 2
-    return math.sqrt(s / v.shape[0])
+    return math.sqrt(s / n)

@@ -41,7 +41,7 @@ from .common import (
     fd_jacobian,
     start_run,
 )
-from .linalg import _apply, _inverse, _lu, _norm, _solve
+from .linalg import _apply, _inverse, _lu, _norm, _size, _solve
 from .status import ST_ABANDONED, ST_MAXSTEPS, ST_OK, ST_UNDERFLOW
 
 # SDIRK4 (Hairer & Wanner, Solving ODEs II, Table IV.6.5): L-stable, stiffly accurate,
@@ -95,7 +95,7 @@ def _x1_between_ok(tj, b, xb, t, h, y, f0, Y, f1, tol):
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
 def sdirk_run(
     x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
-    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
+    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, dim=None,
 ):  # fmt: skip
     """Integrate the closed loop with SDIRK4 + simplified Newton; metrics into ``m``.
 
@@ -125,7 +125,7 @@ def sdirk_run(
     solution is the model's (1.3e-7 relative in Obj at most on 40 Table 2 candidates; 12 %
     fewer RHS evaluations at lambda = 16, docs/numerics.md).
     """
-    n = x0.shape[0]
+    n = _size(dim, x0)
     pd = pp[P_PD]
     # The plant vector with the valve's flow branch frozen between switches (P_UMODE).
     pw = pp.copy()
@@ -154,7 +154,7 @@ def sdirk_run(
         y_end = np.empty(n + 1)
         bdf_core(
             x0, n_start * dt_obj, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps,
-            max_rate, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end,
+            max_rate, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end, dim,
         )  # fmt: skip
         if m[M_STATUS] == ST_ABANDONED:
             return  # the partial Obj reached the cap: the run is lost whoever integrates it
@@ -212,7 +212,7 @@ def sdirk_run(
             m[M_TFAIL] = t
             break
         if need_jac:
-            fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
+            fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
             nrhs += n
             fresh = True
             need_jac = False
@@ -234,10 +234,11 @@ def sdirk_run(
                 for c in range(n):
                     E[i, c] = -h * _SG * J[i, c]
                 E[i, i] += 1.0
-            converged = _lu(E, piv)
+            converged = _lu(E, piv, dim)
             if converged and use_inverse:
-                _inverse(E, piv, Ei)
-            step_held[:] = False
+                _inverse(E, piv, Ei, dim)
+            for i in range(n):
+                step_held[i] = False
             s = 0
             while converged and s < 5:
                 for i in range(n):
@@ -255,25 +256,26 @@ def sdirk_run(
                 ts = t + _SC[s] * h
                 dn_old = 0.0
                 ok = False
-                held[:] = False
+                for i in range(n):
+                    held[i] = False
                 for it in range(10):
                     closed_loop(ts, Y, pw, rp, cp, dp, fp)
                     nrhs += 1
                     for i in range(n):
                         dY[i] = base[i] + h * _SG * fp[i] - Y[i]
-                    _hold_residual(held, fp, dY)
+                    _hold_residual(held, fp, dY, dim)
                     if use_inverse:
-                        _apply(Ei, dY, tmp)
+                        _apply(Ei, dY, tmp, dim)
                     else:
-                        _solve(E, piv, dY)
-                    _zero_held(held, dY)
-                    _box_correction(Y, dY, cp, yt, held)
+                        _solve(E, piv, dY, dim)
+                    _zero_held(held, dY, dim)
+                    _box_correction(Y, dY, cp, yt, held, dim)
                     for c in range(NP, n):
                         if held[c]:
                             step_held[c] = True
                     for i in range(n):
                         Y[i] += dY[i]
-                    dn = _norm(dY, Y, atol, rtol)
+                    dn = _norm(dY, Y, atol, rtol, dim)
                     if not math.isfinite(dn):
                         break
                     if it > 0:
@@ -299,7 +301,7 @@ def sdirk_run(
                 nrej += 1
                 if not fresh:
                     # A stale Jacobian may be to blame: refresh it before shortening h.
-                    fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp)
+                    fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
                     nrhs += n
                     fresh = True
                 else:
@@ -313,11 +315,11 @@ def sdirk_run(
                     acc += _SE[j] * K[j, i]
                 dY[i] = 0.0 if step_held[i] else acc
             if use_inverse:
-                _apply(Ei, dY, tmp)
+                _apply(Ei, dY, tmp, dim)
             else:
-                _solve(E, piv, dY)
-            _zero_held(step_held, dY)
-            err = _norm(dY, Y, atol, rtol)
+                _solve(E, piv, dY, dim)
+            _zero_held(step_held, dY, dim)
+            err = _norm(dY, Y, atol, rtol, dim)
             if not math.isfinite(err):
                 h *= 0.25
                 nrej += 1
@@ -338,7 +340,7 @@ def sdirk_run(
         nrhs += 1
         switch = u * pw[P_UMODE] < 0.0  # never on a step under the model's switching (0)
         if switch and not located:
-            ts = _switch_time(t, h, u0, u, pw, rp, cp, dp, yt, fp, y, f0, Y, f1, K, -1)
+            ts = _switch_time(t, h, u0, u, pw, rp, cp, dp, yt, fp, y, f0, Y, f1, K, -1, dim)
             if ts - t > SWITCH_RTOL * h:
                 # redo the step to end at the switch (its Jacobian kept unless Newton's
                 # contraction asked for a new one)
@@ -381,15 +383,15 @@ def sdirk_run(
                 continue
             for j in range(j_next, j_last):
                 tj = j * dt_store
-                _hermite(tj, t, h, y, f0, Y, f1, yt)
+                _hermite(tj, t, h, y, f0, Y, f1, yt, dim)
                 _record(
                     j, tj, yt, u_cross[j - j_next], rp, dt_obj, refine, t_late, g1, g2, store,
-                    X, U, m,
+                    X, U, m, dim,
                 )  # fmt: skip
             j_next = j_last
         if j_next <= n_out and abs(t_new - j_next * dt_store) <= 1e-12 * max(1.0, t_new):
             t_new = j_next * dt_store
-            _record(j_next, t_new, Y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+            _record(j_next, t_new, Y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m, dim)
             j_next += 1
         changed = _branch_after_step(pw, located, switch, u, u0)
         located = False
@@ -406,11 +408,12 @@ def sdirk_run(
             land -= 1
         u0 = u
         t = t_new
-        y[:] = Y
-        f0[:] = f1
+        for i in range(n):
+            y[i] = Y[i]
+            f0[i] = f1[i]
         nstep += 1
         _track_u(u, y, pd, m)
-        if not (_check_state(t, y, u, pd, cap, m) and _rate_ok(t, nstep, win, max_rate, m)):
+        if not (_check_state(t, y, u, pd, cap, m, dim) and _rate_ok(t, nstep, win, max_rate, m)):
             break
         h = h_new
     m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
