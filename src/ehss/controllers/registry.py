@@ -88,7 +88,12 @@ def _generate():
     proj = ["def project_states(z, cp):", "    code = int(cp[0])"]
     ns = globals()  # generated functions live in this module (numba's cache reloads them here)
     for i, f in enumerate(_LAWS):
-        ns[f"_law{i}"] = f
+        # each law inlined into the dispatch (numba's IR inlining of its Python function; the
+        # law's own dispatcher stays for direct calls): the law's arguments (four arrays, a
+        # dozen scalars) are no longer marshalled on every RHS evaluation (0.94x per
+        # paper-variant run, bit-identical, docs/numerics.md)
+        opts = {"_nrt": False, "error_model": f.targetoptions.get("error_model", "python")}
+        ns[f"_law{i}"] = nb.njit(**opts, inline="always")(f.py_func)
         law += [f"    if code == {i}:", f"        return _law{i}({args})"]
         if _PROJECTIONS[i] is not None:
             ns[f"_proj{i}"] = _PROJECTIONS[i]
