@@ -204,9 +204,10 @@ def test_cli_compile_leaves_every_entry_kernel_compiled(capsys):
     entry = (K.sdirk_run, K.bdf_run, K.rodas_run, K.fixed_run, K.batch_run, K.closed_loop,
              K.control_only, _rk4_zoh)  # fmt: skip
     assert all(len(f.signatures) >= 1 for f in entry)
-    # SDIRK, BDF and the batch for the specialised state size and for the generic one
+    # SDIRK, BDF and the batch for each specialised state size and for the generic one
     assert "generic state size" in err
-    assert all(len(f.signatures) >= 2 for f in (K.sdirk_run, K.bdf_run, K.batch_run))
+    n_sig = len(K.SPECIALISED_SIZES) + 1
+    assert all(len(f.signatures) >= n_sig for f in (K.sdirk_run, K.bdf_run, K.batch_run))
     assert main(["compile", "--quiet"]) == 0 and capsys.readouterr().err == ""
 
 

@@ -27,6 +27,7 @@ def _cases():
     from . import references as R
     from .analysis.identify import simulate_open_loop
     from .controllers import AdaptiveBackstepping, BacksteppingGains, SlidingMode
+    from .controllers.adaptive_robust import AdaptiveRobust
     from .controllers.pid import PID
     from .objective import Objective
     from .plant import plant_from_name
@@ -35,33 +36,40 @@ def _cases():
     plant = plant_from_name("vibrator-ground")
     step = R.step(0.2)
     ob = Objective(t_final=0.01)
-    ctrl = AdaptiveBackstepping(gains=BacksteppingGains(16.0, 1e-8))  # 7 states: specialised
-    pid = PID()
+    ctrl = AdaptiveBackstepping(gains=BacksteppingGains(16.0, 1e-8))
 
     def run(**kw):
         return lambda: simulate(plant, ctrl, step, objective=ob, **kw)
 
     t = np.linspace(0.0, 0.01, 11)
-    return [
+    cases = [
         ("rodas", run(integrator=Integrator("rodas"))),
         ("scipy radau (its compiled right-hand side)", run(integrator=Integrator("radau"))),
         ("rk4 and zero-order hold", lambda: simulate(plant, SlidingMode(sample_period=1e-4),
                                                      step, objective=ob)),  # fmt: skip
         ("open-loop rk4 (identify)",
          lambda: simulate_open_loop(plant, t, np.zeros(t.size), [0.0, 0.0, 0.0])),
-        ("bdf", run(integrator=Integrator("bdf"))),
-        ("sdirk (with its bdf start-up)", run()),
-        ("batch (thread-parallel)",
-         lambda: simulate_batch(plant, ctrl, step, [[16.0, 1e-8]], objective=ob)),
-        # the same three for the state sizes without a specialisation (kernels/linalg.py:
-        # SPECIALISED_SIZES; the PID's five states)
-        ("bdf, generic state size",
-         lambda: simulate(plant, pid, step, objective=ob, integrator=Integrator("bdf"))),
-        ("sdirk, generic state size",
-         lambda: simulate(plant, pid, step, objective=ob, integrator=Integrator("sdirk"))),
-        ("batch, generic state size",
-         lambda: simulate_batch(plant, pid, step, [list(pid.gains.to_vector())], objective=ob)),
     ]  # fmt: skip
+    # SDIRK, BDF and the batch once per specialised state size (kernels/linalg.py:
+    # SPECIALISED_SIZES) and once generic (the sliding mode's three states)
+    loops = [
+        ("7 states", ctrl, [16.0, 1e-8]),
+        ("5 states", PID(), None),
+        ("6 states", AdaptiveRobust(), None),
+        ("generic state size", SlidingMode(boundary_layer=10.0), None),
+    ]
+    for label, c, gains in loops:
+        g = [list(c.gains.to_vector() if gains is None else gains)]
+        cases += [
+            (f"bdf, {label}",
+             lambda c=c: simulate(plant, c, step, objective=ob, integrator=Integrator("bdf"))),
+            (f"sdirk (with its bdf start-up), {label}",
+             lambda c=c: simulate(plant, c, step, objective=ob, integrator=Integrator("sdirk"))),
+            (f"batch (thread-parallel), {label}",
+             lambda c=c, g=g: simulate_batch(plant, c, step, g, objective=ob,
+                                             integrator=Integrator("sdirk"))),
+        ]  # fmt: skip
+    return cases
 
 
 def warm_up(log=None) -> dict[str, float]:
