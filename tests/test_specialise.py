@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from ehss.controllers import AdaptiveBackstepping
-from ehss.controllers.adaptive_robust import AdaptiveRobust
 from ehss.controllers.pid import PID
 from ehss.experiments.registry import resolve
 from ehss.kernels import linalg
@@ -28,9 +27,10 @@ def _generic(monkeypatch):
 
 
 def test_size_tag_makes_the_size_part_of_the_type():
-    assert {5, 6, 7} <= set(linalg.SPECIALISED_SIZES)
+    assert 7 in linalg.SPECIALISED_SIZES
     assert linalg.size_tag(7) == (None,) * 7
     assert linalg.size_tag(3) is None  # the sliding mode's: the generic code
+    assert linalg.size_tag(3 + PID().n_states) is None  # the PID's, too (kernels/linalg.py)
 
 
 @pytest.mark.parametrize(
@@ -65,17 +65,3 @@ def test_specialised_batch_is_the_generic_batch_bit_for_bit(monkeypatch):
     np.testing.assert_array_equal(fast.metrics, slow.metrics)
     np.testing.assert_array_equal(fast.x_grid, slow.x_grid)
     np.testing.assert_array_equal(fast.u_grid, slow.u_grid)
-
-
-@pytest.mark.parametrize("ctrl", [PID(), AdaptiveRobust()], ids=["pid", "arc"])
-@pytest.mark.parametrize("method", ["sdirk", "bdf"])
-def test_the_other_specialised_sizes_are_the_generic_runs_bit_for_bit(monkeypatch, ctrl, method):
-    """The PID (5 states) and ARC (6): the same numbers specialised and generic."""
-    assert 3 + ctrl.n_states in linalg.SPECIALISED_SIZES
-    integ = Integrator(method)
-    fast = simulate(PLANT, ctrl, step(0.2), objective=OBJ, integrator=integ)
-    _generic(monkeypatch)
-    slow = simulate(PLANT, ctrl, step(0.2), objective=OBJ, integrator=integ)
-    assert fast.stats["rhs_evaluations"] == slow.stats["rhs_evaluations"] > 100
-    assert json.dumps(fast.metrics) == json.dumps(slow.metrics)
-    np.testing.assert_array_equal(fast.x, slow.x)

@@ -2,13 +2,14 @@
 
 numba compiles a kernel at its first call and keeps it in its on-disk cache (beside the
 package's sources; ``_numba_cache`` drops the cache when a source changes), so the first
-simulation after an install pays for the compilation: 130.7 s on a 2.0 GHz two-core
-machine for all of them, in the order below (rodas 32.8 s, as the first it also compiles
-the closed loop; the thread-parallel batch 38.0 s; the rest 7-18 s each; docs/numerics.md).
-This does it in one go, through the
-public calls (so with exactly the types the package uses): in an image build, after
-``pip install``, or in a second process while something else runs (the test suite starts
-one beside itself: ``tests/conftest.py``). Each kernel already in the cache only loads.
+simulation after an install pays for the compilation: 113 s on a 2.1 GHz two-core machine
+for all of them, in the order below (rodas 16-20 s, as the first it also compiles the
+closed loop; then BDF, SDIRK and the thread-parallel batch for each state size compiled
+with the size a constant, 42-45 s per size, and once generic; docs/numerics.md, seventh
+2026-12-21 session). This does it in one go, through the public calls (so with exactly the
+types the package uses): in an image build, after ``pip install``, or in a second process
+while something else runs (the test suite starts one beside itself: ``tests/conftest.py``).
+Each kernel already in the cache only loads.
 
 Run: ``ehss compile`` or ``python -m ehss.warmup``.
 """
@@ -29,6 +30,7 @@ def _cases():
     from .controllers import AdaptiveBackstepping, BacksteppingGains, SlidingMode
     from .controllers.adaptive_robust import AdaptiveRobust
     from .controllers.pid import PID
+    from .kernels import SPECIALISED_SIZES
     from .objective import Objective
     from .plant import plant_from_name
     from .simulate import Integrator, simulate, simulate_batch
@@ -37,6 +39,7 @@ def _cases():
     step = R.step(0.2)
     ob = Objective(t_final=0.01)
     ctrl = AdaptiveBackstepping(gains=BacksteppingGains(16.0, 1e-8))
+    sized = {5: PID(), 6: AdaptiveRobust(), 7: ctrl}
 
     def run(**kw):
         return lambda: simulate(plant, ctrl, step, objective=ob, **kw)
@@ -51,15 +54,12 @@ def _cases():
          lambda: simulate_open_loop(plant, t, np.zeros(t.size), [0.0, 0.0, 0.0])),
     ]  # fmt: skip
     # SDIRK, BDF and the batch once per specialised state size (kernels/linalg.py:
-    # SPECIALISED_SIZES) and once generic (the sliding mode's three states)
-    loops = [
-        ("7 states", ctrl, [16.0, 1e-8]),
-        ("5 states", PID(), None),
-        ("6 states", AdaptiveRobust(), None),
-        ("generic state size", SlidingMode(boundary_layer=10.0), None),
-    ]
-    for label, c, gains in loops:
-        g = [list(c.gains.to_vector() if gains is None else gains)]
+    # SPECIALISED_SIZES; ``sized``: a controller of each size that may be listed there) and
+    # once generic (the sliding mode's three states)
+    loops = [(f"{n} states", sized[n]) for n in SPECIALISED_SIZES if n in sized]
+    loops.append(("generic state size", SlidingMode(boundary_layer=10.0)))
+    for label, c in loops:
+        g = [list(c.gains.to_vector())]
         cases += [
             (f"bdf, {label}",
              lambda c=c: simulate(plant, c, step, objective=ob, integrator=Integrator("bdf"))),
