@@ -184,6 +184,8 @@ def bdf_core(
 ):  # fmt: skip
     """:func:`bdf_run` that also returns the state reached and the next step size [s] in
     ``y_end`` (n + 1 entries), for a method that continues from there (SDIRK's start-up)."""
+    if dim is not None and len(dim) != x0.shape[0]:
+        raise ValueError("dim must be size_tag(x0.size): the kernel indexes by its length")
     n = _size(dim, x0)
     pd = pp[P_PD]
     f0 = np.empty(n)

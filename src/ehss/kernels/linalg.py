@@ -4,8 +4,9 @@ inverse and its product, error norm.
 Every function takes an optional ``dim``, the state size as a compile-time constant
 (:func:`size_tag`): ``None`` (the default) reads the size from the arrays; a tuple of
 ``n`` Nones makes ``n`` part of the argument types, so numba compiles a specialisation in
-which every loop bound is a constant and LLVM unrolls the loops (a 7 x 7 solve 0.55x, an LU
-0.6x; the same operations in the same order, so bit for bit the same results).
+which every loop bound is a constant and LLVM unrolls the loops (a 7 x 7 solve 0.6-0.7x, an
+LU 0.6x; the same operations in the same order, so bit for bit the same results). The
+arrays must then have that size: the kernels check ``len(dim)`` against their state once.
 """
 
 from __future__ import annotations

@@ -125,6 +125,8 @@ def sdirk_run(
     solution is the model's (1.3e-7 relative in Obj at most on 40 Table 2 candidates; 12 %
     fewer RHS evaluations at lambda = 16, docs/numerics.md).
     """
+    if dim is not None and len(dim) != x0.shape[0]:
+        raise ValueError("dim must be size_tag(x0.size): the kernel indexes by its length")
     n = _size(dim, x0)
     pd = pp[P_PD]
     # The plant vector with the valve's flow branch frozen between switches (P_UMODE).
