@@ -54,9 +54,10 @@ def _cases():
          lambda: simulate_open_loop(plant, t, np.zeros(t.size), [0.0, 0.0, 0.0])),
     ]  # fmt: skip
     # SDIRK, BDF and the batch once per specialised state size (kernels/linalg.py:
-    # SPECIALISED_SIZES; ``sized``: a controller of each size that may be listed there) and
-    # once generic (the sliding mode's three states)
-    loops = [(f"{n} states", sized[n]) for n in SPECIALISED_SIZES if n in sized]
+    # SPECIALISED_SIZES; ``sized``: a controller of each size that may be listed there, so a
+    # size listed without one fails here instead of going uncompiled) and once generic (the
+    # sliding mode's three states)
+    loops = [(f"{n} states", sized[n]) for n in SPECIALISED_SIZES]
     loops.append(("generic state size", SlidingMode(boundary_layer=10.0)))
     for label, c in loops:
         g = [list(c.gains.to_vector())]
