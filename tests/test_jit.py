@@ -8,7 +8,7 @@ import pytest
 
 from ehss._jit import LEAF
 from ehss.controllers import backstepping, registry
-from ehss.kernels import bdf, common, linalg
+from ehss.kernels import bdf, common, linalg, sdirk
 from ehss.plant import plant_rhs_acc, pressure_rate
 from ehss.references import reference_eval
 
@@ -20,7 +20,8 @@ HOT = (
     linalg._apply, linalg._norm, common._u_between, common._hermite, common._switch_time,
     bdf._change_d, common._dense, bdf._accept_d, bdf._restart_d, common._branch_after_step,
     common._hold_residual, common._zero_held, plant_rhs_acc, pressure_rate, reference_eval,
-    common._record,
+    common._record, common._u_coeffs, common._u_at, common._dense_x1, sdirk._x1_coeffs,
+    sdirk._x1_ok, sdirk._hermite_x1, sdirk._crossed_u, sdirk._record_crossed,
 )  # fmt: skip
 
 

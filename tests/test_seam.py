@@ -309,6 +309,21 @@ def test_batch_over_plants_equals_single_runs_row_by_row():
             assert np.array_equal(b.u_grid[row], single.u)
 
 
+def test_batch_grid_of_a_run_refused_at_t0_is_nan_not_uninitialised_memory():
+    """RK4 refuses a horizon longer than its step budget before its first sample; the
+    grid row then holds NaN everywhere (the row kernel's scratch used to be np.empty, and
+    sample 0 kept whatever memory it got)."""
+    from ehss.controllers import controller_from_name
+    from ehss.simulate import Integrator
+
+    ctrl = controller_from_name("sliding-mode")
+    gains = np.array([[40.0, 50.0], [60.0, 80.0]])
+    b = simulate_batch(PLANT, ctrl, STEP, gains, objective=SHORT,
+                       integrator=Integrator(max_steps=10), grid=True)  # fmt: skip
+    assert b.status.tolist() == [int(Status.MAX_STEPS)] * 2
+    assert np.isnan(b.x_grid).all() and np.isnan(b.u_grid).all()
+
+
 def test_batch_caps_abandon_with_a_lower_bound_and_leave_others_exact():
     ctrl = AdaptiveBackstepping()
     gains = np.array([[9.0, 1e-10], [16.0, 1e-10]])

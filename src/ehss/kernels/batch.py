@@ -47,8 +47,10 @@ def batch_run(
     n = X0.shape[1]
     for i in nb.prange(n_rows):
         ns = XG.shape[1] if grid else 1
-        X = np.empty((ns, n))
-        U = np.empty(ns)
+        # NaN, not np.empty: a run that ends before recording a sample (a step budget
+        # refused at t = 0) must not hand uninitialised memory to the grid
+        X = np.full((ns, n), np.nan)
+        U = np.full(ns, np.nan)
         m = np.empty(N_METRICS)
         if method == METHOD_SDIRK:
             sdirk_run(

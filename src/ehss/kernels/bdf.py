@@ -55,12 +55,14 @@ from .common import (
     _branch_after_step,
     _check_state,
     _dense,
+    _dense_x1,
     _hold_residual,
     _rate_ok,
     _record,
     _switch_time,
     _track_u,
-    _u_between,
+    _u_at,
+    _u_coeffs,
     _zero_held,
     closed_loop,
     control_only,
@@ -105,6 +107,8 @@ def _u_table():
 
 
 _U = _u_table()
+# _u_coeffs's result before a step has computed it (the type the kernel's variable has)
+_U_UNSET = (math.nan,) * 11
 
 
 @nb.njit(**LEAF)
@@ -388,6 +392,8 @@ def bdf_core(
         _accept_d(D, order, d, dim)
         # grid points inside (t, t_new]: the step's polynomial; u interpolated between the
         # step endpoints where its check passes, else from the law at the polynomial's state
+        ku_new = True  # the step's interpolation coefficients of u not yet computed
+        ku = _U_UNSET
         while j_next <= n_out and j_next * dt_store <= t_new + 1e-12 * max(1.0, t_new):
             tj = j_next * dt_store
             if abs(tj - t_new) <= 1e-12 * max(1.0, t_new):
@@ -395,14 +401,22 @@ def bdf_core(
                     yt[c] = y_new[c]
                 uj = control_only(tj, yt, pw, rp, cp, dp, fp)
             else:
-                _dense(tj, t_new, h_abs, order, D, yt, dim)
-                # the estimates' polynomial may swing out of their box between endpoints
-                # (an estimate held on a bound leaves a kink in the history); the solution
-                # does not
-                project_states(yt[NP:], cp)
-                uj = _u_between(tj, th, uh, t, u0, t_new, u_it, rtol) if n_hist == 2 else math.nan
-                if not math.isfinite(uj):
-                    uj = control_only(tj, yt, pw, rp, cp, dp, fp)
+                uj = math.nan
+                if n_hist == 2:
+                    if ku_new:
+                        ku = _u_coeffs(th, uh, t, u0, t_new, u_it)
+                        ku_new = False
+                    uj = _u_at(tj, ku, rtol)
+                if math.isfinite(uj) and not store:
+                    yt[0] = _dense_x1(tj, t_new, h_abs, order, D)  # all _record reads then
+                else:
+                    _dense(tj, t_new, h_abs, order, D, yt, dim)
+                    # the estimates' polynomial may swing out of their box between
+                    # endpoints (an estimate held on a bound leaves a kink in the history);
+                    # the solution does not
+                    project_states(yt[NP:], cp)
+                    if not math.isfinite(uj):
+                        uj = control_only(tj, yt, pw, rp, cp, dp, fp)
             _record(j_next, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m, dim)
             j_next += 1
         # u at the endpoint: that of the last Newton iterate, whose state is within the

@@ -203,7 +203,7 @@ def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m, dim=
         for c in range(_size(dim, y)):
             X[j, c] = y[c]
         U[j] = u
-    if j > 0 and j % refine == 0:
+    if j > 0 and (refine == 1 or j % refine == 0):  # no integer division in the usual case
         r = reference_eval(t, rp)[0]
         e1 = y[0] - r
         m[M_SE1] += e1 * e1
@@ -227,20 +227,47 @@ def _quadratic(x, b, ub, t, u0, t_new, u1):
 
 
 @nb.njit(**LEAF)
-def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
-    """u at tj in (t, t_new) by the cubic through four step endpoints (th[0], th[1], t, t_new).
+def _u_coeffs(th, uh, t, u0, t_new, u1):
+    """What :func:`_u_at` needs of a step (t, t_new] and the two endpoints before it: the
+    nodes, values and denominators of the quadratic through the last three endpoints and
+    the Newton term of the cubic through all four, computed once per step for all the grid
+    points it crosses (the same operations as computing them per point: bit for bit the
+    same u; a step of h_max = 1 s crosses 100 points)."""
+    a, b = th[0], th[1]
+    qa = _quadratic(a, b, uh[1], t, u0, t_new, u1)
+    return (
+        b, uh[1], t, u0, t_new, u1,
+        (b - t) * (b - t_new), (t - b) * (t - t_new), (t_new - b) * (t_new - t),
+        uh[0] - qa, (a - b) * (a - t) * (a - t_new),
+    )  # fmt: skip
+
+
+@nb.njit(**LEAF)
+def _u_at(tj, k, rtol):
+    """u at tj by the cubic through four step endpoints, from :func:`_u_coeffs` ``k``.
 
     The error estimate is the difference to the quadratic through the last three; where it
     exceeds rtol * (|u| + U_SCALE) the point is not trusted and NaN is returned.
     """
-    a, b = th[0], th[1]
-    q = _quadratic(tj, b, uh[1], t, u0, t_new, u1)
+    b, ub, t, u0, t_new, u1, db, dt, dn, na, da = k
+    q = (
+        ub * (tj - t) * (tj - t_new) / db
+        + u0 * (tj - b) * (tj - t_new) / dt
+        + u1 * (tj - b) * (tj - t) / dn
+    )
     # cubic: the Newton term through (a, uh[0]) added to the quadratic
-    qa = _quadratic(a, b, uh[1], t, u0, t_new, u1)
-    c = q + (uh[0] - qa) * (tj - b) * (tj - t) * (tj - t_new) / ((a - b) * (a - t) * (a - t_new))
+    c = q + na * (tj - b) * (tj - t) * (tj - t_new) / da
     if abs(c - q) > rtol * (abs(c) + U_SCALE):
         return math.nan
     return c
+
+
+@nb.njit(**LEAF)
+def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
+    """u at tj in (t, t_new) by the cubic through four step endpoints (th[0], th[1], t, t_new),
+    checked against the quadratic through the last three (:func:`_u_at`), NaN where that
+    check fails."""
+    return _u_at(tj, _u_coeffs(th, uh, t, u0, t_new, u1), rtol)
 
 
 @nb.njit(**LEAF)
@@ -273,6 +300,17 @@ def _dense(tj, t_new, h, order, D, out, dim=None):
         p *= (tj - (t_new - h * i)) / (h * (1 + i))
         for c in range(n):
             out[c] += D[i + 1, c] * p
+
+
+@nb.njit(**LEAF)
+def _dense_x1(tj, t_new, h, order, D):
+    """Component 0 (xi1 [m]) of :func:`_dense` at tj, by the same operations."""
+    out = D[0, 0]
+    p = 1.0
+    for i in range(order):
+        p *= (tj - (t_new - h * i)) / (h * (1 + i))
+        out += D[i + 1, 0] * p
+    return out
 
 
 @nb.njit(**LEAF)

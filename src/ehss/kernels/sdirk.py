@@ -35,7 +35,8 @@ from .common import (
     _record,
     _switch_time,
     _track_u,
-    _u_between,
+    _u_at,
+    _u_coeffs,
     _zero_held,
     closed_loop,
     fd_jacobian,
@@ -80,16 +81,65 @@ LAND_AFTER_MISS = 8
 
 
 @nb.njit(**LEAF)
-def _x1_between_ok(tj, b, xb, t, h, y, f0, Y, f1, tol):
-    """Is the cubic Hermite xi1 at tj in (t, t + h) within ``tol`` [m]?
+def _x1_coeffs(b, xb, t, h, y, f0, Y, f1):
+    """What :func:`_x1_ok` needs of a step [t, t + h] and the endpoint (b, xb) before it
+    (xi1 [m] at b), computed once per step for every grid point it crosses (bit for bit
+    the same test as computing them per point)."""
+    h00, h10, h01, h11 = _hermite_weights((b - t) / h)
+    hb = h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
+    return t, h, xb - hb, ((b - t) * (b - t - h)) ** 2
+
+
+@nb.njit(**LEAF)
+def _x1_ok(tj, k, tol):
+    """Is the cubic Hermite xi1 at tj in (t, t + h) within ``tol`` [m]? ``k``: from
+    :func:`_x1_coeffs`.
 
     Estimate: the change at tj when the quartic through the previous endpoint (b, xb)
     replaces the cubic, (xb - H(b)) (tj - t)^2 (tj - t - h)^2 / ((b - t)^2 (b - t - h)^2).
     """
-    h00, h10, h01, h11 = _hermite_weights((b - t) / h)
-    hb = h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
-    w = ((tj - t) * (tj - t - h)) ** 2 / ((b - t) * (b - t - h)) ** 2
-    return abs((xb - hb) * w) <= tol
+    t, h, dx, den = k
+    w = ((tj - t) * (tj - t - h)) ** 2 / den
+    return abs(dx * w) <= tol
+
+
+@nb.njit(**LEAF)
+def _hermite_x1(tj, t, h, y, f0, Y, f1):
+    """xi1 [m] of :func:`ehss.kernels.common._hermite` at tj (its component 0, the same
+    operations): all a grid point needs when the states are not stored."""
+    h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
+    return h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
+
+
+@nb.njit(**LEAF)
+def _crossed_u(j0, j1, dt_store, ku, kx, rtol, tol, u_cross):
+    """u at the grid points j0 .. j1 - 1 that a step crosses into ``u_cross[j - j0]``
+    (:func:`ehss.kernels.common._u_at`); False at the first point where u or xi1 is not
+    trusted (:func:`_x1_ok`, ``tol`` [m]). One call per step, not per point: a call with
+    array arguments costs more than the arithmetic of a point."""
+    for j in range(j0, j1):
+        tj = j * dt_store
+        uj = _u_at(tj, ku, rtol)
+        if not (math.isfinite(uj) and _x1_ok(tj, kx, tol)):
+            return False
+        u_cross[j - j0] = uj
+    return True
+
+
+@nb.njit(**LEAF)
+def _record_crossed(j0, j1, dt_store, t, h, y, f0, Y, f1, yt, u_cross, rp, dt_obj, refine,
+                    t_late, g1, g2, store, X, U, m, dim=None):  # fmt: skip
+    """Record the grid points j0 .. j1 - 1 inside the step [t, t + h]: the cubic Hermite
+    state (only xi1 when the states are not stored: all ``_record`` reads then) and the u
+    of :func:`_crossed_u`."""
+    for j in range(j0, j1):
+        tj = j * dt_store
+        if store:
+            _hermite(tj, t, h, y, f0, Y, f1, yt, dim)
+        else:
+            yt[0] = _hermite_x1(tj, t, h, y, f0, Y, f1)
+        _record(j, tj, yt, u_cross[j - j0], rp, dt_obj, refine, t_late, g1, g2, store, X, U, m,
+                dim)  # fmt: skip
 
 
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
@@ -365,31 +415,19 @@ def sdirk_run(
         while j_last <= n_out and j_last * dt_store < t_new - 1e-12 * max(1.0, t_new):
             j_last += 1
         if j_last > j_next:
-            ok = True
-            for j in range(j_next, j_last):
-                tj = j * dt_store
-                uj = _u_between(tj, th, uh, t, u0, t_new, u, rtol)
-                if not (
-                    math.isfinite(uj)
-                    and _x1_between_ok(tj, th[1], x1_prev, t, h, y, f0, Y, f1, atol[0])
-                ):
-                    ok = False
-                    break
-                u_cross[j - j_next] = uj
-            if not ok:
+            ku = _u_coeffs(th, uh, t, u0, t_new, u)
+            kx = _x1_coeffs(th[1], x1_prev, t, h, y, f0, Y, f1)
+            if not _crossed_u(j_next, j_last, dt_store, ku, kx, rtol, atol[0], u_cross):
                 # u or xi1 not smooth enough over this step: redo it landing on the grid.
                 land = LAND_AFTER_MISS
                 h = j_next * dt_store - t
                 nrej += 1
                 located = False  # a switch inside the shorter step is located again
                 continue
-            for j in range(j_next, j_last):
-                tj = j * dt_store
-                _hermite(tj, t, h, y, f0, Y, f1, yt, dim)
-                _record(
-                    j, tj, yt, u_cross[j - j_next], rp, dt_obj, refine, t_late, g1, g2, store,
-                    X, U, m, dim,
-                )  # fmt: skip
+            _record_crossed(
+                j_next, j_last, dt_store, t, h, y, f0, Y, f1, yt, u_cross, rp, dt_obj, refine,
+                t_late, g1, g2, store, X, U, m, dim,
+            )  # fmt: skip
             j_next = j_last
         if j_next <= n_out and abs(t_new - j_next * dt_store) <= 1e-12 * max(1.0, t_new):
             t_new = j_next * dt_store
