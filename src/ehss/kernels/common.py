@@ -70,7 +70,7 @@ def closed_loop(t, x, pp, rp, cp, dp, out):
     return u
 
 
-@nb.njit(**LEAF)
+@nb.njit(**LEAF, inline="always")
 def _box_correction(y, dy, cp, yt, held, dim=None):
     """Cut the Newton correction ``dy`` of the controller states (x[NP:]) where y + dy
     would leave their admissible box; mark the components so cut in ``held``."""
@@ -84,7 +84,7 @@ def _box_correction(y, dy, cp, yt, held, dim=None):
             dy[c] = yt[c] - y[c]
 
 
-@nb.njit(**LEAF)
+@nb.njit(**LEAF, inline="always")
 def _hold_residual(held, fp, r, dim=None):
     """Box-constrained Newton (SDIRK's stages, BDF's step): an estimate that the box put on
     its bound (``held``) stays there while its projected rate ``fp`` is zero, i.e. points
@@ -98,7 +98,7 @@ def _hold_residual(held, fp, r, dim=None):
                 r[c] = 0.0
 
 
-@nb.njit(**LEAF)
+@nb.njit(**LEAF, inline="always")
 def _zero_held(held, dy, dim=None):
     """Zero the correction of the components held at their bound (the bound is exact)."""
     for c in range(NP, _size(dim, held)):

@@ -25,6 +25,16 @@ from .._jit import LEAF
 # (docs/numerics.md). Other sizes run the generic code.
 SPECIALISED_SIZES = (7,)
 
+# ``inline="always"`` (numba's IR inlining into every caller) on the helpers that run once
+# per Newton iteration and are a loop or two over the state: ``_apply`` and ``_norm`` here,
+# ``_hold_residual``, ``_zero_held`` and ``_box_correction`` in kernels/common.py. A call
+# passes each array as seven words; these helpers' arithmetic is about as long. Together
+# 0.937x at the Table 2 optimum and 0.944x over the benchmark's 50 candidates, bit for bit
+# the same; a fresh compilation ~9 % longer. Inlined as well and measured slower (more
+# code in kernels that are already large): ``_solve`` (1.04x), the projection of the
+# estimates (1.02x), the closed loop at the Newton iterations and the Jacobian (1.14x)
+# (docs/numerics.md, 2026-12-22).
+
 
 def size_tag(n: int):
     """The ``dim`` argument of the kernels for a state of size ``n``: ``(None,) * n`` for a
@@ -136,7 +146,7 @@ def _inverse(a, piv, w, dim=None):
                     w[i, j] -= f * w[k, j]
 
 
-@nb.njit(**LEAF)
+@nb.njit(**LEAF, inline="always")
 def _apply(w, b, tmp, dim=None):
     """b <- w b in place (``tmp``: scratch of b's length)."""
     n = _size(dim, b)
@@ -149,7 +159,7 @@ def _apply(w, b, tmp, dim=None):
         b[i] = tmp[i]
 
 
-@nb.njit(**LEAF)
+@nb.njit(**LEAF, inline="always")
 def _norm(v, y, atol, rtol, dim=None):
     n = _size(dim, v)
     s = 0.0
