@@ -37,7 +37,7 @@ import csv
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -501,8 +501,8 @@ def simulate(
         "failure_time_s": None if math.isnan(m[_k.M_TFAIL]) else float(m[_k.M_TFAIL]),
     }
     settings = {
-        "integrator": asdict(integrator),
-        "objective": asdict(objective),
+        "integrator": _fields(integrator),
+        "objective": _fields(objective),
         "sample_period": controller.sample_period,
         "refine": refine,
     }
@@ -511,6 +511,13 @@ def simulate(
         success=status == int(Status.OK), status=status, message=STATUS_MESSAGES[status],
         stats=stats, settings=settings,
     )  # fmt: skip
+
+
+def _fields(settings) -> dict:
+    """A frozen dataclass of scalars and tuples (Integrator, Objective) as a dict: what
+    ``dataclasses.asdict`` returns for them, without its deep copy (50 us per
+    ``simulate`` call)."""
+    return {f.name: getattr(settings, f.name) for f in fields(settings)}
 
 
 def _radau(x0, objective, pp, rp, cp, dp, integrator, atol, refine, X, U, m):

@@ -36,6 +36,7 @@ Adding a controller is one new module plus one line in :mod:`ehss.controllers.re
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import astuple, dataclass
 from typing import ClassVar
@@ -236,9 +237,7 @@ class Controller:
 
     def design_vector(self) -> np.ndarray:
         """The design model as a plant vector (only the EHSSParams slots are read)."""
-        from ..plant import Plant
-
-        return Plant(params=self.design).to_vector()
+        return _design_vector(self.design).copy()
 
     def settings(self) -> dict:
         """Every field but the gains, as plain values (for summaries and problem files)."""
@@ -249,6 +248,16 @@ class Controller:
             v = getattr(self, f.name)
             out[f.name] = dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v
         return out
+
+
+@functools.lru_cache(maxsize=64)
+def _design_vector(design) -> np.ndarray:
+    """The plant vector of a design model (an ``EHSSParams``, frozen and hashable), built
+    once per distinct model: building and validating the Plant took 80 us of a
+    ``simulate`` call's ~400 us of Python."""
+    from ..plant import Plant
+
+    return Plant(params=design).to_vector()
 
 
 def check_sample_period(value) -> None:
