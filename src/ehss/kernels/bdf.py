@@ -117,20 +117,24 @@ def _change_d(D, order, factor, R, RU, tmp, dim=None):
     order's U = R(order, 1) comes from the table ``_U``."""
     _compute_r(order, factor, R)
     k = order + 1
+    # U is upper triangular (U[q, j] = 0 exactly for q > j: the factor (q - 1 - j) of its
+    # recursion), so RU = R U sums over q <= j only; and RU's column 0 is (1, 0, ..., 0)
+    # (R[i, 0] = 0 for i >= 1, U[0, 0] = 1), so D's row 0 stays. The terms left out are
+    # exact zeros: the same doubles as the full products.
     for i in range(k):
         for j in range(k):
             s = 0.0
-            for q in range(k):
+            for q in range(j + 1):
                 s += R[i, q] * _U[order, q, j]
             RU[i, j] = s
     n = D.shape[1] if dim is None else len(dim)
-    for j in range(k):  # D[:k] <- RU^T D[:k]
+    for j in range(1, k):  # D[1:k] <- (RU^T D[:k])[1:]
         for c in range(n):
             s = 0.0
             for i in range(k):
                 s += RU[i, j] * D[i, c]
             tmp[j, c] = s
-    for j in range(k):
+    for j in range(1, k):
         for c in range(n):
             D[j, c] = tmp[j, c]
 
