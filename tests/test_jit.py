@@ -17,7 +17,7 @@ HOT = (
     common.closed_loop, common.control_only, common.fd_jacobian, common._box_correction,
     common._check_state, common._rate_ok, common._track_u, registry.control_law,
     registry.project_states, backstepping.law, linalg._lu, linalg._solve, linalg._inverse,
-    linalg._apply, linalg._norm, common._u_between, common._hermite, common._switch_time,
+    linalg._apply, linalg._norm, common._hermite, common._switch_time,
     bdf._change_d, common._dense, bdf._accept_d, bdf._restart_d, common._branch_after_step,
     common._hold_residual, common._zero_held, plant_rhs_acc, pressure_rate, reference_eval,
     common._record, common._u_coeffs, common._u_at, common._dense_x1, sdirk._x1_coeffs,

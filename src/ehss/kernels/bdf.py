@@ -11,7 +11,7 @@ output grid freely and the state at a grid point is that polynomial, of the orde
 control runs at (unlike a cubic Hermite between SDIRK's endpoints, it is as accurate as the
 step itself, so u may be re-evaluated there; tests compare Obj with Radau at 1e-6). u at a
 grid point inside a step is interpolated between step endpoints as SDIRK does it
-(``_u_between``: the cubic through four endpoints, checked against the quadratic through
+(``_u_at``: the cubic through four endpoints, checked against the quadratic through
 three) and comes from the law at the polynomial's state only where that check fails: one
 law evaluation per grid point, as many as the RHS evaluations of a smooth run, was a tenth
 of its time (docs/numerics.md). u at each accepted step endpoint (peak current, total

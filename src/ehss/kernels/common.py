@@ -263,14 +263,6 @@ def _u_at(tj, k, rtol):
 
 
 @nb.njit(**LEAF)
-def _u_between(tj, th, uh, t, u0, t_new, u1, rtol):
-    """u at tj in (t, t_new) by the cubic through four step endpoints (th[0], th[1], t, t_new),
-    checked against the quadratic through the last three (:func:`_u_at`), NaN where that
-    check fails."""
-    return _u_at(tj, _u_coeffs(th, uh, t, u0, t_new, u1), rtol)
-
-
-@nb.njit(**LEAF)
 def _hermite_weights(s):
     """Cubic Hermite basis at s = (tj - t) / h: weights of y, h f0, Y, h f1."""
     return (

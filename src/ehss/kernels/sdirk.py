@@ -160,7 +160,7 @@ def sdirk_run(
     makes a run fail.
 
     Output on the grid: a step may cross grid points when u, interpolated directly, is
-    accurate there (``_u_between``); otherwise the step is redone to land on the next
+    accurate there (``_u_at``); otherwise the step is redone to land on the next
     point. u is never re-evaluated at interpolated states: the paper variant's high-gain
     law turns a state interpolation error of 1e-9 into a 1e-3 relative error of u^2.
     States on the grid (e1, storage) are cubic Hermite between step endpoints.
