@@ -177,6 +177,24 @@ def test_bdf_grid_u_matches_radau():
         assert np.max(np.abs(a.u - b.u)) < 5e-9
 
 
+def test_sdirk_grid_u_matches_radau_with_the_crossing_check():
+    """SDIRK's crossed grid points take u from the endpoint cubic when it passes
+    rtol (|u| + U_SCALE_CROSS) (0.1 A; BDF keeps 0.01 A, its fallback being one law
+    evaluation): the paper variant at the Table 2 optimum with Table 2's integrator,
+    against Radau (rtol 1e-8): measured u 9.6e-8 A and Obj 6.5e-8 relative (2.2e-8 A and
+    6.4e-8 with 0.01 A, 12 % more RHS evaluations); the step grows past the 0.01 s grid from
+    about 0.4 s on instead of landing on it until 0.8 s."""
+    from ehss.experiments.registry import resolve
+
+    assert K.common.U_SCALE_CROSS == 0.1 and K.common.U_SCALE == 0.01
+    ctrl = paper(16.0, 4.13e-8)
+    a = simulate(PLANT, ctrl, STEP, integrator=resolve("table2").integrator())
+    b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
+    assert a.success and b.success
+    assert np.max(np.abs(a.u - b.u)) < 3e-7
+    assert abs(a.objective - b.objective) <= 3e-7 * b.objective
+
+
 def test_sampled_u_accurate_with_short_max_step():
     """Companion of the case above: with h_max = 0.05 s the paper variant at (16, 1e-7)
     agrees with Radau (measured Obj 3.1e-8 and 2.7e-8 relative, u 4.7e-8 and 7.8e-9 A at

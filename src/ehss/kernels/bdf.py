@@ -51,6 +51,7 @@ from .common import (
     M_TFAIL,
     NP,
     SWITCH_RTOL,
+    U_SCALE,
     _box_correction,
     _branch_after_step,
     _check_state,
@@ -410,7 +411,7 @@ def bdf_core(
                     if ku_new:
                         ku = _u_coeffs(th, uh, t, u0, t_new, u_it)
                         ku_new = False
-                    uj = _u_at(tj, ku, rtol)
+                    uj = _u_at(tj, ku, rtol, U_SCALE)
                 if math.isfinite(uj) and not store:
                     yt[0] = _dense_x1(tj, t_new, h_abs, order, D)  # all _record reads then
                 else:

@@ -41,8 +41,14 @@ M_NSTEP, M_NREJ, M_NRHS, M_STATUS, M_TFAIL, M_UPREV = range(10, 16)
 N_METRICS = 16
 
 # Absolute part of the tolerance of u [A] interpolated between step endpoints:
-# rtol * (|u| + U_SCALE).
+# rtol * (|u| + scale). BDF, where a point that fails takes the law at the step polynomial's
+# state (one law evaluation), checks with U_SCALE; SDIRK, where a point that fails redoes the
+# step and lands on the grid for the next sdirk.LAND_AFTER_MISS steps (some 13 RHS evaluations
+# each), with U_SCALE_CROSS: an absolute u error of rtol x 0.1 A moves the objective's
+# sum of u^2 by about what the xi1 check's atol(xi1) = rtol x 0.01 m moves its sum of e1^2
+# (docs/numerics.md, second session of 2026-12-22).
 U_SCALE = 1e-2
+U_SCALE_CROSS = 1e-1
 
 # The valve switch u = 0 is located to this fraction of the step that crosses it.
 SWITCH_RTOL = 1e-9
@@ -243,11 +249,12 @@ def _u_coeffs(th, uh, t, u0, t_new, u1):
 
 
 @nb.njit(**LEAF)
-def _u_at(tj, k, rtol):
+def _u_at(tj, k, rtol, u_scale):
     """u at tj by the cubic through four step endpoints, from :func:`_u_coeffs` ``k``.
 
     The error estimate is the difference to the quadratic through the last three; where it
-    exceeds rtol * (|u| + U_SCALE) the point is not trusted and NaN is returned.
+    exceeds rtol * (|u| + u_scale) (``u_scale`` [A]: ``U_SCALE`` or ``U_SCALE_CROSS``) the
+    point is not trusted and NaN is returned.
     """
     b, ub, t, u0, t_new, u1, db, dt, dn, na, da = k
     q = (
@@ -257,7 +264,7 @@ def _u_at(tj, k, rtol):
     )
     # cubic: the Newton term through (a, uh[0]) added to the quadratic
     c = q + na * (tj - b) * (tj - t) * (tj - t_new) / da
-    if abs(c - q) > rtol * (abs(c) + U_SCALE):
+    if abs(c - q) > rtol * (abs(c) + u_scale):
         return math.nan
     return c
 

@@ -25,6 +25,7 @@ from .common import (
     M_TFAIL,
     NP,
     SWITCH_RTOL,
+    U_SCALE_CROSS,
     _box_correction,
     _branch_after_step,
     _check_state,
@@ -119,7 +120,7 @@ def _crossed_u(j0, j1, dt_store, ku, kx, rtol, tol, u_cross):
     array arguments costs more than the arithmetic of a point."""
     for j in range(j0, j1):
         tj = j * dt_store
-        uj = _u_at(tj, ku, rtol)
+        uj = _u_at(tj, ku, rtol, U_SCALE_CROSS)
         if not (math.isfinite(uj) and _x1_ok(tj, kx, tol)):
             return False
         u_cross[j - j0] = uj
