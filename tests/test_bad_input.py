@@ -250,6 +250,11 @@ def test_reproduce_refuses_an_unknown_experiment_among_known_ones(tmp_path, caps
         ('[fig5]\ncontrollers = ["XYZ", "BSC"]\n', ["controllers", "XYZ", "ABC-BSC"]),
         ('[table2]\nvariants = ["papr"]\n', ["variants", "papr"]),
         ("[all]\ntuning_h_max = 0.0\n", ["tuning_h_max", "> 0 [s]", "0.0"]),
+        ("[all]\ntuning_atol_scale = [0.01, 0.1]\n", ["tuning_atol_scale", "3 numbers", "0.1]"]),
+        (
+            "[all]\ntuning_atol_scale = [0.01, 0.1, -1.0]\n",
+            ["tuning_atol_scale", "magnitudes > 0", "-1.0"],
+        ),  # fmt: skip
     ],
 )
 def test_config_values_of_the_wrong_type_name_field_type_and_value(toml, needles, tmp_path,

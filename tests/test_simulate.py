@@ -188,7 +188,10 @@ def test_sdirk_grid_u_matches_radau_with_the_crossing_check():
 
     assert K.common.U_SCALE_CROSS == 0.1 and K.common.U_SCALE == 0.01
     ctrl = paper(16.0, 4.13e-8)
-    a = simulate(PLANT, ctrl, STEP, integrator=resolve("table2").integrator())
+    # the Integrator's atol: Table 2's looser pressure tolerance (1e7 Pa) moves u by up to
+    # 1.6e-6 A in the start-up, which is not the crossing check's doing
+    integ = dataclasses.replace(resolve("table2").integrator(), atol_scale=Integrator().atol_scale)
+    a = simulate(PLANT, ctrl, STEP, integrator=integ)
     b = simulate(PLANT, ctrl, STEP, integrator=RADAU)
     assert a.success and b.success
     assert np.max(np.abs(a.u - b.u)) < 3e-7
@@ -451,7 +454,12 @@ def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
 @pytest.mark.parametrize("variant", ["paper", "certainty-equivalence"])
 def test_table2_tuning_runs_step_longer_at_the_same_accuracy(variant):
     """Table 2 tunes with ``h_max`` = 1 s (``tuning_h_max``; the Integrator's default is
-    0.2 s) and a 0.1 s BDF start-up (``tuning_bdf_startup``; default 0.01 s): at lambda = 16
+    0.2 s), a 0.1 s BDF start-up (``tuning_bdf_startup``; default 0.01 s) and the pressure's
+    absolute tolerance at rtol x 1e7 Pa (``tuning_atol_scale``; default 1e6 Pa; since the
+    second 2026-12-22 session: at the three points 9.4e-8, 6.8e-8, 1.2e-7 of the paper variant
+    and 9.8e-8, 1.4e-7, 1.4e-7 of certainty-equivalence against SDIRK at rtol 1e-9, against
+    6.5e-8, 2.9e-8, 2.1e-8 and 5.6e-8, 5.2e-8, 1.1e-7 with 1e6 Pa, 0.85-0.89x the RHS
+    evaluations): at lambda = 16
     and at two points inside the box the Obj stays within 3e-7 of SDIRK at rtol 1e-9
     (measured: 2.4e-7 at most, at (10.5, 5e-9) with the defaults, since the Jacobian's
     position and velocity columns step by 1e-11; 1.8e-7 before), with fewer RHS evaluations
@@ -460,9 +468,12 @@ def test_table2_tuning_runs_step_longer_at_the_same_accuracy(variant):
     from ehss.experiments.registry import resolve
 
     tuning = resolve("table2").integrator()
-    assert (tuning.h_max, tuning.bdf_startup) == (1.0, 0.1)
+    assert (tuning.h_max, tuning.bdf_startup, tuning.atol_scale) == (1.0, 0.1, (0.01, 0.1, 1e7))
     defaults = dataclasses.replace(
-        tuning, h_max=Integrator().h_max, bdf_startup=Integrator().bdf_startup
+        tuning,
+        h_max=Integrator().h_max,
+        bdf_startup=Integrator().bdf_startup,
+        atol_scale=Integrator().atol_scale,
     )
     assert resolve("beyond").integrator().bdf_startup == Integrator().bdf_startup
     rhs = {"tuning": 0, "defaults": 0}

@@ -98,6 +98,7 @@ def test_table2_example_matches_the_registry_spec():
     assert (p.integrator.rtol, p.integrator.max_steps) == (spec.tuning_rtol, spec.tuning_max_steps)
     assert p.integrator.h_max == spec.tuning_h_max
     assert p.integrator.bdf_startup == spec.tuning_bdf_startup
+    assert p.integrator.atol_scale == spec.tuning_atol_scale == (0.01, 0.1, 1e7)
     assert p.plant.disturbance.offset == spec.disturbance
     # the design model is the plant's nominal constants
     assert p.controller.design == p.plant.params
@@ -162,6 +163,10 @@ BAD = [
     ("execution.workers", 0, "execution.workers"),
     ("objective.integrator.bdf_startup", -0.01,
      "objective.integrator.bdf_startup: expected a number >= 0 [s], got -0.01"),
+    ("objective.integrator.atol_scale", [0.01, 0.1],
+     "objective.integrator.atol_scale: expected a list of 3 magnitudes"),
+    ("objective.integrator.atol_scale", [0.01, 0.0, 1e6],
+     "objective.integrator.atol_scale[1]: expected a number > 0 [m/s], got 0.0"),
     ("uncertainty", {"sampler": "lhs", "n": 4, "seed": 1, "parameter": [
         {"name": "params.mas", "relative": 0.1}]}, "uncertainty.parameter[0].name"),
 ]  # fmt: skip

@@ -71,11 +71,12 @@ _SIM_FIELDS = ("plant", "reference", "disturbance", "t_final")
 _TUNING_FIELDS = _SIM_FIELDS + (
     "colony_size", "max_cycles", "lam_bounds", "gamma_bounds", "seed", "updating",
     "tuning_max_steps", "tuning_rtol", "tuning_method", "tuning_max_step_rate", "tuning_h_max",
-    "tuning_bdf_startup",
+    "tuning_bdf_startup", "tuning_atol_scale",
 )  # fmt: skip
 _GRID_FIELDS = _SIM_FIELDS + (
     "lam_bounds", "gamma_bounds", "grid_lam", "grid_gamma", "tuning_max_steps", "tuning_rtol",
     "tuning_method", "tuning_max_step_rate", "tuning_h_max", "tuning_bdf_startup",
+    "tuning_atol_scale",
 )  # fmt: skip
 
 

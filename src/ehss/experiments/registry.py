@@ -107,6 +107,13 @@ class ExperimentSpec:
     # where the tolerance itself decides; Obj within 1.6e-7 of SDIRK at rtol 1e-9). PID and
     # the adaptive robust law keep 10 ms (ARC 1.18x the time with 0.1 s; docs/numerics.md).
     tuning_bdf_startup: float = 0.01
+    # Absolute-tolerance magnitudes of the tuning runs (Integrator.atol_scale: xi1 [m], xi2
+    # [m/s], xi3 [Pa]; atol = rtol x scale). Table 2 sets the pressure's to 1e7 Pa (a third
+    # of P_d) instead of 1e6: the load pressure dominates the error norm where the start-up
+    # spends its steps (5.26-5.5 ms at lambda = 16), and there 0.86x the RHS evaluations
+    # over the benchmark's smooth candidates, the Obj within 5.1e-7 of SDIRK at rtol 1e-9
+    # (1.8e-7 with 1e6; docs/numerics.md, second session of 2026-12-22).
+    tuning_atol_scale: tuple[float, float, float] = (0.01, 0.1, 1e6)
     # Landscape grid.
     grid_lam: int = 15
     grid_gamma: int = 7
@@ -174,6 +181,12 @@ class ExperimentSpec:
                 f"{self.key}.tuning_bdf_startup must be a finite time >= 0 [s] (0: off), got "
                 f"{self.tuning_bdf_startup!r}"
             )
+        sc = self.tuning_atol_scale
+        if len(sc) != 3 or not all(math.isfinite(v) and v > 0 for v in sc):
+            raise ValueError(
+                f"{self.key}.tuning_atol_scale must be 3 finite magnitudes > 0 (xi1 [m], xi2 "
+                f"[m/s], xi3 [Pa]), got {sc!r}"
+            )
         if self.panel not in ("output", "control"):
             raise ValueError(f"{self.key}.panel must be output|control, got {self.panel!r}")
 
@@ -187,15 +200,15 @@ class ExperimentSpec:
         with the step budget ``max_steps`` (default ``tuning_max_steps``), the chattering
         recogniser ``max_step_rate`` (default ``tuning_max_step_rate``) and the largest step
         ``h_max`` [s] (default ``tuning_h_max``); SDIRK's BDF start-up is
-        ``tuning_bdf_startup``."""
+        ``tuning_bdf_startup``, the absolute tolerances' magnitudes ``tuning_atol_scale``."""
         from ..simulate import Integrator
 
         steps = self.tuning_max_steps if max_steps is None else max_steps
         rate = self.tuning_max_step_rate if max_step_rate is None else max_step_rate
         h_max = self.tuning_h_max if h_max is None else h_max
         return Integrator(method=self.tuning_method, rtol=self.tuning_rtol, max_steps=steps,
-                          max_step_rate=rate, h_max=h_max,
-                          bdf_startup=self.tuning_bdf_startup)  # fmt: skip
+                          max_step_rate=rate, h_max=h_max, bdf_startup=self.tuning_bdf_startup,
+                          atol_scale=tuple(self.tuning_atol_scale))  # fmt: skip
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -218,6 +231,7 @@ REGISTRY: dict[str, ExperimentSpec] = {
             key="table2", kind="table2", paper_ref="Table 2",
             title="Minimum objective with optimal parameters, 8 independent ABC runs",
             paper_values=_TABLE2_PAPER, expected_time_s=140.0, tuning_bdf_startup=0.1,
+            tuning_atol_scale=(0.01, 0.1, 1e7),
         ),
         ExperimentSpec(
             key="beyond", kind="beyond", paper_ref="(beyond the paper)",

@@ -39,7 +39,8 @@ quantity is SI and the unit is given beside each key. Only ``[controller]`` with
     :data:`CONSTRAINT_METRICS`), ``max`` (in the metric's unit), ``mode`` ("penalty" |
     "reject"), ``weight`` (penalty per unit of excess, default 1); ``[objective.integrator]``
     ``method``, ``rtol``, ``max_steps``, ``max_step_rate``, ``bdf_startup`` [s], ``h_max``
-    [s] of :class:`~ehss.simulate.Integrator`.
+    [s], ``atol_scale`` (3 magnitudes: xi1 [m], xi2 [m/s], xi3 [Pa]) of
+    :class:`~ehss.simulate.Integrator`.
 ``[uncertainty]``
     The table of :mod:`ehss.uncertainty.spec` (sampler, n, seed, parameters, ``aggregate``:
     nominal | mean | worst | cvar with alpha | mean+kstd with k) plus
@@ -323,6 +324,7 @@ class TuningProblem:
                     "max_steps": self.integrator.max_steps,
                     "bdf_startup": self.integrator.bdf_startup,
                     "h_max": self.integrator.h_max,
+                    "atol_scale": list(self.integrator.atol_scale),
                     **(
                         {"max_step_rate": self.integrator.max_step_rate}
                         if math.isfinite(self.integrator.max_step_rate)
@@ -542,7 +544,7 @@ def _objective(ctx: _Ctx, data, references):
     ctx.keys(
         "objective.integrator",
         raw,
-        ("method", "rtol", "max_steps", "max_step_rate", "bdf_startup", "h_max"),
+        ("method", "rtol", "max_steps", "max_step_rate", "bdf_startup", "h_max", "atol_scale"),
     )
     ivals = {}
     if "method" in raw:
@@ -562,6 +564,16 @@ def _objective(ctx: _Ctx, data, references):
     if "h_max" in raw:
         ivals["h_max"] = ctx.number(
             "objective.integrator.h_max", raw["h_max"], low=0, strict=True, unit="s"
+        )
+    if "atol_scale" in raw:
+        key = "objective.integrator.atol_scale"
+        sc = raw["atol_scale"]
+        if not isinstance(sc, list | tuple) or len(sc) != 3:
+            raise ctx.error(key, f"expected a list of 3 magnitudes (xi1 [m], xi2 [m/s], xi3 "
+                            f"[Pa]), e.g. [0.01, 0.1, 1e6], got {sc!r}")  # fmt: skip
+        ivals["atol_scale"] = tuple(
+            ctx.number(f"{key}[{i}]", v, low=0, strict=True, unit=unit)
+            for i, (v, unit) in enumerate(zip(sc, ("m", "m/s", "Pa"), strict=True))
         )
     integrator = ctx.build("objective.integrator", Integrator, ivals)
     if integrator.method == "radau":
@@ -750,6 +762,8 @@ max_step_rate = 20000.0         # [steps/s] after the start-up; above it: chatte
 # bdf_startup = 0.01            # [s] SDIRK's first 10 ms run by BDF (0: SDIRK from t = 0)
 # h_max = 0.2                   # [s] the largest step (the experiments tune at 1.0 s on
                                 # a step reference; keep 0.2 s where the plant varies in time)
+# atol_scale = [0.01, 0.1, 1e6] # absolute tolerances / rtol: xi1 [m], xi2 [m/s], xi3 [Pa]
+                                # (Table 2 tunes with 1e7 Pa for the pressure)
 
 # [uncertainty]                 # robust tuning: scenarios of the true plant
 # sampler = "lhs"
