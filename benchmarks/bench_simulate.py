@@ -465,9 +465,31 @@ def main(argv=None):
         at16 = ok & (G[:, 0] == 16.0)
         print(
             f"\n3. Table 2's tuning integrator (h_max {table2_integ.h_max:g} s, BDF start-up "
-            f"{table2_integ.bdf_startup:g} s), one run per candidate, kernel time: "
-            f"{int(ok.sum())} of {len(G)} complete, ms {stats(R[ok, 0] * 1e3)};  rhs "
-            f"{stats(R[ok, 1], '.0f')}; at lambda = 16: {R[at16, 0].mean() * 1e3:.2f} ms"
+            f"{table2_integ.bdf_startup:g} s, atol_scale {list(table2_integ.atol_scale)}), one "
+            f"run per candidate, kernel time: {int(ok.sum())} of {len(G)} complete, ms "
+            f"{stats(R[ok, 0] * 1e3)};  rhs {stats(R[ok, 1], '.0f')}; at lambda = 16: "
+            f"{R[at16, 0].mean() * 1e3:.2f} ms"
+        )
+        # its accuracy: against SDIRK at rtol 1e-9 with the same start-up and the
+        # Integrator's atol, h_max 0.05 s; a reference that chatters (the Hopf boundary,
+        # lambda ~12.4-13.2, where the tolerance decides the branch) or fails is left out
+        refi = dataclasses.replace(default, method="sdirk", rtol=1e-9, h_max=0.05,
+                                   bdf_startup=table2_integ.bdf_startup,
+                                   max_steps=200_000)  # fmt: skip
+        errs, left = [], []
+        for i in np.flatnonzero(ok):
+            c = ctrl.with_gains(list(G[i]))
+            a = simulate(plant, c, ref, integrator=table2_integ)
+            r = simulate(plant, c, ref, integrator=refi)
+            if r.status != 0 or r.metrics["total_variation_u"] > 2 * a.metrics["total_variation_u"]:
+                left.append(f"({G[i, 0]:.3f}, {G[i, 1]:.2e})")
+                continue
+            errs.append(abs(a.objective - r.objective) / r.objective)
+        errs = np.array(errs)
+        print(
+            f"  Obj against SDIRK at rtol 1e-9 (same start-up): {len(errs)} rows, median "
+            f"{np.median(errs):.1e}, max {errs.max():.1e}, {int((errs > 1e-6).sum())} above "
+            f"1e-6; left out (the reference chatters or fails): {', '.join(left) or 'none'}"
         )
     if args.table2_runs:
         table2_wall(args.table2_runs)
