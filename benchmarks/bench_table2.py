@@ -20,7 +20,9 @@ Configurations (``--configs``):
   BDF start-up (``Integrator.bdf_startup``) for the paper variant and BDF (box-constrained
   Newton) for the certainty-equivalence reading, with the recogniser and ``h_max`` 0.2 s;
 - ``now``: the registry's ``spec.integrator()``: ``prev`` with ``h_max`` 1 s
-  (``tuning_h_max``) and a 0.1 s BDF start-up (``tuning_bdf_startup``);
+  (``tuning_h_max``), a 0.2 s BDF start-up (``tuning_bdf_startup``; 0.1 s before the second
+  2026-12-22 session) and the pressure's absolute tolerance at rtol x 1e7 Pa
+  (``tuning_atol_scale``);
 - ``bdf``: BDF for both variants (docs/numerics.md says why not for the paper variant);
 - ``now-nomemo``: ``now`` with the optimizer's memo of repeated points off
   (``bee_colony(memoize=False)``; every other configuration runs with it, the default).

@@ -182,8 +182,9 @@ def test_sdirk_grid_u_matches_radau_with_the_crossing_check():
     rtol (|u| + U_SCALE_CROSS) (0.1 A; BDF keeps 0.01 A, its fallback being one law
     evaluation): the paper variant at the Table 2 optimum with Table 2's integrator,
     against Radau (rtol 1e-8): measured u 9.6e-8 A and Obj 6.5e-8 relative (2.2e-8 A and
-    6.4e-8 with 0.01 A, 12 % more RHS evaluations); the step grows past the 0.01 s grid from
-    about 0.4 s on instead of landing on it until 0.8 s."""
+    6.4e-8 with 0.01 A, 12 % more RHS evaluations) with the 0.1 s start-up, 8.6e-8 A and
+    1.9e-8 with Table 2's 0.2 s; the step grows past the 0.01 s grid from about 0.4 s on
+    instead of landing on it until 0.8 s."""
     from ehss.experiments.registry import resolve
 
     assert K.common.U_SCALE_CROSS == 0.1 and K.common.U_SCALE == 0.01
@@ -454,11 +455,12 @@ def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
 @pytest.mark.parametrize("variant", ["paper", "certainty-equivalence"])
 def test_table2_tuning_runs_step_longer_at_the_same_accuracy(variant):
     """Table 2 tunes with ``h_max`` = 1 s (``tuning_h_max``; the Integrator's default is
-    0.2 s), a 0.1 s BDF start-up (``tuning_bdf_startup``; default 0.01 s) and the pressure's
+    0.2 s), a 0.2 s BDF start-up (``tuning_bdf_startup``; default 0.01 s; 0.1 s until the
+    second 2026-12-22 session) and the pressure's
     absolute tolerance at rtol x 1e7 Pa (``tuning_atol_scale``; default 1e6 Pa; since the
-    second 2026-12-22 session: at the three points 9.4e-8, 6.8e-8, 1.2e-7 of the paper variant
+    second 2026-12-22 session: at the three points 1.1e-7, 5.1e-8, 1.3e-7 of the paper variant
     and 9.8e-8, 1.4e-7, 1.4e-7 of certainty-equivalence against SDIRK at rtol 1e-9, against
-    6.5e-8, 2.9e-8, 2.1e-8 and 5.6e-8, 5.2e-8, 1.1e-7 with 1e6 Pa, 0.85-0.89x the RHS
+    2.0e-8, 4.7e-8, 7.5e-8 and 5.6e-8, 5.2e-8, 1.1e-7 with 1e6 Pa, 0.82-0.92x the RHS
     evaluations): at lambda = 16
     and at two points inside the box the Obj stays within 3e-7 of SDIRK at rtol 1e-9
     (measured: 2.4e-7 at most, at (10.5, 5e-9) with the defaults, since the Jacobian's
@@ -468,7 +470,7 @@ def test_table2_tuning_runs_step_longer_at_the_same_accuracy(variant):
     from ehss.experiments.registry import resolve
 
     tuning = resolve("table2").integrator()
-    assert (tuning.h_max, tuning.bdf_startup, tuning.atol_scale) == (1.0, 0.1, (0.01, 0.1, 1e7))
+    assert (tuning.h_max, tuning.bdf_startup, tuning.atol_scale) == (1.0, 0.2, (0.01, 0.1, 1e7))
     defaults = dataclasses.replace(
         tuning,
         h_max=Integrator().h_max,

@@ -106,6 +106,12 @@ class ExperimentSpec:
     # 0.93x per candidate, statuses unchanged but at the Hopf boundary lambda 12.6-12.9,
     # where the tolerance itself decides; Obj within 1.6e-7 of SDIRK at rtol 1e-9). PID and
     # the adaptive robust law keep 10 ms (ARC 1.18x the time with 0.1 s; docs/numerics.md).
+    # Since the second 2026-12-22 session Table 2 sets 0.2 s: with its pressure tolerance
+    # (below) BDF's 0.1-0.2 s costs less than SDIRK's, the benchmark's smooth candidates'
+    # median 1.053 -> 0.945 ms, the Obj within 5.0e-7 of the 0.1 s start-up over 235 of 300
+    # candidates; 14 of the 300 change status, all at the two tolerance-decided boundaries
+    # (lambda 10.9-11.1, where the tight reference is smooth, and 12.3-12.9, where it
+    # chatters; docs/numerics.md).
     tuning_bdf_startup: float = 0.01
     # Absolute-tolerance magnitudes of the tuning runs (Integrator.atol_scale: xi1 [m], xi2
     # [m/s], xi3 [Pa]; atol = rtol x scale). Table 2 sets the pressure's to 1e7 Pa (a third
@@ -230,7 +236,7 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="table2", kind="table2", paper_ref="Table 2",
             title="Minimum objective with optimal parameters, 8 independent ABC runs",
-            paper_values=_TABLE2_PAPER, expected_time_s=140.0, tuning_bdf_startup=0.1,
+            paper_values=_TABLE2_PAPER, expected_time_s=140.0, tuning_bdf_startup=0.2,
             tuning_atol_scale=(0.01, 0.1, 1e7),
         ),
         ExperimentSpec(
