@@ -456,10 +456,11 @@ def main(argv=None):
         )
     if not args.skip_batch:
         # Table 2's tuning integrator, one run per candidate on one core: what ABC pays
-        rows = []
+        rows, runs = [], []
         for lam, gam in G:
             res = simulate(plant, ctrl.with_gains([lam, gam]), ref, integrator=table2_integ)
             rows.append((res.stats["wall_time_s"], res.stats["rhs_evaluations"], res.status))
+            runs.append(res)
         R = np.array(rows, dtype=float)
         ok = R[:, 2] == 0
         at16 = ok & (G[:, 0] == 16.0)
@@ -478,9 +479,8 @@ def main(argv=None):
                                    max_steps=200_000)  # fmt: skip
         errs, left = [], []
         for i in np.flatnonzero(ok):
-            c = ctrl.with_gains(list(G[i]))
-            a = simulate(plant, c, ref, integrator=table2_integ)
-            r = simulate(plant, c, ref, integrator=refi)
+            a = runs[i]
+            r = simulate(plant, ctrl.with_gains(list(G[i])), ref, integrator=refi)
             if r.status != 0 or r.metrics["total_variation_u"] > 2 * a.metrics["total_variation_u"]:
                 left.append(f"({G[i, 0]:.3f}, {G[i, 1]:.2e})")
                 continue

@@ -82,12 +82,19 @@ LAND_AFTER_MISS = 8
 
 
 @nb.njit(**LEAF)
+def _hermite_x1(tj, t, h, y, f0, Y, f1):
+    """xi1 [m] of :func:`ehss.kernels.common._hermite` at tj (its component 0, the same
+    operations): all a grid point needs when the states are not stored."""
+    h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
+    return h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
+
+
+@nb.njit(**LEAF)
 def _x1_coeffs(b, xb, t, h, y, f0, Y, f1):
     """What :func:`_x1_ok` needs of a step [t, t + h] and the endpoint (b, xb) before it
     (xi1 [m] at b), computed once per step for every grid point it crosses (bit for bit
     the same test as computing them per point)."""
-    h00, h10, h01, h11 = _hermite_weights((b - t) / h)
-    hb = h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
+    hb = _hermite_x1(b, t, h, y, f0, Y, f1)
     return t, h, xb - hb, ((b - t) * (b - t - h)) ** 2
 
 
@@ -102,14 +109,6 @@ def _x1_ok(tj, k, tol):
     t, h, dx, den = k
     w = ((tj - t) * (tj - t - h)) ** 2 / den
     return abs(dx * w) <= tol
-
-
-@nb.njit(**LEAF)
-def _hermite_x1(tj, t, h, y, f0, Y, f1):
-    """xi1 [m] of :func:`ehss.kernels.common._hermite` at tj (its component 0, the same
-    operations): all a grid point needs when the states are not stored."""
-    h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
-    return h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
 
 
 @nb.njit(**LEAF)
