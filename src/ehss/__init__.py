@@ -2,7 +2,7 @@
 
 Implements the system of Ayinde & El-Ferik, "Artificial Bee Colony-based Adaptive
 Position Control of Electrohydraulic Servo Systems with Parameter Uncertainty", as
-resolved by ``shared/spec/PAPER-SPEC.md``. All quantities are SI.
+resolved in ``docs/interpretations.md``. All quantities are SI.
 """
 
 __version__ = "0.1.0"

@@ -1,4 +1,4 @@
-"""The paper's objective (MyEq888) and the other metrics (PAPER-SPEC section 5).
+"""The paper's objective (MyEq888) and the other metrics (docs/interpretations.md, section 5).
 
     Obj = sum_{k=1..N} Gamma1 e1(t_k)^2 + Gamma2 u(t_k)^2,   t_k = k * sample_dt
 

@@ -1,7 +1,8 @@
 """The electro-hydraulic servo system: parameters, load models, disturbance, right-hand side.
 
 Source: Ayinde & El-Ferik, Eq. MyEq4 (the re-indexed strict-feedback form of MyEq1),
-Table 1, and the vibrator-ground load of MyEq85, as resolved by PAPER-SPEC section 1.
+Table 1, and the vibrator-ground load of MyEq85, as resolved in docs/interpretations.md,
+section 1.
 
 States, input and output
 ------------------------
@@ -26,9 +27,7 @@ with ``beta(xi) = theta^T phi(xi)``, ``phi = [1, xi1^2, xi2^2, xi3^2]`` and
 
 Assumptions: the spool dynamics are fast enough to be ignored (paper, Assumption 3); the
 square-root argument is clamped at 0 when a candidate drives |xi3| past P_d, and the run is
-flagged as failed by the simulator (PAPER-SPEC 1).
-
-History: 0.1.0 first version.
+flagged as failed by the simulator (docs/interpretations.md, section 1).
 """
 
 from __future__ import annotations
@@ -463,7 +462,7 @@ def plant_from_name(name: str, params: EHSSParams = PAPER, **kw) -> Plant:
 
 @nb.njit(**LEAF, inline="always")
 def regressor(xi1, xi2, xi3):
-    """phi(xi) = [1, xi1^2, xi2^2, xi3^2] (PAPER-SPEC 1, MyEq85)."""
+    """phi(xi) = [1, xi1^2, xi2^2, xi3^2] (docs/interpretations.md, section 1, MyEq85)."""
     return 1.0, xi1 * xi1, xi2 * xi2, xi3 * xi3
 
 

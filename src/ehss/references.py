@@ -1,4 +1,4 @@
-"""Reference trajectories r(t) with derivatives r', r'', r''' (PAPER-SPEC section 2).
+"""Reference trajectories r(t) with derivatives r', r'', r''' (docs/interpretations.md, section 2).
 
 Every reference of the paper is a constant plus a sum of sinusoids,
 

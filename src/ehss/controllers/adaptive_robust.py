@@ -2,8 +2,8 @@
 Mechatronics 5(1), 2000): backstepping whose parameters that enter linearly are adapted
 with a discontinuous projection, plus smooth robust feedback that dominates the rest.
 
-The derivation for this plant (MyEq4 with the bounds of PAPER-SPEC: |d| <= d_max,
-|Delta f| <= F_max, the vibrator-ground coefficients in their box) is written out in
+The derivation for this plant (MyEq4 with the bounds of docs/interpretations.md, section 3:
+|d| <= d_max, |Delta f| <= F_max, the vibrator-ground coefficients in their box) is written out in
 docs/arc.md; tests/test_arc.py checks it with sympy and checks the Lyapunov identity
 V' = -(k1 z1^2 + K2 z2^2 + K3 z3^2) along the closed loop. Estimated, in a box each:
 theta = (d [m/s], beta0 [N/m], b [kg/s]), with the regressors (Krstic's tuning functions)
@@ -87,11 +87,13 @@ class AdaptiveRobust(Controller):
     eps2, eps3 : float
         Robust-feedback accuracies [m^2/s^3, m^2/s^5] (smaller: tighter, higher gain).
     d_max : float
-        |d| bound [m/s] (the box of d_hat); F_max : |Delta f| bound [kg/s] (PAPER-SPEC).
+        |d| bound [m/s] (the box of d_hat); F_max : |Delta f| bound [kg/s]
+        (docs/interpretations.md, section 3).
     beta_box, b_box : (float, float)
         Projection boxes of the estimated stiffness [N/m] and viscous friction [kg/s].
     theta_hi : 3 floats
-        Upper bounds of the vibrator-ground coefficients theta1..3 (PAPER-SPEC's box).
+        Upper bounds of the vibrator-ground coefficients theta1..3 (the box of
+        docs/interpretations.md, section 3).
     pressure_bound : float
         |xi3| the designer expects [Pa]; bounds the theta3 xi3^2 stiffness term.
     leakage_max : float

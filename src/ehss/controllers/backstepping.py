@@ -1,7 +1,8 @@
-"""Adaptive backstepping position control (paper Section 3, Theorem; PAPER-SPEC section 3).
+"""Adaptive backstepping position control (paper Section 3, Theorem).
 
 The controller is the paper's ``u`` (MyEq2ccc) with ``v`` (MyEq110) and the adaptation law
-(MyEq99aaa), with every undefined symbol resolved as PAPER-SPEC section 3 says:
+(MyEq99aaa), with every undefined symbol resolved as docs/interpretations.md, section 3,
+says:
 
 ====================  ==========================================================  =========
 symbol                meaning                                                     unit
@@ -116,7 +117,8 @@ class AdaptiveBackstepping(Controller):
     theta0 : 4 floats
         theta_hat(0): the nominal model k_l = 12500 N/m.
     variant : {"paper", "certainty-equivalence"}
-        Reading of v (PAPER-SPEC 3): domination as printed, or cancel known terms.
+        Reading of v (docs/interpretations.md, section 3): domination as printed, or
+        cancel known terms.
     adaptation : {"projection", "paper-literal"}
         ``projection`` (default): theta_hat' = gamma_a Proj(h w phi). ``paper-literal``:
         MyEq99aaa as printed, with the extra ``alpha6 F_max |xi1| phi`` term and the theta_d
@@ -128,7 +130,8 @@ class AdaptiveBackstepping(Controller):
     acceleration : {"measured", "model"}
         Source of ``a`` in e3: the plant's acceleration or ``(S xi3 - b0 xi2 - beta_hat xi1)/m``.
     g_bound : {"abs", "smooth", "none"}
-        How g enters the robust gain M. ``abs`` is PAPER-SPEC's |g|. Because g contains
+        How g enters the robust gain M. ``abs`` is the |g| of docs/interpretations.md,
+        section 3. Because g contains
         a5 e3 = (a5/a6) h + ..., M then has a slope of about a5 lambda^4 in h, and the
         boundary layer has a Hopf bifurcation under the disturbance: the ~1-3 kHz chattering
         on sinusoids at lambda 11-15 and on the step at lambda 12 (docs/numerics.md).
@@ -291,7 +294,8 @@ def _bsc_gains() -> BacksteppingGains:
 
 @dataclass(frozen=True)
 class FixedGainBackstepping(AdaptiveBackstepping):
-    """The figures' "BSC": the same law with hand-picked, untuned gains (PAPER-SPEC 3):
+    """The figures' "BSC": the same law with hand-picked, untuned gains
+    (docs/interpretations.md, section 3):
     lambda = 10, gamma_a = 1e-8 by default; gamma_a = 0 freezes the estimates."""
 
     gains: BacksteppingGains = field(default_factory=_bsc_gains)
@@ -333,7 +337,8 @@ def law(t, y1, y2, y3, acc, z, cp, dp, r, r1, r2, r3, zdot):
     a5 = 1.0 + 1.0 / (lam * lam * lam) + 1.0 / (2.0 * lam)
     a6 = 1.0 / (lam * lam * lam * lam)
     h = a4 * e1 + a5 * e2 + a6 * e3  # MyEq99
-    # alpha6 on every model term of e3' (PAPER-SPEC 3; the paper drops it on xi3).
+    # alpha6 on every model term of e3' (docs/interpretations.md, section 3; the paper drops
+    # it on xi3).
     g = (
         e2
         + lam * e1

@@ -24,7 +24,7 @@ A controller is a frozen dataclass deriving from :class:`Controller` with
 
   A law must not allocate arrays (``np.empty``, array expressions, slice assignment): the
   registry's dispatch is compiled without numba's reference-counting runtime
-  (:data:`ehss._jit.LEAF`, 0.74x a paper-variant run, docs/numerics.md), and numba compiles
+  (:data:`ehss._jit.LEAF`, for speed: docs/numerics.md, "Cost"), and numba compiles
   the functions it calls the same way, whatever their own decorator says; one that
   allocates is refused at compile time ("NRT required but not enabled"). Indexing and
   views of ``z``, ``cp``, ``dp`` and ``zdot`` are fine. The package's laws say so

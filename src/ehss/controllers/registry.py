@@ -89,9 +89,9 @@ def _generate():
     ns = globals()  # generated functions live in this module (numba's cache reloads them here)
     for i, f in enumerate(_LAWS):
         # each law inlined into the dispatch (numba's IR inlining of its Python function; the
-        # law's own dispatcher stays for direct calls): the law's arguments (four arrays, a
-        # dozen scalars) are no longer marshalled on every RHS evaluation (0.94x per
-        # paper-variant run, bit-identical, docs/numerics.md)
+        # law's own dispatcher stays for direct calls), so the law's arguments (four arrays,
+        # a dozen scalars) are not marshalled on every RHS evaluation (docs/numerics.md,
+        # "Cost")
         opts = {"_nrt": False, "error_model": f.targetoptions.get("error_model", "python")}
         ns[f"_law{i}"] = nb.njit(**opts, inline="always")(f.py_func)
         law += [f"    if code == {i}:", f"        return _law{i}({args})"]

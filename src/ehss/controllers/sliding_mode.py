@@ -1,4 +1,5 @@
-"""Conventional sliding-mode position control (PAPER-SPEC section 4; the paper gives none).
+"""Conventional sliding-mode position control (the paper gives none; docs/interpretations.md,
+section 4).
 
 On the error coordinates of MyEq5 (e1 = xi1 - r, e2 = xi2 - r', e3 = a - r''):
 
