@@ -3,9 +3,9 @@
 The code cites LaTeX labels; a reader of the PDF sees numbers. LaTeX numbers every
 ``equation`` once and every row of an ``align``/``eqnarray`` unless it carries
 ``\\nonumber``/``\\notag``; starred environments are not numbered. This script counts them
-in the seed's source and prints a Markdown table (docs/equations.md was made with it):
+in the paper's LaTeX source and prints a Markdown table (docs/equations.md was made with it):
 
-    python scripts/equation_numbers.py ../shared/seed/*.txt
+    python scripts/equation_numbers.py PAPER.tex
 """
 
 from __future__ import annotations
