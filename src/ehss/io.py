@@ -133,3 +133,20 @@ class OutputSet:
         for tmp in self._staged.values():
             _unlink_quietly(tmp)
         self._staged.clear()
+
+
+def check_out_dir(path, option: str = "--out") -> Path:
+    """Refuse an output folder that is a file or cannot be written, before any work."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{option} must be a directory, got {str(out)!r}, which is a file")
+    probe = out
+    while not probe.exists():  # the nearest existing ancestor must be writable
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"{option} {str(out)!r} cannot be created: {str(probe)!r} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(
+            f"{option} {str(out)!r} is not writable (no write access to {str(probe)!r})"
+        )
+    return out

@@ -1,0 +1,847 @@
+"""``valve-cylinder``: the model of a real axis (docs/plants.md).
+
+A four-way servo or proportional valve parametrised as datasheets are (rated flow at a rated
+pressure drop, rated current, overlap, internal leakage, spool dynamics), a single- or
+double-rod cylinder with two chamber pressures (dead and hose volumes, cross-port and
+external leakage, a relief valve on each chamber), oil with entrained air, seal friction
+(viscous + Coulomb + Stribeck, or LuGre), end stops, and a mass-spring load with an external
+force. Every part can be switched off; the equations and their sources are in
+docs/plants.md.
+
+States (SI), in this order; the spool and LuGre states exist only where switched on:
+
+===== ================================================ ======
+name  meaning                                          unit
+===== ================================================ ======
+x     piston position from the fully retracted end     m
+v     piston velocity (positive: extending)             m/s
+p_a   pressure of the cap-side chamber A (gauge)        Pa
+p_b   pressure of the rod-side chamber B (gauge)        Pa
+s     spool position, fraction of rated opening         1
+s_dot spool velocity (second-order spool only)          1/s
+z     LuGre bristle deflection (LuGre friction only)    m
+===== ================================================ ======
+
+Input: the valve current u [A]. Pressures are gauge; the air model and the cavitation floor
+use absolute pressure p + ``ATMOSPHERE``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numba as nb
+import numpy as np
+
+from .._jit import LEAF
+from ..plant import orifice_root
+
+__all__ = [
+    "ATMOSPHERE",
+    "Cylinder",
+    "Valve",
+    "Fluid",
+    "Friction",
+    "EndStops",
+    "Load",
+    "ValveCylinder",
+    "SPOOL_MODELS",
+    "FRICTION_MODELS",
+    "RATINGS",
+    "vc_rhs",
+    "vc_power",
+]
+
+ATMOSPHERE = 101_325.0  # [Pa] absolute pressure of the atmosphere (the air model's reference)
+SPOOL_MODELS = ("none", "first-order", "second-order")
+FRICTION_MODELS = ("stribeck", "lugre")
+RATINGS = ("per-land", "valve")
+VOLUME_MODELS = ("position-dependent", "mid-stroke")
+DESIGN_DAMPING_FLOOR = 1e-6  # [kg/s] smallest viscous friction of a design model
+
+# Layout of the flat parameter vector the compiled right-hand side reads (named once).
+_SLOTS = (
+    "ps", "pt", "aa", "ab", "stroke", "v0a", "v0b", "vol_mode", "c_ip", "c_epa", "c_epb",
+    "kv", "i_rated", "overlap", "k_leak", "p_lam", "spool", "tau", "omega", "zeta",
+    "beta", "air", "poly", "p_floor", "p_relief", "k_relief",
+    "fric", "f_visc", "f_coul", "f_stri", "v_stri", "v_smooth", "sigma0", "sigma1",
+    "k_stop", "c_stop", "mass", "k_spring", "x_spring", "f_ext",
+)  # fmt: skip
+V = {name: i for i, name in enumerate(_SLOTS)}
+N_VC = len(_SLOTS)
+(V_PS, V_PT, V_AA, V_AB, V_STROKE, V_V0A, V_V0B, V_VOLMODE, V_CIP, V_CEPA, V_CEPB, V_KV,
+ V_IRATED, V_OVERLAP, V_KLEAK, V_PLAM, V_SPOOL, V_TAU, V_OMEGA, V_ZETA, V_BETA, V_AIR,
+ V_POLY, V_PFLOOR, V_PRELIEF, V_KRELIEF, V_FRIC, V_FVISC, V_FCOUL, V_FSTRI, V_VSTRI,
+ V_VSMOOTH, V_SIGMA0, V_SIGMA1, V_KSTOP, V_CSTOP, V_MASS, V_KSPRING, V_XSPRING,
+ V_FEXT) = range(N_VC)  # fmt: skip
+
+
+def _number(owner: str, name: str, value, *, low=None, low_open=False, high=None,
+            high_open=False, unit: str = "") -> float:  # fmt: skip
+    """``value`` as a finite float inside its range, or a ValueError naming all three."""
+    where = f"{owner}.{name}"
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ValueError(f"{where} must be a number [{unit}], got {value!r}")
+    x = float(value)
+    lo = "" if low is None else ("(" if low_open else "[") + f"{low:g}"
+    hi = "" if high is None else f"{high:g}" + (")" if high_open else "]")
+    rng = f"{lo or '(-inf'}, {hi or 'inf)'}"
+    bad = not math.isfinite(x)
+    if low is not None:
+        bad |= x <= low if low_open else x < low
+    if high is not None:
+        bad |= x >= high if high_open else x > high
+    if bad:
+        raise ValueError(f"{where} must be in {rng} [{unit}], got {value!r}")
+    return x
+
+
+def _choice(owner: str, name: str, value, options) -> str:
+    if value not in options:
+        raise ValueError(f"{owner}.{name} must be one of {list(options)}, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """Single- or double-rod cylinder.
+
+    Parameters
+    ----------
+    bore : float
+        Piston diameter [m].
+    rod : float
+        Rod diameter on side B [m]; 0 for none.
+    rod_a : float
+        Rod diameter on side A [m]: 0 (default) is a single-rod (differential) cylinder,
+        ``rod_a = rod`` a symmetric double-rod cylinder.
+    stroke : float
+        Stroke [m]; position 0 is the fully retracted end.
+    dead_volume_a, dead_volume_b : float
+        Volume of each side at its end of stroke: the valve-to-cylinder passages and end
+        volumes [m^3].
+    hose_volume_a, hose_volume_b : float
+        Hose or pipe volume between valve and cylinder on each side [m^3].
+    cross_port_leakage : float
+        Internal (piston seal) leakage coefficient, flow A -> B per pressure difference
+        [m^3/(s Pa)].
+    external_leakage_a, external_leakage_b : float
+        External (rod seal) leakage coefficients to the drain at tank pressure [m^3/(s Pa)].
+    volumes : {"position-dependent", "mid-stroke"}
+        ``mid-stroke`` freezes both chamber volumes at their mid-stroke values (Merritt's
+        linearisation assumption, and the paper's model).
+    """
+
+    bore: float = 0.063
+    rod: float = 0.036
+    rod_a: float = 0.0
+    stroke: float = 0.5
+    dead_volume_a: float = 5e-5
+    dead_volume_b: float = 5e-5
+    hose_volume_a: float = 0.0
+    hose_volume_b: float = 0.0
+    cross_port_leakage: float = 0.0
+    external_leakage_a: float = 0.0
+    external_leakage_b: float = 0.0
+    volumes: str = "position-dependent"
+
+    def __post_init__(self):
+        o = "plant.cylinder"
+        _number(o, "bore", self.bore, low=0.0, low_open=True, unit="m")
+        for name in ("rod", "rod_a"):
+            d = _number(o, name, getattr(self, name), low=0.0, unit="m")
+            if d >= self.bore:
+                raise ValueError(
+                    f"{o}.{name} must be smaller than the bore {self.bore:g} m, got {d!r}"
+                )
+        _number(o, "stroke", self.stroke, low=0.0, low_open=True, unit="m")
+        for name in ("dead_volume_a", "dead_volume_b", "hose_volume_a", "hose_volume_b"):
+            _number(o, name, getattr(self, name), low=0.0, unit="m^3")
+        for name in ("cross_port_leakage", "external_leakage_a", "external_leakage_b"):
+            _number(o, name, getattr(self, name), low=0.0, unit="m^3/(s Pa)")
+        _choice(o, "volumes", self.volumes, VOLUME_MODELS)
+        if self.volume_a(0.0) <= 0.0 or self.volume_b(self.stroke) <= 0.0:
+            raise ValueError(
+                f"{o}: the chamber volume at its end of stroke must be > 0 m^3 (dead + hose "
+                f"volume), got A {self.volume_a(0.0):g}, B {self.volume_b(self.stroke):g}"
+            )
+
+    @property
+    def area_a(self) -> float:
+        """Piston area on side A [m^2]."""
+        return math.pi / 4.0 * (self.bore**2 - self.rod_a**2)
+
+    @property
+    def area_b(self) -> float:
+        """Annulus area on side B [m^2]."""
+        return math.pi / 4.0 * (self.bore**2 - self.rod**2)
+
+    @property
+    def area_ratio(self) -> float:
+        """A_A / A_B [1]."""
+        return self.area_a / self.area_b
+
+    def volume_a(self, x: float) -> float:
+        """Volume of chamber A at position x [m^3]."""
+        if self.volumes == "mid-stroke":
+            x = 0.5 * self.stroke
+        return self.dead_volume_a + self.hose_volume_a + self.area_a * x
+
+    def volume_b(self, x: float) -> float:
+        """Volume of chamber B at position x [m^3]."""
+        if self.volumes == "mid-stroke":
+            x = 0.5 * self.stroke
+        return self.dead_volume_b + self.hose_volume_b + self.area_b * (self.stroke - x)
+
+
+@dataclass(frozen=True)
+class Valve:
+    """Four-way servo or proportional valve as a datasheet gives it.
+
+    Parameters
+    ----------
+    rated_flow : float
+        Q_N [m^3/s] at the rated current and ``rated_pressure_drop``.
+    rated_pressure_drop : float
+        Delta p_N [Pa]: across one land (``rating = "per-land"``) or across both lands of the
+        flow path, P -> A plus B -> T (``rating = "valve"``; catalogues of servo valves often
+        give 70 bar over the valve, i.e. 35 bar per land).
+    rating : {"per-land", "valve"}
+    rated_current : float
+        Current that opens the valve fully [A]; the command is clipped at +-1 of it.
+    overlap : float
+        Spool overlap as a fraction of the rated opening [1], in (-1, 1): positive is an
+        overlapped (closed-centre, dead band) spool, negative an underlapped one.
+    leakage_flow : float
+        Internal leakage at the centre [m^3/s] at ``leakage_pressure`` from P to T.
+    leakage_pressure : float
+        Pressure difference P -> T at which ``leakage_flow`` is given [Pa].
+    spool : {"none", "first-order", "second-order"}
+        Spool dynamics from the command to the spool position.
+    bandwidth_hz : float
+        Second order: the -90 degree phase frequency [Hz] (equal to the natural frequency);
+        first order: the -45 degree (corner) frequency [Hz]. See :meth:`from_step_time`.
+    damping : float
+        Damping ratio of the second-order spool [1].
+    laminar_pressure : float
+        Pressure drop below which each orifice's root law turns laminar (C1, the paper
+        model's regularisation) [Pa]; 0 is the pure root.
+    """
+
+    rated_flow: float = 6.667e-4
+    rated_pressure_drop: float = 35e5
+    rating: str = "per-land"
+    rated_current: float = 0.01
+    overlap: float = 0.0
+    leakage_flow: float = 0.0
+    leakage_pressure: float = 70e5
+    spool: str = "none"
+    bandwidth_hz: float = 80.0
+    damping: float = 0.7
+    laminar_pressure: float = 1e3
+
+    def __post_init__(self):
+        o = "plant.valve"
+        _number(o, "rated_flow", self.rated_flow, low=0.0, low_open=True, unit="m^3/s")
+        _number(o, "rated_pressure_drop", self.rated_pressure_drop, low=0.0, low_open=True,
+                unit="Pa")  # fmt: skip
+        _choice(o, "rating", self.rating, RATINGS)
+        _number(o, "rated_current", self.rated_current, low=0.0, low_open=True, unit="A")
+        _number(o, "overlap", self.overlap, low=-1.0, low_open=True, high=1.0, high_open=True)
+        _number(o, "leakage_flow", self.leakage_flow, low=0.0, unit="m^3/s")
+        _number(o, "leakage_pressure", self.leakage_pressure, low=0.0, low_open=True, unit="Pa")
+        _choice(o, "spool", self.spool, SPOOL_MODELS)
+        _number(o, "bandwidth_hz", self.bandwidth_hz, low=0.0, low_open=True, unit="Hz")
+        _number(o, "damping", self.damping, low=0.0, low_open=True, unit="1")
+        _number(o, "laminar_pressure", self.laminar_pressure, low=0.0, unit="Pa")
+
+    @property
+    def land_coefficient(self) -> float:
+        """K_v [m^3/(s Pa^1/2)]: the flow of one fully open land is K_v sqrt(Delta p_land)."""
+        drop = self.rated_pressure_drop
+        if self.rating == "valve":
+            drop = 0.5 * drop
+        return self.rated_flow / math.sqrt(drop)
+
+    @property
+    def leak_coefficient(self) -> float:
+        """Coefficient of each of the four leakage paths [m^3/(s Pa^1/2)]: at the centre,
+        P -> A -> T and P -> B -> T each pass half of ``leakage_flow`` across two equal
+        drops of ``leakage_pressure / 2``."""
+        return 0.5 * self.leakage_flow / math.sqrt(0.5 * self.leakage_pressure)
+
+    def flow(self, drop: float, current: float | None = None) -> float:
+        """Flow of one land [m^3/s] at ``drop`` [Pa] across it and ``current`` [A] (default
+        the rated current)."""
+        i = self.rated_current if current is None else current
+        s = min(max(i / self.rated_current, -1.0), 1.0)
+        a = max(s - self.overlap, 0.0) / (1.0 - self.overlap)
+        return self.land_coefficient * a * math.sqrt(max(drop, 0.0))
+
+    @property
+    def phase90_hz(self) -> float:
+        """The -90 degree phase frequency [Hz] (inf without spool dynamics; a first-order
+        spool never reaches -90 degrees, so its 'bandwidth' is its corner frequency)."""
+        if self.spool == "none":
+            return math.inf
+        return self.bandwidth_hz
+
+    @staticmethod
+    def from_step_time(step_time: float, spool: str = "second-order", damping: float = 0.7):
+        """The ``bandwidth_hz`` [Hz] that gives a 0-90 % step response time ``step_time``
+        [s] (datasheets give the 0-100 % time of a step, which a linear model never
+        reaches; the 90 % point is the convention used here, docs/plants.md)."""
+        _number("plant.valve", "step_time", step_time, low=0.0, low_open=True, unit="s")
+        if spool == "first-order":
+            return math.log(10.0) / step_time / (2.0 * math.pi)
+        t90 = _second_order_t90(damping)  # in units of 1/omega_n
+        return t90 / step_time / (2.0 * math.pi)
+
+
+def _second_order_t90(zeta: float) -> float:
+    """0-90 % rise time of omega_n^2 / (s^2 + 2 zeta omega_n s + omega_n^2), times omega_n."""
+    from scipy.optimize import brentq
+    from scipy.signal import lti, step
+
+    t = np.linspace(0.0, 40.0 / max(zeta, 0.05), 40_001)
+    _, y = step(lti([1.0], [1.0, 2.0 * zeta, 1.0]), T=t)
+    k = int(np.argmax(y >= 0.9))
+    f = lambda tt: np.interp(tt, t, y) - 0.9  # noqa: E731
+    return brentq(f, t[k - 1], t[k])
+
+
+@dataclass(frozen=True)
+class Fluid:
+    """Oil, possibly with entrained air.
+
+    Parameters
+    ----------
+    bulk_modulus : float
+        Bulk modulus of the pure oil [Pa].
+    air_fraction : float
+        Volume fraction of entrained air at atmospheric pressure [1], in [0, 1).
+    polytropic_index : float
+        Polytropic exponent of the air [1] (1 isothermal, 1.4 adiabatic).
+    cavitation_pressure : float
+        Absolute pressure below which no chamber pressure falls [Pa] (vapour pressure).
+    """
+
+    bulk_modulus: float = 1.6e9
+    air_fraction: float = 0.0
+    polytropic_index: float = 1.4
+    cavitation_pressure: float = 2e3
+
+    def __post_init__(self):
+        o = "plant.fluid"
+        _number(o, "bulk_modulus", self.bulk_modulus, low=0.0, low_open=True, unit="Pa")
+        _number(o, "air_fraction", self.air_fraction, low=0.0, high=1.0, high_open=True,
+                unit="1")  # fmt: skip
+        _number(o, "polytropic_index", self.polytropic_index, low=1.0, high=1.4, unit="1")
+        _number(o, "cavitation_pressure", self.cavitation_pressure, low=0.0,
+                high=ATMOSPHERE, high_open=True, unit="Pa")  # fmt: skip
+
+    def effective_bulk_modulus(self, p):
+        """beta_e(p) [Pa] at gauge pressure p [Pa] (docs/plants.md, "Entrained air")."""
+        return _beta_eff(np.asarray(p, dtype=float), self.bulk_modulus, self.air_fraction,
+                         self.polytropic_index, self.cavitation_pressure)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Seal friction: viscous + Coulomb + Stribeck (smooth), or LuGre.
+
+    Parameters
+    ----------
+    model : {"stribeck", "lugre"}
+    viscous : float
+        Viscous coefficient [N s/m].
+    coulomb : float
+        Coulomb (sliding) friction force [N].
+    stribeck_force : float
+        Breakaway (static) force [N], at least ``coulomb``.
+    stribeck_velocity : float
+        Stribeck velocity [m/s].
+    smoothing_velocity : float
+        Velocity over which the smooth sign tanh(v / v_s) of the Stribeck model turns
+        [m/s].
+    bristle_stiffness, bristle_damping : float
+        LuGre sigma0 [N/m] and sigma1 [N s/m].
+    """
+
+    model: str = "stribeck"
+    viscous: float = 0.0
+    coulomb: float = 0.0
+    stribeck_force: float = 0.0
+    stribeck_velocity: float = 0.01
+    smoothing_velocity: float = 1e-4
+    bristle_stiffness: float = 1e7
+    bristle_damping: float = 3e3
+
+    def __post_init__(self):
+        o = "plant.friction"
+        _choice(o, "model", self.model, FRICTION_MODELS)
+        _number(o, "viscous", self.viscous, low=0.0, unit="N s/m")
+        _number(o, "coulomb", self.coulomb, low=0.0, unit="N")
+        _number(o, "stribeck_force", self.stribeck_force, low=0.0, unit="N")
+        if self.stribeck_force and self.stribeck_force < self.coulomb:
+            raise ValueError(
+                f"{o}.stribeck_force must be >= coulomb ({self.coulomb:g} N) or 0, "
+                f"got {self.stribeck_force!r}"
+            )
+        for name in ("stribeck_velocity", "smoothing_velocity"):
+            _number(o, name, getattr(self, name), low=0.0, low_open=True, unit="m/s")
+        _number(o, "bristle_stiffness", self.bristle_stiffness, low=0.0, low_open=True,
+                unit="N/m")  # fmt: skip
+        _number(o, "bristle_damping", self.bristle_damping, low=0.0, unit="N s/m")
+
+
+@dataclass(frozen=True)
+class EndStops:
+    """End stops: a stiff spring-damper acting beyond each end of the stroke.
+
+    Parameters
+    ----------
+    enabled : bool
+    stiffness : float
+        [N/m].
+    damping : float
+        [N s/m], acting only while the piston is beyond an end.
+    """
+
+    enabled: bool = True
+    stiffness: float = 1e8
+    damping: float = 1e5
+
+    def __post_init__(self):
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"plant.end_stops.enabled must be true or false, got {self.enabled!r}")
+        _number("plant.end_stops", "stiffness", self.stiffness, low=0.0, unit="N/m")
+        _number("plant.end_stops", "damping", self.damping, low=0.0, unit="N s/m")
+
+
+@dataclass(frozen=True)
+class Load:
+    """Moving mass, a spring and a constant external force.
+
+    Parameters
+    ----------
+    mass : float
+        Piston, rod and load [kg].
+    spring : float
+        Spring rate [N/m], acting on ``x - spring_position``.
+    spring_position : float
+        Position of the spring's free length [m].
+    external_force : float
+        Constant external force on the rod [N], positive in the extending direction.
+    """
+
+    mass: float = 200.0
+    spring: float = 0.0
+    spring_position: float = 0.0
+    external_force: float = 0.0
+
+    def __post_init__(self):
+        _number("plant.load", "mass", self.mass, low=0.0, low_open=True, unit="kg")
+        _number("plant.load", "spring", self.spring, low=0.0, unit="N/m")
+        _number("plant.load", "spring_position", self.spring_position, unit="m")
+        _number("plant.load", "external_force", self.external_force, unit="N")
+
+
+_PARTS = {
+    "cylinder": Cylinder,
+    "valve": Valve,
+    "fluid": Fluid,
+    "friction": Friction,
+    "end_stops": EndStops,
+    "load": Load,
+}
+
+
+@dataclass(frozen=True)
+class ValveCylinder:
+    """The ``valve-cylinder`` plant: supply, valve, cylinder, fluid, friction, stops, load.
+
+    Parameters
+    ----------
+    supply_pressure : float
+        Gauge supply pressure [Pa].
+    tank_pressure : float
+        Gauge tank (return) pressure [Pa], below the supply pressure.
+    relief_pressure : float
+        Cracking pressure of the relief valve on each chamber [Pa]; default the supply
+        pressure (a chamber pumped above supply relieves to tank).
+    relief_gain : float
+        Relief flow per pressure above cracking [m^3/(s Pa)]; 0 (default) sizes it so that
+        the valve's rated flow passes at 5 % above cracking.
+    initial_position : float
+        Piston position at t = 0 [m].
+    """
+
+    supply_pressure: float = 210e5
+    tank_pressure: float = 0.0
+    relief_pressure: float | None = None
+    relief_gain: float = 0.0
+    initial_position: float | None = None
+    cylinder: Cylinder = field(default_factory=Cylinder)
+    valve: Valve = field(default_factory=Valve)
+    fluid: Fluid = field(default_factory=Fluid)
+    friction: Friction = field(default_factory=Friction)
+    end_stops: EndStops = field(default_factory=EndStops)
+    load: Load = field(default_factory=Load)
+
+    def __post_init__(self):
+        o = "plant"
+        ps = _number(o, "supply_pressure", self.supply_pressure, low=0.0, low_open=True,
+                     unit="Pa")  # fmt: skip
+        _number(o, "tank_pressure", self.tank_pressure, low=-ATMOSPHERE, high=ps,
+                high_open=True, unit="Pa")  # fmt: skip
+        if self.relief_pressure is not None:
+            _number(o, "relief_pressure", self.relief_pressure, low=self.tank_pressure,
+                    low_open=True, unit="Pa")  # fmt: skip
+        _number(o, "relief_gain", self.relief_gain, low=0.0, unit="m^3/(s Pa)")
+        if self.initial_position is not None:
+            _number(o, "initial_position", self.initial_position, low=0.0,
+                    high=self.cylinder.stroke, unit="m")  # fmt: skip
+        for name, cls in _PARTS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"plant.{name} must be a {cls.__name__}")
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_dict(cls, data: dict) -> ValveCylinder:
+        """From the ``[plant]`` table of a problem or plant file (docs/plants.md)."""
+        if not isinstance(data, dict):
+            raise ValueError(f"plant must be a table, got {type(data).__name__}")
+        data = dict(data)
+        data.pop("model", None)
+        top = {f.name for f in fields(cls)} - set(_PARTS)
+        kw = {}
+        for key, value in data.items():
+            if key in _PARTS:
+                sub = _PARTS[key]
+                if not isinstance(value, dict):
+                    raise ValueError(f"plant.{key} must be a table, got {value!r}")
+                known = {f.name for f in fields(sub)}
+                unknown = sorted(set(value) - known)
+                if unknown:
+                    raise ValueError(
+                        f"plant.{key}: unknown key(s) {unknown}; known: {sorted(known)}"
+                    )
+                kw[key] = sub(**value)
+            elif key in top:
+                kw[key] = value
+            else:
+                raise ValueError(
+                    f"plant: unknown key {key!r}; known: {sorted(top | set(_PARTS))}"
+                )
+        return cls(**kw)
+
+    @property
+    def n_states(self) -> int:
+        """Number of states [1]: 4, plus 1 or 2 for the spool, plus 1 for LuGre."""
+        return 4 + SPOOL_MODELS.index(self.valve.spool) + (self.friction.model == "lugre")
+
+    @property
+    def state_labels(self) -> tuple[str, ...]:
+        labels = ["x", "v", "p_a", "p_b"]
+        labels += ["s", "s_dot"][: SPOOL_MODELS.index(self.valve.spool)]
+        if self.friction.model == "lugre":
+            labels.append("z")
+        return tuple(labels)
+
+    @property
+    def x0(self) -> float:
+        """Initial position [m] (default mid-stroke)."""
+        c = self.cylinder
+        return 0.5 * c.stroke if self.initial_position is None else self.initial_position
+
+    def rest_pressures(self, x: float | None = None) -> tuple[float, float]:
+        """Chamber pressures [Pa] at rest with the valve centred: B at mid-pressure
+        (p_s + p_t) / 2 and A balancing the load's static force (spring, external force)."""
+        x = self.x0 if x is None else x
+        c, ld = self.cylinder, self.load
+        pb = 0.5 * (self.supply_pressure + self.tank_pressure)
+        force = ld.spring * (x - ld.spring_position) - ld.external_force
+        return (pb * c.area_b + force) / c.area_a, pb
+
+    def initial_state(self) -> np.ndarray:
+        """The state at t = 0: at rest at ``x0``, pressures of :meth:`rest_pressures` [SI]."""
+        y = np.zeros(self.n_states)
+        y[0] = self.x0
+        y[2], y[3] = self.rest_pressures()
+        return y
+
+    def to_vector(self) -> np.ndarray:
+        """The flat parameter vector of :func:`vc_rhs` (slots ``V_*``)."""
+        c, va, fl, fr, es, ld = (self.cylinder, self.valve, self.fluid, self.friction,
+                                 self.end_stops, self.load)  # fmt: skip
+        p = np.zeros(N_VC)
+        p[V_PS], p[V_PT] = self.supply_pressure, self.tank_pressure
+        p[V_AA], p[V_AB], p[V_STROKE] = c.area_a, c.area_b, c.stroke
+        p[V_V0A] = c.dead_volume_a + c.hose_volume_a
+        p[V_V0B] = c.dead_volume_b + c.hose_volume_b
+        p[V_VOLMODE] = VOLUME_MODELS.index(c.volumes)
+        p[V_CIP], p[V_CEPA], p[V_CEPB] = (c.cross_port_leakage, c.external_leakage_a,
+                                          c.external_leakage_b)  # fmt: skip
+        p[V_KV], p[V_IRATED], p[V_OVERLAP] = va.land_coefficient, va.rated_current, va.overlap
+        p[V_KLEAK], p[V_PLAM] = va.leak_coefficient, va.laminar_pressure
+        p[V_SPOOL] = SPOOL_MODELS.index(va.spool)
+        w = 2.0 * math.pi * va.bandwidth_hz
+        p[V_TAU], p[V_OMEGA], p[V_ZETA] = 1.0 / w, w, va.damping
+        p[V_BETA], p[V_AIR], p[V_POLY] = fl.bulk_modulus, fl.air_fraction, fl.polytropic_index
+        p[V_PFLOOR] = fl.cavitation_pressure - ATMOSPHERE
+        relief = self.supply_pressure if self.relief_pressure is None else self.relief_pressure
+        p[V_PRELIEF] = relief
+        p[V_KRELIEF] = self.relief_gain or va.rated_flow / (0.05 * relief)
+        p[V_FRIC] = FRICTION_MODELS.index(fr.model)
+        p[V_FVISC], p[V_FCOUL] = fr.viscous, fr.coulomb
+        p[V_FSTRI] = fr.stribeck_force if fr.stribeck_force else fr.coulomb
+        p[V_VSTRI], p[V_VSMOOTH] = fr.stribeck_velocity, fr.smoothing_velocity
+        p[V_SIGMA0], p[V_SIGMA1] = fr.bristle_stiffness, fr.bristle_damping
+        p[V_KSTOP] = es.stiffness if es.enabled else 0.0
+        p[V_CSTOP] = es.damping if es.enabled else 0.0
+        p[V_MASS], p[V_KSPRING], p[V_XSPRING] = ld.mass, ld.spring, ld.spring_position
+        p[V_FEXT] = ld.external_force
+        return p
+
+    # ------------------------------------------------------------ derived quantities
+    def natural_frequency(self, x) -> np.ndarray:
+        """Hydraulic natural frequency [rad/s] at position(s) x [m], valve closed:
+        omega^2 = (beta_e / m) (A_A^2 / V_A + A_B^2 / V_B) (Merritt, sec. 6.4), beta_e at
+        the rest pressures."""
+        c = self.cylinder
+        x = np.asarray(x, dtype=float)
+        pa, pb = self.rest_pressures()
+        ba = self.fluid.effective_bulk_modulus(pa)
+        bb = self.fluid.effective_bulk_modulus(pb)
+        va = np.vectorize(c.volume_a)(x)
+        vb = np.vectorize(c.volume_b)(x)
+        return np.sqrt((ba * c.area_a**2 / va + bb * c.area_b**2 / vb) / self.load.mass)
+
+    def characteristics(self) -> dict:
+        """The derived quantities an engineer checks before tuning (``ehss plant``), SI."""
+        from scipy.optimize import minimize_scalar
+
+        c, va = self.cylinder, self.valve
+        ps, pt = self.supply_pressure, self.tank_pressure
+        aa, ab = c.area_a, c.area_b
+        wn = lambda x: float(self.natural_frequency(x))  # noqa: E731
+        res = minimize_scalar(wn, bounds=(0.0, c.stroke), method="bounded",
+                              options={"xatol": 1e-9 * c.stroke})  # fmt: skip
+        grid = np.linspace(0.0, c.stroke, 201)
+        k = int(np.argmin(self.natural_frequency(grid)))
+        x_min = res.x if wn(res.x) <= wn(grid[k]) else grid[k]
+        kv = va.land_coefficient
+        f_min = wn(x_min) / (2 * math.pi)
+        f_valve = va.phase90_hz
+        return {
+            "model": "valve-cylinder",
+            "area_a_m2": aa,
+            "area_b_m2": ab,
+            "area_ratio": aa / ab,
+            "volume_a_at_mid_stroke_m3": c.volume_a(0.5 * c.stroke),
+            "volume_b_at_mid_stroke_m3": c.volume_b(0.5 * c.stroke),
+            "land_coefficient_m3_per_s_sqrt_pa": kv,
+            "natural_frequency_mid_stroke_hz": wn(0.5 * c.stroke) / (2 * math.pi),
+            "natural_frequency_min_hz": f_min,
+            "natural_frequency_min_position_m": float(x_min),
+            "valve_flow_at_rated_drop_m3_per_s": va.flow(va.rated_pressure_drop),
+            "valve_flow_at_supply_over_2_per_land_m3_per_s": va.flow(0.5 * (ps - pt)),
+            "extend_speed_no_load_m_per_s": kv * math.sqrt((aa * ps - ab * pt) / (aa**3 + ab**3)),
+            "retract_speed_no_load_m_per_s": kv * math.sqrt((ab * ps - aa * pt) / (aa**3 + ab**3)),
+            "stall_force_extend_n": aa * ps - ab * pt,
+            "stall_force_retract_n": ab * ps - aa * pt,
+            "valve_phase90_hz": f_valve,
+            "valve_to_load_frequency_ratio": f_valve / f_min,
+            "valve_fast_enough_3x_rule": bool(f_valve >= 3.0 * f_min),
+        }
+
+
+    def design_model(self, position: float | None = None):
+        """The paper's design model (:class:`ehss.plant.EHSSParams`) of this axis at
+        ``position`` [m] (default the initial position), for the registered controllers
+        (docs/plants.md, "Design model"): S = A_A; V_t such that the design model's
+        natural frequency 4 B S^2 / (V_t m) equals this axis's at ``position``; the valve
+        gain k = K_v / (sqrt(2) i_N) of a symmetric load-pressure model (exact for a
+        symmetric cylinder); B = beta_e at the rest pressures; the load's mass, spring and
+        viscous friction (at least ``DESIGN_DAMPING_FLOOR``: the design model needs b0 > 0)."""
+        from ..plant import EHSSParams
+
+        c, va = self.cylinder, self.valve
+        x = self.x0 if position is None else position
+        aa, ab = c.area_a, c.area_b
+        pa, pb = self.rest_pressures(x)
+        beta = float(self.fluid.effective_bulk_modulus(0.5 * (pa + pb)))
+        vt = 4.0 * aa**2 / (aa**2 / c.volume_a(x) + ab**2 / c.volume_b(x))
+        return EHSSParams(
+            bulk_modulus=beta,
+            total_volume=vt,
+            piston_area=aa,
+            mass=self.load.mass,
+            damping=max(self.friction.viscous, DESIGN_DAMPING_FLOOR),
+            valve_gain=va.land_coefficient / (math.sqrt(2.0) * va.rated_current),
+            leakage=c.cross_port_leakage,
+            leakage_gain=1.0,
+            spring=self.load.spring,
+            spring_uncertainty=0.0,
+            supply_pressure=self.supply_pressure,
+            return_pressure=self.tank_pressure,
+            laminar_pressure=va.laminar_pressure,
+        )
+
+
+# ------------------------------------------------------------------ compiled model
+@nb.njit(**LEAF, inline="always")
+def _beta_eff_scalar(p, beta, air, poly, p_cav):
+    """Effective bulk modulus [Pa] at gauge pressure p [Pa] of oil with entrained air
+    (docs/plants.md, "Entrained air"): the air's volume fraction at p follows the
+    polytropic law; the mixture's compliance is the volume-weighted sum of the oil's and
+    the air's (1 / (n p_abs))."""
+    if air == 0.0:
+        return beta
+    pabs = max(p + ATMOSPHERE, p_cav)
+    ra = air * (ATMOSPHERE / pabs) ** (1.0 / poly)
+    xg = ra / (1.0 - air + ra)  # air's share of the volume at p
+    return 1.0 / ((1.0 - xg) / beta + xg / (poly * pabs))
+
+
+@nb.njit(cache=True)
+def _beta_eff_array(p, beta, air, poly, p_cav):
+    out = np.empty(p.size)
+    flat = p.ravel()
+    for i in range(p.size):
+        out[i] = _beta_eff_scalar(flat[i], beta, air, poly, p_cav)
+    return out.reshape(p.shape)
+
+
+def _beta_eff(p, beta, air, poly, p_cav):
+    return _beta_eff_array(np.atleast_1d(p).astype(float), beta, air, poly, p_cav).reshape(
+        np.shape(p)
+    )
+
+
+@nb.njit(**LEAF, inline="always")
+def _opening(s, overlap):
+    """Opening of a land, fraction of rated [1], at spool position s (clipped to +-1)."""
+    s = min(max(s, -1.0), 1.0)
+    return max(s - overlap, 0.0) / (1.0 - overlap)
+
+
+@nb.njit(**LEAF, inline="always")
+def _root(dp, p_lam):
+    """sign(dp) sqrt(|dp|) with the laminar transition of :func:`ehss.plant.orifice_root`."""
+    if dp >= 0.0:
+        return orifice_root(dp, p_lam)
+    return -orifice_root(-dp, p_lam)
+
+
+@nb.njit(**LEAF)
+def vc_flows(x, u, p, f):
+    """Flows and forces of the model at state ``x`` and current ``u`` [A] into ``f`` (16):
+    0 Q into A [m^3/s], 1 Q into B, 2 supply flow, 3 tank flow, 4 orifice losses [W],
+    5 friction force [N], 6 end-stop force [N], 7 load force [N] (spring + external),
+    8 V_A [m^3], 9 V_B, 10 beta_e(p_A) [Pa], 11 beta_e(p_B), 12 spool position [1],
+    13 LuGre z rate [m/s], 14 leakage and relief losses [W], 15 hydraulic force [N]."""
+    pos, vel, pa, pb = x[0], x[1], x[2], x[3]
+    ps, pt, plam = p[V_PS], p[V_PT], p[V_PLAM]
+    ns = int(p[V_SPOOL])
+    cmd = u / p[V_IRATED]
+    s = cmd if ns == 0 else x[4]
+    kv, kl, ov = p[V_KV], p[V_KLEAK], p[V_OVERLAP]
+    a_pa = kv * _opening(s, ov) + kl  # P -> A and B -> T open together
+    a_at = kv * _opening(-s, ov) + kl
+    q_pa = a_pa * _root(ps - pa, plam)
+    q_at = a_at * _root(pa - pt, plam)
+    q_pb = a_at * _root(ps - pb, plam)
+    q_bt = a_pa * _root(pb - pt, plam)
+    # cylinder leakage and relief, each to the drain at tank pressure (or A -> B)
+    q_ip = p[V_CIP] * (pa - pb)
+    q_ea = p[V_CEPA] * (pa - pt)
+    q_eb = p[V_CEPB] * (pb - pt)
+    q_ra = p[V_KRELIEF] * max(pa - p[V_PRELIEF], 0.0)
+    q_rb = p[V_KRELIEF] * max(pb - p[V_PRELIEF], 0.0)
+    f[0] = q_pa - q_at - q_ip - q_ea - q_ra
+    f[1] = q_pb - q_bt + q_ip - q_eb - q_rb
+    f[2] = q_pa + q_pb
+    f[3] = q_at + q_bt + q_ea + q_eb + q_ra + q_rb
+    f[4] = (q_pa * (ps - pa) + q_at * (pa - pt) + q_pb * (ps - pb) + q_bt * (pb - pt))
+    f[14] = (q_ip * (pa - pb) + q_ea * (pa - pt) + q_eb * (pb - pt) + q_ra * (pa - pt)
+             + q_rb * (pb - pt))  # fmt: skip
+    # friction
+    vs = p[V_VSTRI]
+    g = p[V_FCOUL] + (p[V_FSTRI] - p[V_FCOUL]) * math.exp(-(vel / vs) * (vel / vs))
+    if int(p[V_FRIC]) == 0:
+        f[5] = p[V_FVISC] * vel + g * math.tanh(vel / p[V_VSMOOTH])
+        f[13] = 0.0
+    else:
+        z = x[4 + ns]
+        zdot = vel - p[V_SIGMA0] * abs(vel) * z / max(g, 1e-300) if g > 0.0 else 0.0
+        f[5] = p[V_SIGMA0] * z + p[V_SIGMA1] * zdot + p[V_FVISC] * vel
+        f[13] = zdot
+    # end stops: a spring-damper beyond each end, the damper only while penetrating
+    stop = 0.0
+    if pos < 0.0:
+        stop = p[V_KSTOP] * pos + p[V_CSTOP] * vel
+    elif pos > p[V_STROKE]:
+        stop = p[V_KSTOP] * (pos - p[V_STROKE]) + p[V_CSTOP] * vel
+    f[6] = stop
+    f[7] = p[V_KSPRING] * (pos - p[V_XSPRING]) - p[V_FEXT]
+    xm = 0.5 * p[V_STROKE] if p[V_VOLMODE] == 1.0 else pos
+    f[8] = p[V_V0A] + p[V_AA] * xm
+    f[9] = p[V_V0B] + p[V_AB] * (p[V_STROKE] - xm)
+    pcav = p[V_PFLOOR] + ATMOSPHERE
+    f[10] = _beta_eff_scalar(pa, p[V_BETA], p[V_AIR], p[V_POLY], pcav)
+    f[11] = _beta_eff_scalar(pb, p[V_BETA], p[V_AIR], p[V_POLY], pcav)
+    f[12] = s
+    f[15] = p[V_AA] * pa - p[V_AB] * pb
+
+
+@nb.njit(**LEAF)
+def vc_rhs(t, x, u, p, f, out):
+    """Write the state rates of ``x`` under the valve current ``u`` [A] into ``out``
+    (``f``: 16 scratch values, see :func:`vc_flows`). A chamber at the cavitation floor
+    does not fall further; the spool command is u / rated current, clipped to +-1."""
+    vc_flows(x, u, p, f)
+    vel = x[1]
+    out[0] = vel
+    out[1] = (f[15] - f[5] - f[6] - f[7]) / p[V_MASS]
+    dpa = f[10] / f[8] * (f[0] - p[V_AA] * vel)
+    dpb = f[11] / f[9] * (f[1] + p[V_AB] * vel)
+    if x[2] <= p[V_PFLOOR] and dpa < 0.0:
+        dpa = 0.0
+    if x[3] <= p[V_PFLOOR] and dpb < 0.0:
+        dpb = 0.0
+    out[2] = dpa
+    out[3] = dpb
+    ns = int(p[V_SPOOL])
+    cmd = min(max(u / p[V_IRATED], -1.0), 1.0)
+    if ns == 1:
+        out[4] = (cmd - x[4]) / p[V_TAU]
+    elif ns == 2:
+        w = p[V_OMEGA]
+        out[4] = x[5]
+        out[5] = w * w * (cmd - x[4]) - 2.0 * p[V_ZETA] * w * x[5]
+    if int(p[V_FRIC]) == 1:
+        out[4 + ns] = f[13]
+
+
+@nb.njit(**LEAF)
+def vc_power(x, u, p, f, out):
+    """Power balance terms [W] at state ``x`` and current ``u`` into ``out`` (6):
+    0 hydraulic power in (p_s Q_s - p_t Q_t), 1 orifice, leakage and relief losses,
+    2 friction power F_f v, 3 rate of kinetic energy m v v', 4 rate of spring and
+    end-stop stored energy and work against the external force, 5 rate of fluid
+    compression energy, sum_i p_i V_i / beta_i p_i'. Exactly: 0 = 1 + 2 + 3 + 4 + 5,
+    except where the cavitation floor holds a pressure (which this model does not meter)."""
+    vc_flows(x, u, p, f)
+    vel, pa, pb = x[1], x[2], x[3]
+    acc = (f[15] - f[5] - f[6] - f[7]) / p[V_MASS]
+    dpa = f[10] / f[8] * (f[0] - p[V_AA] * vel)
+    dpb = f[11] / f[9] * (f[1] + p[V_AB] * vel)
+    out[0] = p[V_PS] * f[2] - p[V_PT] * f[3]
+    out[1] = f[4] + f[14]
+    out[2] = f[5] * vel
+    out[3] = p[V_MASS] * vel * acc
+    out[4] = (f[6] + f[7]) * vel
+    out[5] = pa * f[8] / f[10] * dpa + pb * f[9] / f[11] * dpb
