@@ -826,13 +826,11 @@ def test_memo_counts_a_returned_failure_again_and_skips_an_exception():
 
 
 def test_memo_forgets_its_oldest_points_and_stays_exact(monkeypatch):
-    import importlib
-
-    bc = importlib.import_module("ehss.optimize.bee_colony")  # the module, not the function
+    from ehss.optimize import _evaluation
 
     kw = dict(n_sources=8, limit=10, max_cycles=30, rng=5)
     full = bee_colony(MemoSum("corner"), BOX_SUM, **kw)
-    monkeypatch.setattr(bc, "_MEMO_SIZE", 4)
+    monkeypatch.setattr(_evaluation, "_MEMO_SIZE", 4)
     small = bee_colony(MemoSum("corner"), BOX_SUM, **kw)
     same_result(full, small)
     assert 0 < small.n_cached < full.n_cached

@@ -1,7 +1,9 @@
 """Artificial Bee Colony (Karaboga 2005/2009) with a scipy-like interface.
 
-Used by the paper (Ayinde & El-Ferik, Section 4) to tune lambda and gamma_a; see
-``shared/spec/PAPER-SPEC.md`` section 6 and ``docs/optimizer.md``.
+Tunes the controller gains (lambda and gamma_a); see docs/interpretations.md, section 6 (ABC)
+and ``docs/optimizer.md``. The arguments are checked in :mod:`ehss.optimize._options`, the
+checkpoints are written and read by :mod:`ehss.optimize.checkpoint`, the candidates are
+evaluated by :mod:`ehss.optimize._evaluation`.
 
 Two control flows share every random number:
 
@@ -25,83 +27,26 @@ Random-number order per cycle (both modes; all draws in the driver)
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import pickle
 import sys
-import tempfile
 import time
-import warnings
-import zipfile
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
-from scipy.optimize import Bounds, OptimizeResult
+from scipy.optimize import OptimizeResult
 
-from ._backends import SafeObjective, _is_dask_client, make_map
+from ._backends import SafeObjective
+from ._evaluation import EvaluationMixin
+from ._options import SolverOptions
+from .checkpoint import CheckpointMixin
 
 __all__ = ["bee_colony", "BeeColonySolver"]
 
-_UPDATING = ("immediate", "deferred")
-_PROBABILITY = ("karaboga", "paper")
-_SCALES = ("linear", "log")
-_STATE_VERSION = 2  # 2: per-evaluation values, lower-bound flags, n_abandoned
-_PKG_DIR = os.path.dirname(os.path.abspath(__file__))
 _INF = math.inf
-_MEMO_SIZE = 1_000_000  # points the memo keeps (about 200 MB at most; the oldest go first)
 
 
-def _user_stacklevel() -> int:
-    """Stack level of the first frame outside this package (so warnings point at the caller)."""
-    level, frame = 1, sys._getframe(1)
-    while frame is not None and os.path.dirname(os.path.abspath(frame.f_code.co_filename)) == (
-        _PKG_DIR
-    ):
-        frame = frame.f_back
-        level += 1
-    return level
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
-def _parse_bounds(bounds) -> tuple[np.ndarray, np.ndarray]:
-    if isinstance(bounds, Bounds):
-        lb = np.broadcast_to(np.asarray(bounds.lb, dtype=float), np.shape(bounds.ub))
-        pairs = list(
-            zip(np.atleast_1d(lb), np.atleast_1d(np.asarray(bounds.ub, float)), strict=True)
-        )
-    else:
-        try:
-            pairs = [tuple(b) for b in bounds]
-        except TypeError:
-            raise ValueError(
-                f"bounds must be a sequence of (low, high) pairs or scipy.optimize.Bounds, "
-                f"got {bounds!r}"
-            ) from None
-    if len(pairs) == 0:
-        raise ValueError("bounds must contain at least one (low, high) pair, got []")
-    lo, hi = [], []
-    for d, pair in enumerate(pairs):
-        if len(pair) != 2:
-            raise ValueError(f"bounds[{d}] must be a (low, high) pair, got {pair!r}")
-        try:
-            low, high = float(pair[0]), float(pair[1])
-        except (TypeError, ValueError):
-            raise ValueError(f"bounds[{d}] must hold two real numbers, got {pair!r}") from None
-        if not (math.isfinite(low) and math.isfinite(high)):
-            raise ValueError(f"bounds[{d}] must be finite, got ({low!r}, {high!r})")
-        if not low < high:
-            raise ValueError(f"bounds[{d}] must satisfy low < high, got ({low!r}, {high!r})")
-        lo.append(low)
-        hi.append(high)
-    return np.array(lo), np.array(hi)
-
-
-class BeeColonySolver:
+class BeeColonySolver(CheckpointMixin, EvaluationMixin):
     """Artificial Bee Colony solver: an iterator (one cycle per ``next()``) and context manager.
 
     The arguments are those of :func:`bee_colony`. Use it as::
@@ -143,200 +88,60 @@ class BeeColonySolver:
         abandon: bool = True,
         memoize: bool = True,
     ):
-        if not callable(func):
-            raise ValueError(f"func must be callable, got {func!r}")
-        self._func = func
-        self._args = tuple(args) if isinstance(args, (tuple, list)) else (args,)
-        if not isinstance(abandon, (bool, np.bool_)):
-            raise ValueError(f"abandon must be True or False, got {abandon!r}")
-        # Early abandonment through the objective's own bounded evaluation (exact; see
-        # docs/optimizer.md): only where func offers it.
-        bounded = getattr(func, "bounded", None) if abandon else None
-        self._bounded = bounded if callable(bounded) else None
-        if not isinstance(memoize, (bool, np.bool_)):
-            raise ValueError(f"memoize must be True or False, got {memoize!r}")
-        # Repeated points answered from a memo (exact; docs/optimizer.md): only where func
-        # declares itself deterministic.
-        self._memoize = bool(memoize) and getattr(func, "deterministic", False) is True
-
-        # --- problem geometry: external (user) bounds, internal (search) bounds -------------
-        ext_lo, ext_hi = _parse_bounds(bounds)
-        D = ext_lo.size
-        if scale is None:
-            scales = ["linear"] * D
-        elif isinstance(scale, str):
-            scales = [scale] * D
-        else:
-            scales = list(scale)
-            if len(scales) != D:
-                raise ValueError(
-                    f"scale must be 'linear', 'log' or one of them per dimension ({D}), "
-                    f"got {len(scales)} entries: {scale!r}"
-                )
-        for d, s in enumerate(scales):
-            if s not in _SCALES:
-                raise ValueError(f"scale[{d}] must be one of {_SCALES}, got {s!r}")
-            if s == "log" and ext_lo[d] <= 0.0:
-                raise ValueError(
-                    f"bounds[{d}] must satisfy low > 0 for scale[{d}]='log', "
-                    f"got ({ext_lo[d]!r}, {ext_hi[d]!r})"
-                )
-        is_log = np.array([s == "log" for s in scales])
-        lo = np.where(is_log, np.log10(np.where(is_log, ext_lo, 1.0)), ext_lo)
-        hi = np.where(is_log, np.log10(np.where(is_log, ext_hi, 1.0)), ext_hi)
-        self._D = D
-        self._ext_lo, self._ext_hi = ext_lo, ext_hi
-        self._lo, self._hi, self._is_log = lo, hi, is_log
-        self._scales = scales
-        self._any_log = bool(is_log.any())
-
-        # --- colony --------------------------------------------------------------------------
-        if colony_size is not None:
-            if not _is_int(colony_size) or colony_size < 4 or colony_size % 2:
-                raise ValueError(
-                    f"colony_size must be an even int >= 4 (2 x n_sources), got {colony_size!r}"
-                )
-            if n_sources is not None and n_sources != 25 and n_sources != colony_size // 2:
-                raise ValueError(
-                    f"colony_size must equal 2 x n_sources, got colony_size={colony_size!r} "
-                    f"and n_sources={n_sources!r}"
-                )
-            n_sources = colony_size // 2
-        if n_sources is None:
-            n_sources = 25
-        if not _is_int(n_sources) or n_sources < 2:
-            raise ValueError(f"n_sources must be an int >= 2, got {n_sources!r}")
-        self._SN = SN = int(n_sources)
-        if isinstance(limit, str):
-            if limit != "auto":
-                raise ValueError(f"limit must be 'auto' or an int >= 1, got {limit!r}")
-            limit = SN * D
-        elif not _is_int(limit) or limit < 1:
-            raise ValueError(f"limit must be 'auto' or an int >= 1, got {limit!r}")
-        self._limit = int(limit)
-
-        # --- stops -----------------------------------------------------------------------------
-        if max_cycles is not None and (not _is_int(max_cycles) or max_cycles < 0):
-            raise ValueError(f"max_cycles must be an int >= 0 or None, got {max_cycles!r}")
-        if max_evals is not None and (not _is_int(max_evals) or max_evals < 0):
-            raise ValueError(f"max_evals must be an int >= 0 or None, got {max_evals!r}")
-        if max_time is not None and not (
-            isinstance(max_time, (int, float, np.floating)) and max_time > 0
-        ):
-            raise ValueError(f"max_time must be a number of seconds > 0 or None, got {max_time!r}")
-        if target is not None:
-            try:
-                target = float(target)
-            except (TypeError, ValueError):
-                raise ValueError(f"target must be a real number or None, got {target!r}") from None
-            if math.isnan(target):
-                raise ValueError(f"target must be a real number or None, got {target!r}")
-        if stall_cycles is not None and (not _is_int(stall_cycles) or stall_cycles < 1):
-            raise ValueError(f"stall_cycles must be an int >= 1 or None, got {stall_cycles!r}")
-        if (
-            max_cycles is None
-            and max_evals is None
-            and max_time is None
-            and target is None
-            and (stall_cycles is None)
-        ):
-            raise ValueError(
-                "max_cycles may be None only when another stop (max_evals, max_time, target, "
-                "stall_cycles) is given, got max_cycles=None and no other stop"
-            )
-        self._max_cycles = max_cycles
-        self._max_evals = max_evals
-        self._max_time = None if max_time is None else float(max_time)
-        self._target = target
-        self._stall_cycles = stall_cycles
-
-        # --- modes -----------------------------------------------------------------------------
-        if updating not in _UPDATING:
-            raise ValueError(f"updating must be one of {_UPDATING}, got {updating!r}")
-        if probability not in _PROBABILITY:
-            raise ValueError(f"probability must be one of {_PROBABILITY}, got {probability!r}")
-        self._vectorized = bool(vectorized)
-        parallel = not (_is_int(workers) and workers == 1)
-        if updating == "immediate" and (parallel or self._vectorized):
-            why = "vectorized=True" if self._vectorized else f"workers={workers!r}"
-            warnings.warn(
-                f"{why} needs batched evaluation; switching from updating='immediate' to "
-                "updating='deferred' (see docs/optimizer.md for how they differ). Pass "
-                "updating='deferred' to silence this warning.",
-                UserWarning,
-                stacklevel=_user_stacklevel(),
-            )
-            updating = "deferred"
-        self._updating = updating
-        self._probability = probability
-        if self._vectorized and parallel:
-            raise ValueError(
-                f"workers must be 1 when vectorized=True (the vectorized func receives the whole "
-                f"batch), got workers={workers!r}"
-            )
-        if not (
-            _is_int(workers)
-            or isinstance(workers, str)
-            or callable(workers)
-            or _is_dask_client(workers)
-        ) or (_is_int(workers) and workers != -1 and workers < 1):
-            raise ValueError(
-                "workers must be an int >= 1, -1, a map-like callable, a distributed.Client or "
-                f"a scheduler address string, got {workers!r}"
-            )
-        if _is_int(workers) and workers != 1:
-            # A process pool pickles func: fail here, not in a hung pool (Dask uses
-            # cloudpickle, which takes lambdas).
-            try:
-                pickle.dumps(SafeObjective(func, self._args))
-            except Exception as exc:
-                raise ValueError(
-                    f"func (and args) must be picklable for workers={workers!r}, a process "
-                    f"pool; got {func!r} ({type(exc).__name__}: "
-                    f"{exc}). Define the function at module level (not a lambda or a nested "
-                    "function) or use workers=1"
-                ) from None
-        self._workers = workers
+        opts = SolverOptions.from_arguments(
+            func,
+            bounds,
+            args=args,
+            n_sources=n_sources,
+            colony_size=colony_size,
+            limit=limit,
+            max_cycles=max_cycles,
+            max_evals=max_evals,
+            max_time=max_time,
+            target=target,
+            stall_cycles=stall_cycles,
+            workers=workers,
+            vectorized=vectorized,
+            updating=updating,
+            probability=probability,
+            callback=callback,
+            x0=x0,
+            scale=scale,
+            checkpoint=checkpoint,
+            resume=resume,
+            progress=progress,
+            abandon=abandon,
+            memoize=memoize,
+        )
+        self._options = opts
+        self._func, self._args = opts.func, opts.args
+        self._bounded, self._memoize = opts.bounded, opts.memoize
+        # problem geometry: external (user) bounds, internal (search) bounds
+        self._D = opts.dim
+        self._ext_lo, self._ext_hi = opts.ext_lo, opts.ext_hi
+        self._lo, self._hi, self._is_log = opts.lo, opts.hi, opts.is_log
+        self._scales = opts.scales
+        self._any_log = bool(opts.is_log.any())
+        # colony, stops, modes
+        self._SN = opts.n_sources
+        self._limit = opts.limit
+        self._max_cycles, self._max_evals = opts.max_cycles, opts.max_evals
+        self._max_time, self._target = opts.max_time, opts.target
+        self._stall_cycles = opts.stall_cycles
+        self._updating, self._probability = opts.updating, opts.probability
+        self._vectorized = opts.vectorized
+        self._workers = opts.workers
         self._map = None
         self._map_owned = False
-
-        if callback is not None and not callable(callback):
-            raise ValueError(f"callback must be callable or None, got {callback!r}")
-        self._callback = callback
-
-        # --- x0 ----------------------------------------------------------------------------------
-        if x0 is not None:
-            x0 = np.array(x0, dtype=float)
-            if x0.shape != (D,):
-                raise ValueError(f"x0 must have shape ({D},) to match bounds, got {x0.shape}")
-            bad = np.flatnonzero(~((x0 >= ext_lo) & (x0 <= ext_hi)))
-            if bad.size:
-                d = int(bad[0])
-                raise ValueError(
-                    f"x0[{d}] must lie in bounds[{d}] = ({ext_lo[d]!r}, {ext_hi[d]!r}), "
-                    f"got {x0[d]!r}"
-                )
-        self._x0 = x0
-
-        # --- checkpoint ---------------------------------------------------------------------------
-        if resume and checkpoint is None:
-            raise ValueError("resume must be False when checkpoint is None, got resume=True")
-        self._checkpoint = None if checkpoint is None else Path(checkpoint)
-        if self._checkpoint is not None:
-            folder = self._checkpoint.parent
-            if not folder.is_dir():
-                raise ValueError(
-                    f"checkpoint must be a file in an existing folder, got {str(checkpoint)!r}: "
-                    f"folder {str(folder)!r} does not exist"
-                )
-            if self._checkpoint.is_dir():
-                raise ValueError(f"checkpoint must be a file path, got folder {str(checkpoint)!r}")
-        self._progress = bool(progress)
+        self._callback = opts.callback
+        self._x0 = opts.x0
+        self._checkpoint = opts.checkpoint
+        self._progress = opts.progress
         self._bar = None
 
         self._rng = np.random.default_rng(rng)
         self._reset_state()
-        if resume and self._checkpoint.exists():
+        if opts.resume and self._checkpoint.exists():
             self.load(self._checkpoint)
 
     # ------------------------------------------------------------------------------------------
@@ -371,155 +176,6 @@ class BeeColonySolver:
         self._stop_reason: str | None = None
         self._boundary: dict | None = None
         self._deadline = _INF
-
-    def _capture(self) -> dict:
-        """Cheap snapshot of everything a cycle changes (taken at each cycle boundary)."""
-        return {
-            "initialized": self._initialized,
-            "P": [r.copy() for r in self._P],
-            "Xe": self._Xe.copy(),
-            "F": self._F.copy(),
-            "T": self._T.copy(),
-            "best_x": None if self._best_x is None else self._best_x.copy(),
-            "best_f": self._best_f,
-            "nfev": self._nfev,
-            "nit": self._nit,
-            "n_failed": self._n_failed,
-            "first_error": self._first_error,
-            "n_history": len(self._history),
-            "n_abandoned": self._n_abandoned,
-            "n_imp": len(self._imp_evals),
-            "n_scouts": len(self._scouts),
-            "last_improve_cycle": self._last_improve_cycle,
-            "rng": self._rng.bit_generator.state,
-        }
-
-    def _config(self) -> dict:
-        return {
-            "n_sources": self._SN,
-            "dim": self._D,
-            "bounds": [
-                [float(a), float(b)] for a, b in zip(self._ext_lo, self._ext_hi, strict=True)
-            ],
-            "scale": list(self._scales),
-            "limit": self._limit,
-            "updating": self._updating,
-            "probability": self._probability,
-        }
-
-    def state_dict(self) -> dict:
-        """The whole optimizer state at the last cycle boundary, as plain arrays and JSON types.
-
-        If the run stopped inside a cycle (``max_evals`` or ``max_time``), the state is that
-        of the start of the interrupted cycle: resuming repeats that cycle exactly.
-        """
-        s = self._boundary if self._boundary is not None else self._capture()
-        return {
-            "version": _STATE_VERSION,
-            "config": self._config(),
-            "initialized": bool(s["initialized"]),
-            "population_internal": np.array(s["P"], dtype=float).reshape(self._SN, self._D),
-            "population": s["Xe"].copy(),
-            "energies": np.array(s["F"], dtype=float),
-            "trials": np.array(s["T"], dtype=np.int64),
-            "best_x": (np.full(self._D, np.nan) if s["best_x"] is None else s["best_x"].copy()),
-            "has_best": s["best_x"] is not None,
-            "best_f": float(s["best_f"]),
-            "nfev": int(s["nfev"]),
-            "nit": int(s["nit"]),
-            "n_failed": int(s["n_failed"]),
-            "first_error": s["first_error"],
-            "n_abandoned": int(s["n_abandoned"]),
-            "history": np.array(self._history[: s["n_history"]], dtype=float),
-            "evaluation_values": np.array(self._values[: s["nfev"]], dtype=float),
-            "evaluation_is_lower_bound": np.array(self._lower[: s["nfev"]], dtype=bool),
-            "improve_evals": np.array(self._imp_evals[: s["n_imp"]], dtype=np.int64),
-            "improve_values": np.array(self._imp_values[: s["n_imp"]], dtype=float),
-            "scouts": np.array(self._scouts[: s["n_scouts"]], dtype=np.int64).reshape(-1, 2),
-            "last_improve_cycle": int(s["last_improve_cycle"]),
-            "rng_state": _copy_rng_state(s["rng"]),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        """Restore a state produced by :meth:`state_dict` (same problem and control flow)."""
-        if state.get("version") not in (1, _STATE_VERSION):
-            raise ValueError(
-                f"state version must be 1 or {_STATE_VERSION}, got {state.get('version')!r}"
-            )
-        mine, theirs = self._config(), state["config"]
-        for key, value in mine.items():
-            if theirs.get(key) != value:
-                raise ValueError(
-                    f"state was written for {key}={theirs.get(key)!r}, but this solver has "
-                    f"{key}={value!r}"
-                )
-        self._reset_state()
-        self._initialized = bool(state["initialized"])
-        self._P = [list(map(float, r)) for r in np.asarray(state["population_internal"])]
-        self._Xe[...] = state["population"]
-        self._F = [float(f) for f in state["energies"]]
-        self._T = [int(t) for t in state["trials"]]
-        self._best_x = np.array(state["best_x"], dtype=float) if state["has_best"] else None
-        self._best_f = float(state["best_f"])
-        self._nfev = int(state["nfev"])
-        self._nit = int(state["nit"])
-        self._n_failed = int(state["n_failed"])
-        self._first_error = state["first_error"]
-        self._history = [float(h) for h in state["history"]]
-        if state["version"] == 1:  # written before values were kept: unknown (NaN), exact
-            self._values = [math.nan] * self._nfev
-            self._lower = [False] * self._nfev
-            self._n_abandoned = 0
-        else:
-            self._values = [float(v) for v in state["evaluation_values"]]
-            self._lower = [bool(b) for b in state["evaluation_is_lower_bound"]]
-            self._n_abandoned = int(state["n_abandoned"])
-        self._imp_evals = [int(e) for e in state["improve_evals"]]
-        self._imp_values = [float(v) for v in state["improve_values"]]
-        self._scouts = [(int(c), int(i)) for c, i in np.asarray(state["scouts"]).reshape(-1, 2)]
-        self._last_improve_cycle = int(state["last_improve_cycle"])
-        rng_state = state["rng_state"]
-        name = rng_state["bit_generator"]
-        if type(self._rng.bit_generator).__name__ != name:
-            self._rng = np.random.Generator(getattr(np.random, name)())
-        self._rng.bit_generator.state = _copy_rng_state(rng_state)
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Write :meth:`state_dict` to ``path`` (``.npz`` + JSON, no pickle) atomically."""
-        state = self.state_dict()
-        arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
-        meta = {k: v for k, v in state.items() if not isinstance(v, np.ndarray)}
-        meta["best_f"] = repr(meta["best_f"])  # keeps inf exact and JSON strict
-        meta["rng_state"] = _encode(meta["rng_state"])
-        arrays["meta"] = np.array(json.dumps(meta))
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=path.name + ".", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-
-    def load(self, path: str | os.PathLike) -> None:
-        """Restore a state written by :meth:`save`."""
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                state = {k: data[k] for k in data.files if k != "meta"}
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-            raise ValueError(
-                f"checkpoint {str(path)!r} is unreadable ({type(exc).__name__}: {exc}); "
-                "delete it to start afresh or pass resume=False"
-            ) from None
-        meta["best_f"] = float(meta["best_f"])
-        meta["rng_state"] = _decode(meta["rng_state"])
-        state.update(meta)
-        self.load_state_dict(state)
 
     # ------------------------------------------------------------------------------------------
     # context manager / iterator
@@ -642,127 +298,6 @@ class BeeColonySolver:
             stop = ev[a + 1] - 1 if a + 1 < len(ev) else self._nfev
             out[ev[a] - 1 : stop] = self._imp_values[a]
         return out
-
-    # ------------------------------------------------------------------------------------------
-    # evaluation
-    # ------------------------------------------------------------------------------------------
-    def _ensure_map(self):
-        if self._map is None:
-            self._map, self._map_owned = make_map(self._workers)
-        return self._map
-
-    def _record_failure(self, message: str) -> None:
-        self._n_failed += 1
-        if self._first_error is None:
-            self._first_error = message
-            warnings.warn(
-                f"objective evaluation failed ({message}); counted as +inf. Further failures "
-                "are counted in result.n_failed without warning.",
-                RuntimeWarning,
-                stacklevel=_user_stacklevel(),
-            )
-
-    def _eval_batch(self, V: np.ndarray, caps: np.ndarray | None = None) -> list[float]:
-        """Energies of the rows of ``V`` (external coordinates), failures as +inf.
-
-        With ``caps``, through ``func.bounded``: a value ``>= caps[m]`` may be a lower bound.
-        With the memo, a row already evaluated is answered from it where that answer is
-        exact or already loses (a lower bound ``>= caps[m]``), and equal rows of one batch
-        are evaluated once (with the largest of their caps).
-        """
-        n = len(V)
-        if n == 0:
-            return []
-        if not self._memoize:
-            pairs = self._call_batch(V, caps)
-        else:
-            pairs = [None] * n
-            groups: dict[bytes, list[int]] = {}
-            for m in range(n):
-                key = V[m].tobytes()
-                hit = self._recall(key, _INF if caps is None else float(caps[m]))
-                if hit is not None:
-                    pairs[m] = hit
-                else:
-                    groups.setdefault(key, []).append(m)
-            if groups:
-                rows = [ms[0] for ms in groups.values()]
-                ucaps = None
-                if caps is not None:
-                    ucaps = np.array([max(float(caps[m]) for m in ms) for ms in groups.values()])
-                got = self._call_batch(V[rows], ucaps)
-                for u, (key, ms) in enumerate(groups.items()):
-                    f, msg = got[u]
-                    self._remember(key, f, msg, _INF if ucaps is None else float(ucaps[u]))
-                    for m in ms:
-                        pairs[m] = (f, msg)
-                    self._n_cached += len(ms) - 1
-        values = []
-        for f, msg in pairs:
-            if msg is not None:
-                self._record_failure(msg)
-            values.append(f)
-        return values
-
-    def _recall(self, key: bytes, cap: float):
-        """(value, message) of a memorised point if it decides a comparison with ``cap``."""
-        hit = self._memo.get(key)
-        if hit is None or not (hit[2] or hit[0] >= cap):
-            return None
-        self._n_cached += 1
-        return hit[0], hit[1]
-
-    def _remember(self, key: bytes, f: float, msg: str | None, cap: float) -> None:
-        """Memorise an evaluation made with ``cap`` (inf: none). A value below its cap (or a
-        run without one) is exact, and so is a failure the objective returned; a value at or
-        above its cap is a lower bound; an exception is not memorised (it may be transient).
-        """
-        if msg is not None and not msg.startswith("objective returned"):
-            return
-        if key not in self._memo and len(self._memo) >= _MEMO_SIZE:
-            del self._memo[next(iter(self._memo))]  # the oldest entry
-        self._memo[key] = (f, msg, f < cap or f == _INF or cap == _INF)
-
-    def _call_batch(self, V: np.ndarray, caps: np.ndarray | None) -> list[tuple]:
-        """(value, failure message or None) of each row of ``V``, through the back-end."""
-        n = len(V)
-        if self._vectorized:
-            try:
-                if caps is None:
-                    out = np.asarray(self._func(V.copy(), *self._args))
-                else:
-                    out = np.asarray(self._bounded(V.copy(), caps.copy(), *self._args))
-                if out.dtype.kind in "USO":  # strings ("1.0") are not values
-                    out = np.array(
-                        [math.nan if isinstance(v, str | bytes) else v for v in out.ravel()],
-                        dtype=float,
-                    ).reshape(out.shape)
-                else:
-                    out = out.astype(float)
-            except Exception as exc:
-                msg = f"{type(exc).__name__}: {exc}"
-                return [(_INF, msg)] * n
-            if out.shape != (n,):
-                raise ValueError(
-                    f"vectorized func must return an array of shape ({n},) for an input of "
-                    f"shape {V.shape}, got shape {out.shape}"
-                )
-            return [
-                (f, None) if math.isfinite(f) else (_INF, f"objective returned {f!r}")
-                for f in out.tolist()
-            ]
-        # copies: the objective may modify its argument, V must stay as evaluated
-        if caps is None:
-            safe, items = SafeObjective(self._func, self._args), list(V.copy())
-        else:  # the cap travels as a last column, so every back-end sees plain rows
-            safe = SafeObjective(self._bounded, self._args, capped=True)
-            items = list(np.column_stack([V, caps]))
-        pairs = list(self._ensure_map()(safe, items))
-        if len(pairs) != n:
-            raise ValueError(
-                f"workers map-like must return one value per candidate ({n}), got {len(pairs)}"
-            )
-        return [(f, msg) for f, msg in pairs]
 
     def _budget(self) -> int:
         """Evaluations still allowed."""
@@ -1076,32 +611,6 @@ class BeeColonySolver:
             self._stop_reason = "max_evals"
             return False
         return True
-
-
-def _copy_rng_state(state):
-    if isinstance(state, dict):
-        return {k: _copy_rng_state(v) for k, v in state.items()}
-    if isinstance(state, np.ndarray):
-        return state.copy()
-    return state
-
-
-def _encode(obj):
-    if isinstance(obj, dict):
-        return {k: _encode(v) for k, v in obj.items()}
-    if isinstance(obj, np.ndarray):
-        return {"__ndarray__": obj.tolist(), "dtype": str(obj.dtype)}
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
-
-
-def _decode(obj):
-    if isinstance(obj, dict):
-        if "__ndarray__" in obj:
-            return np.array(obj["__ndarray__"], dtype=obj["dtype"])
-        return {k: _decode(v) for k, v in obj.items()}
-    return obj
 
 
 def bee_colony(
