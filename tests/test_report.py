@@ -78,9 +78,120 @@ def figures(runs, tmp_path_factory):
 
 
 def test_every_plot_writes_a_png(figures):
+    assert len(figures) == 7
     for name, path in figures.items():
         assert isinstance(path, Path), name
         _assert_png(path)
+
+
+@pytest.fixture
+def saved(monkeypatch):
+    """The matplotlib Figures the plot functions save, in order (their data is checked)."""
+    from ehss.report import figures as fig_module
+
+    figs = []
+    save = fig_module._save
+
+    def keep(fig, path):
+        figs.append(fig)
+        return save(fig, path)
+
+    monkeypatch.setattr(fig_module, "_save", keep)
+    return figs
+
+
+def _ydata(ax):
+    return [np.asarray(line.get_ydata(), dtype=float) for line in ax.get_lines()]
+
+
+def test_response_figure_holds_the_runs_and_the_reference(runs, saved, tmp_path):
+    results, labels = runs
+    report.plot_response(results, labels, tmp_path / "r.png")
+    (fig,) = saved
+    out, err, ctl = fig.axes
+    y = _ydata(out)
+    np.testing.assert_array_equal(y[0], results[0].x[:, 0])
+    np.testing.assert_array_equal(y[1], results[1].x[:, 0])
+    np.testing.assert_array_equal(y[2], results[0].r)
+    assert out.get_lines()[2].get_linestyle() == "--"
+    np.testing.assert_array_equal(_ydata(err)[1], results[1].e1)
+    np.testing.assert_array_equal(_ydata(ctl)[0], results[0].u)
+    assert "[m]" in out.get_ylabel() and "[A]" in ctl.get_ylabel() and "[s]" in ctl.get_xlabel()
+    legend = [t.get_text() for t in out.get_legend().get_texts()]
+    assert legend == ["paper", "tuned", "reference $r$"]
+
+
+def test_cropped_response_and_zoom_windows(runs, saved, tmp_path):
+    results, labels = runs
+    report.plot_response(results, labels, tmp_path / "c.png", panels=("control",), t_max=0.5)
+    report.plot_control_zoom(results, labels, tmp_path / "z.png")
+    crop, zoom = saved
+    (ax,) = crop.axes
+    t = np.asarray(ax.get_lines()[0].get_xdata())
+    assert t.max() <= 0.5 and t.size == int((results[0].t <= 0.5).sum())
+    first, whole = zoom.axes
+    assert first.get_xlim() == pytest.approx((0.0, 20.0))  # the first 20 ms, in ms
+    keep = results[0].t <= 0.02
+    np.testing.assert_allclose(first.get_lines()[0].get_xdata(), results[0].t[keep] * 1e3)
+    np.testing.assert_array_equal(first.get_lines()[0].get_ydata(), results[0].u[keep])
+    np.testing.assert_array_equal(whole.get_lines()[1].get_ydata(), results[1].u)
+
+
+def test_convergence_figure_draws_running_minima(saved, tmp_path):
+    hist = [np.array([5.0, 7.0, 3.0, np.nan, 2.5]), np.array([400.0, 90.0, 95.0])]
+    report.plot_convergence(hist, tmp_path / "c.png", paper_value=2.0)
+    many = [np.array([10.0, 8.0 - k / 10, 4.0]) for k in range(12)]
+    report.plot_convergence(many, tmp_path / "m.png")
+    few, crowd = saved
+    (ax,) = few.axes
+    y = _ydata(ax)
+    np.testing.assert_array_equal(y[0], [5.0, 5.0, 3.0, 3.0, 2.5])
+    np.testing.assert_array_equal(y[1], [400.0, 90.0, 90.0])
+    np.testing.assert_array_equal(y[2], [2.0, 2.0])  # the paper's value, dashed
+    assert ax.get_yscale() == "log"  # 2 to 400 spans more than a decade
+    (ax,) = crowd.axes
+    y = _ydata(ax)
+    assert len(y) == 13  # 12 runs and their median
+    np.testing.assert_allclose(y[-1], np.median(np.array(many), axis=0))
+    assert ax.get_yscale() == "linear"
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["runs (n = 12)", "median"]
+
+
+def test_landscape_figure_maps_the_grid_and_marks_the_points(saved, tmp_path):
+    lam = np.array([1.0, 2.0, 4.0])
+    gamma = np.array([1e-12, 1e-10])
+    obj = np.array([[3.0, 2.0, np.inf], [5.0, 1.5, 40.0]])
+    report.plot_landscape(lam, gamma, obj, tmp_path / "l.png", abc_points=[(2.5, 3e-11)],
+                          paper_point=report.PAPER_OPTIMUM)  # fmt: skip
+    (fig,) = saved
+    ax = fig.axes[0]
+    (mesh,) = ax.collections[:1]
+    data = mesh.get_array()
+    np.testing.assert_array_equal(data.mask.ravel(), ~np.isfinite(obj).ravel())
+    np.testing.assert_array_equal(data.compressed(), obj[np.isfinite(obj)])
+    assert ax.get_yscale() == "log" and "lambda" in ax.get_xlabel()
+    points = [np.asarray(c.get_offsets()) for c in ax.collections[1:]]
+    np.testing.assert_array_equal(points[0], [[2.5, 3e-11]])  # ABC result
+    np.testing.assert_array_equal(points[1], [[2.0, 1e-10]])  # the grid minimum (1.5)
+    np.testing.assert_array_equal(points[2], [report.PAPER_OPTIMUM])
+
+
+def test_bound_and_estimate_figures(saved, tmp_path):
+    t = np.linspace(0.0, 1.0, 11)
+    e2 = np.exp(-t)
+    e2[3] = 0.0  # not drawable on a log axis: left out
+    report.plot_bound(t, e2, 2.0, tmp_path / "b.png")
+    report.plot_estimates(t, {"run": 3.0 * t}, 2.0 * t, tmp_path / "e.png")
+    bound, est = saved
+    (ax,) = bound.axes
+    y = _ydata(ax)
+    assert np.isnan(y[0][3]) and np.array_equal(np.delete(y[0], 3), np.delete(e2, 3))
+    np.testing.assert_array_equal(y[1], [2.0, 2.0])
+    assert ax.get_yscale() == "log"
+    (ax,) = est.axes
+    y = _ydata(ax)
+    np.testing.assert_array_equal(y[0], 2.0 * t)
+    np.testing.assert_array_equal(y[1], 3.0 * t)
 
 
 def test_response_csv(runs, tmp_path):
@@ -211,14 +322,16 @@ def _load_checker():
 
 
 def test_chromium_renders_every_figure(written, tmp_path):
+    """Needs Debian's chromium (CI installs it; locally: apt-get install -y chromium)."""
     checker = _load_checker()
-    if checker.find_chromium() is None:
-        pytest.skip("chromium is not installed")
+    assert checker.find_chromium() is not None, (
+        "chromium is not installed; install it with: apt-get install -y chromium"
+    )
     _, html_path, n_fig = written
     shot = tmp_path / "shot.png"
     n_ok, n_total = checker.check_report(html_path, screenshot=shot)
     assert n_ok == n_total == n_fig
-    assert shot.read_bytes()[:8] == PNG_MAGIC
+    _assert_png(shot, min_bytes=1000)
 
 
 def test_checker_exit_codes(written, tmp_path, monkeypatch, capsys):

@@ -1,43 +1,29 @@
-"""Figures and the self-contained report.
+"""Figures: every plot function writes one 150 dpi PNG and returns its path.
 
-Every plot function writes one 150 dpi PNG and returns its path. Figures are styled like a
-control paper: the reference dashed black, units on every axis, a legend and a grid.
-matplotlib is imported only here, and only through ``matplotlib.figure.Figure`` (the Agg
-canvas), so making a figure never touches pyplot's global state or a GUI backend.
-
-:func:`write_report` turns a list of sections into ``report.md`` (figures by relative path)
-and ``report.html``: one file with the figures embedded as base64 data URIs, inline CSS and no
-external reference. A tiny inline script records ``document.body.dataset.imagesOk = "N/M"``
-after the load event; ``scripts/check_report.py`` reads it from a headless browser.
+Figures are styled like a control paper: the reference dashed black, units on every axis, a
+legend and a grid. matplotlib is imported only inside the plot functions, and only through
+``matplotlib.figure.Figure`` (the Agg canvas), so making a figure never touches pyplot's
+global state or a GUI backend.
 """
 
 from __future__ import annotations
 
-import base64
 import contextlib
-import csv
-import html
-import json
-import math
-import os
-import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_path
+from ..io import atomic_path
 
 __all__ = [
     "PAPER_OPTIMUM",
     "plot_bound",
     "plot_control_zoom",
     "plot_convergence",
+    "plot_estimates",
     "plot_landscape",
     "plot_response",
-    "markdown_to_html",
-    "write_report",
-    "write_response_csv",
 ]
 
 PAPER_OPTIMUM = (13.5585, 1e-10)  # (lambda, gamma_a) reported by the paper
@@ -202,45 +188,6 @@ def _failure_time(res):
         return None
     t_fail = (res.stats or {}).get("failure_time_s")
     return float(t_fail) if t_fail is not None else (float(res.t[-1]) if res.t.size else 0.0)
-
-
-def write_response_csv(results, labels, path) -> Path:
-    """Write the runs side by side: ``t_s, r_m`` then ``<label>_xi1_m, <label>_e1_m,
-    <label>_u_A`` for each run. All runs share the time grid of the longest one; a failed
-    run's series ends at its failure and its cells after it are empty."""
-    results, labels = _check_labels(results, labels)
-    ref = max(results, key=lambda res: res.t.size)
-    t = np.asarray(ref.t)
-    for k, res in enumerate(results):
-        if not np.array_equal(res.t, t[: res.t.size]) or (res.t.size < t.size and res.success):
-            raise ValueError(
-                f"results must share one time grid: results[{k}] ({labels[k]!r}) has "
-                f"{res.t.size} samples on [{res.t[0]:g}, {res.t[-1]:g}] s, the longest run has "
-                f"{t.size} on [{t[0]:g}, {t[-1]:g}] s (only a failed run may end early)"
-            )
-    if len(set(labels)) != len(labels):
-        raise ValueError(f"labels must be unique to name CSV columns, got {labels}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    header = ["t_s", "r_m"]
-    cols = [t, ref.r]
-
-    def padded(v):
-        return np.concatenate([v, np.full(t.size - v.size, np.nan)])
-
-    for res, label in zip(results, labels, strict=True):
-        header += [f"{label}_xi1_m", f"{label}_e1_m", f"{label}_u_A"]
-        cols += [padded(res.x[:, 0]), padded(res.e1), padded(res.u)]
-    # One format string per row instead of csv.writer over a list of f-strings: 2.8x faster
-    # (the reproduction's six figure CSVs of 20 001 rows took about 4 s); the same bytes:
-    # csv's "\r\n", "%.12g" is f"{v:.12g}", and a missing number (NaN) an empty cell.
-    line = ",".join(["%.12g"] * len(cols)) + "\r\n"
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
-        csv.writer(fh).writerow(header)
-        fh.writelines(
-            (line % tuple(row)).replace("nan", "") for row in np.column_stack(cols).tolist()
-        )
-    return path
 
 
 def plot_control_zoom(
@@ -518,283 +465,3 @@ def plot_bound(t, e_norm_sq, bound: float, path, *, title: str = "") -> Path:
         if title:
             ax.set_title(title)
         return _save(fig, path)
-
-
-# --------------------------------------------------------------------------- markdown -> HTML
-_INLINE_CODE = re.compile(r"(`+)(.+?)\1")
-_BOLD = re.compile(r"\*\*(?=\S)(.+?)(?<=\S)\*\*|(?<!\w)__(?=\S)(.+?)(?<=\S)__(?!\w)")
-_ITALIC = re.compile(r"(?<![*\w])\*(?=\S)(.+?)(?<=\S)\*(?!\*)|(?<!\w)_(?=\S)(.+?)(?<=\S)_(?!\w)")
-_BULLET = re.compile(r"^\s{0,3}([-*+]|\d+[.)])\s+(.*)$")
-_HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$")
-_TABLE_SEP = re.compile(r"^\s*\|?\s*:?-+:?\s*(\|\s*:?-+:?\s*)*\|?\s*$")
-
-
-def _inline(text: str) -> str:
-    """Escape HTML, then render `code`, **bold** and *italic* (code spans kept verbatim)."""
-    out = []
-    pos = 0
-    for m in _INLINE_CODE.finditer(text):
-        out.append(_emphasis(html.escape(text[pos : m.start()], quote=False)))
-        out.append(f"<code>{html.escape(m.group(2).strip(), quote=False)}</code>")
-        pos = m.end()
-    out.append(_emphasis(html.escape(text[pos:], quote=False)))
-    return "".join(out)
-
-
-def _emphasis(s: str) -> str:
-    s = _BOLD.sub(lambda m: f"<strong>{m.group(1) or m.group(2)}</strong>", s)
-    return _ITALIC.sub(lambda m: f"<em>{m.group(1) or m.group(2)}</em>", s)
-
-
-def _split_row(line: str) -> list[str]:
-    line = line.strip()
-    line = line[1:] if line.startswith("|") else line
-    line = line[:-1] if line.endswith("|") and not line.endswith("\\|") else line
-    return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", line)]
-
-
-def markdown_to_html(text: str, *, min_heading: int = 3) -> str:
-    """A deliberately small markdown subset: paragraphs, ATX headings, bullet and numbered
-    lists (flat), inline code, bold, italic, fenced code blocks and pipe tables.
-
-    Everything is HTML-escaped; links and raw HTML are not supported (they stay as text).
-    Headings are demoted to at least ``<h{min_heading}>`` so a body never outranks the
-    section titles around it.
-    """
-    lines = text.replace("\r\n", "\n").split("\n")
-    out: list[str] = []
-    para: list[str] = []
-
-    def flush():
-        if para:
-            out.append(f"<p>{_inline(' '.join(s.strip() for s in para))}</p>")
-            para.clear()
-
-    i = 0
-    while i < len(lines):
-        line = lines[i]
-        stripped = line.strip()
-        if stripped.startswith("```"):
-            flush()
-            lang = stripped[3:].strip()
-            body = []
-            i += 1
-            while i < len(lines) and not lines[i].strip().startswith("```"):
-                body.append(lines[i])
-                i += 1
-            cls = f' class="language-{html.escape(lang)}"' if lang else ""
-            out.append(
-                f"<pre><code{cls}>{html.escape(chr(10).join(body), quote=False)}</code></pre>"
-            )
-            i += 1  # skip the closing fence
-            continue
-        if not stripped:
-            flush()
-            i += 1
-            continue
-        m = _HEADING.match(line)
-        if m:
-            flush()
-            level = min(6, max(min_heading, len(m.group(1))))
-            out.append(f"<h{level}>{_inline(m.group(2))}</h{level}>")
-            i += 1
-            continue
-        if "|" in stripped and i + 1 < len(lines) and _TABLE_SEP.match(lines[i + 1]):
-            flush()
-            header = _split_row(line)
-            aligns = []
-            for cell in _split_row(lines[i + 1]):
-                left, right = cell.startswith(":"), cell.endswith(":")
-                aligns.append("center" if left and right else "right" if right else "")
-            rows = []
-            i += 2
-            while i < len(lines) and "|" in lines[i] and lines[i].strip():
-                rows.append(_split_row(lines[i]))
-                i += 1
-            out.append(_html_table(header, rows, aligns=aligns))
-            continue
-        m = _BULLET.match(line)
-        if m:
-            flush()
-            tag = "ol" if m.group(1)[0].isdigit() else "ul"
-            items = []
-            while i < len(lines):
-                m = _BULLET.match(lines[i])
-                if m:
-                    items.append([m.group(2)])
-                elif lines[i].startswith((" ", "\t")) and lines[i].strip() and items:
-                    items[-1].append(lines[i].strip())  # continuation of the last item
-                else:
-                    break
-                i += 1
-            lis = "".join(f"<li>{_inline(' '.join(it))}</li>" for it in items)
-            out.append(f"<{tag}>{lis}</{tag}>")
-            continue
-        para.append(line)
-        i += 1
-    flush()
-    return "\n".join(out)
-
-
-# --------------------------------------------------------------------------- tables
-def _cell(v) -> str:
-    if isinstance(v, bool) or v is None:
-        return str(v)
-    if isinstance(v, float | np.floating):
-        return "inf" if math.isinf(v) and v > 0 else f"{v:.6g}"
-    if isinstance(v, Mapping | list | tuple):
-        return json.dumps(v, default=str)
-    return str(v)
-
-
-def _html_table(header, rows, *, caption: str = "", aligns=()) -> str:
-    def td(tag, c, k):
-        a = aligns[k] if k < len(aligns) and aligns[k] else ""
-        style = f' style="text-align:{a}"' if a else ""
-        return f"<{tag}{style}>{_inline(c)}</{tag}>"
-
-    cap = f"<caption>{_inline(caption)}</caption>" if caption else ""
-    head = "".join(td("th", c, k) for k, c in enumerate(header))
-    body = "".join(
-        "<tr>" + "".join(td("td", c, k) for k, c in enumerate(r)) + "</tr>" for r in rows
-    )
-    return f"<table>{cap}<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
-def _md_table(header, rows) -> str:
-    def esc(c):
-        return c.replace("|", "\\|").replace("\n", " ")
-
-    lines = ["| " + " | ".join(esc(c) for c in header) + " |"]
-    lines.append("|" + "|".join("---" for _ in header) + "|")
-    lines += ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-def _table_cells(table: Mapping, where: str):
-    try:
-        header = [_cell(c) for c in table["header"]]
-        rows = [[_cell(c) for c in r] for r in table["rows"]]
-    except KeyError as exc:
-        raise ValueError(f"{where} must have 'header' and 'rows', missing {exc}") from None
-    for k, r in enumerate(rows):
-        if len(r) != len(header):
-            raise ValueError(
-                f"{where}['rows'][{k}] has {len(r)} cells, the header has {len(header)}"
-            )
-    return header, rows
-
-
-# --------------------------------------------------------------------------- the report
-_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml"}
-_CSS = """
-body{font-family:Georgia,'DejaVu Serif',serif;color:#222;background:#fff;max-width:980px;
-margin:2em auto;padding:0 1.5em;line-height:1.5}
-h1{border-bottom:2px solid #333;padding-bottom:.2em}h2{border-bottom:1px solid #bbb;
-margin-top:2em;padding-bottom:.1em}
-nav ol{columns:2}figure{margin:1.5em 0;text-align:center}
-figure img{max-width:100%;height:auto;border:1px solid #ddd}
-figcaption{font-size:.92em;color:#444;margin-top:.4em}
-table{border-collapse:collapse;margin:1.2em auto;font-size:.92em}
-caption{caption-side:top;font-weight:bold;padding:.3em}
-th,td{border:1px solid #bbb;padding:.25em .6em;text-align:left;vertical-align:top}
-th{background:#eee}tbody tr:nth-child(even){background:#f7f7f7}
-code{font-family:'DejaVu Sans Mono',Consolas,monospace;font-size:.9em;background:#f3f3f3;
-padding:0 .2em}pre{background:#f3f3f3;padding:.8em;overflow-x:auto}pre code{padding:0}
-table.provenance td:first-child{font-family:monospace;white-space:nowrap}
-table.provenance td{word-break:break-all}
-"""
-_SCRIPT = """window.addEventListener("load", function () {
-  var imgs = Array.prototype.slice.call(document.images);
-  var ok = imgs.filter(function (i) { return i.complete && i.naturalWidth > 0; }).length;
-  document.body.dataset.imagesOk = ok + "/" + imgs.length;
-});"""
-
-
-def _data_uri(path: Path, where: str) -> str:
-    if not path.is_file():
-        raise FileNotFoundError(f"{where}: figure file {str(path)!r} does not exist")
-    mime = _MIME.get(path.suffix.lower())
-    if mime is None:
-        raise ValueError(f"{where}: figure must be one of {sorted(_MIME)}, got {path.name!r}")
-    return f"data:{mime};base64,{base64.b64encode(path.read_bytes()).decode('ascii')}"
-
-
-def write_report(
-    out_dir, title: str, sections: Sequence[Mapping], provenance: Mapping
-) -> tuple[Path, Path]:
-    """Write ``out_dir/report.md`` and a self-contained ``out_dir/report.html``.
-
-    Parameters
-    ----------
-    out_dir : path-like
-        Created if needed.
-    title : str
-        Report title.
-    sections : sequence of dict
-        ``{"title": str, "body": markdown str, "figures": [(path, caption)],
-        "tables": [{"caption": str, "header": [...], "rows": [[...]]}]}``; only ``title``
-        is required. Bodies use the subset of :func:`markdown_to_html`.
-    provenance : mapping
-        Rendered as a key / value table at the end (package version, git revision, seeds...).
-
-    Returns
-    -------
-    (md_path, html_path) : tuple of Path
-    """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    md = [f"# {title}", ""]
-    body = [f"<h1>{_inline(title)}</h1>"]
-    toc = []
-    n_fig = n_tab = 0
-    for s_idx, sec in enumerate(sections):
-        where = f"sections[{s_idx}]"
-        if "title" not in sec:
-            raise ValueError(f"{where} must have a 'title', got keys {sorted(sec)}")
-        anchor = f"sec-{s_idx + 1}"
-        toc.append(f'<li><a href="#{anchor}">{_inline(sec["title"])}</a></li>')
-        md += [f"## {sec['title']}", ""]
-        body.append(f'<section id="{anchor}"><h2>{_inline(sec["title"])}</h2>')
-        text = sec.get("body", "") or ""
-        if text.strip():
-            md += [text.strip(), ""]
-            body.append(markdown_to_html(text))
-        for f_idx, (fig_path, caption) in enumerate(sec.get("figures", ()) or ()):
-            fig_path = Path(fig_path)
-            uri = _data_uri(fig_path, f"{where}['figures'][{f_idx}]")
-            n_fig += 1
-            rel = Path(os.path.relpath(fig_path.resolve(), out_dir.resolve())).as_posix()
-            md += [f"![{caption}]({rel})", "", f"*Figure {n_fig}: {caption}*", ""]
-            body.append(
-                f'<figure><img src="{uri}" alt="{html.escape(caption, quote=True)}">'
-                f"<figcaption><b>Figure {n_fig}.</b> {_inline(caption)}</figcaption></figure>"
-            )
-        for t_idx, table in enumerate(sec.get("tables", ()) or ()):
-            header, rows = _table_cells(table, f"{where}['tables'][{t_idx}]")
-            n_tab += 1
-            caption = str(table.get("caption", ""))
-            md += [f"**Table {n_tab}: {caption}**", "", _md_table(header, rows), ""]
-            body.append(_html_table(header, rows, caption=f"Table {n_tab}. {caption}"))
-        body.append("</section>")
-
-    prov_rows = [[str(k), _cell(v)] for k, v in provenance.items()]
-    md += ["## Provenance", "", _md_table(["key", "value"], prov_rows), ""]
-    toc.append('<li><a href="#provenance">Provenance</a></li>')
-    prov = _html_table(["key", "value"], prov_rows).replace("<table>", '<table class="provenance">')
-    body.append(f'<section id="provenance"><h2>Provenance</h2>{prov}</section>')
-    body.insert(1, f"<nav><ol>{''.join(toc)}</ol></nav>")
-
-    page = (
-        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        '<meta name="viewport" content="width=device-width, initial-scale=1">'
-        f"<title>{html.escape(title)}</title><style>{_CSS}</style>"
-        f"<script>{_SCRIPT}</script></head>\n<body>\n" + "\n".join(body) + "\n</body></html>\n"
-    )
-    md_path = out_dir / "report.md"
-    html_path = out_dir / "report.html"
-    with atomic_path(md_path) as tmp:
-        tmp.write_text("\n".join(md), encoding="utf-8")
-    with atomic_path(html_path) as tmp:  # the report last: it marks a finished reproduction
-        tmp.write_text(page, encoding="utf-8")
-    return md_path, html_path
