@@ -95,7 +95,7 @@ def test_failed_run_is_marked_on_the_figure(monkeypatch, tmp_path):
     res = simulate(PLANT, AdaptiveBackstepping(), parse_reference("sine:-1"),
                    objective=Objective(t_final=2.0))  # fmt: skip
     saved = {}
-    monkeypatch.setattr(report, "_save", lambda fig, path: saved.setdefault("fig", fig))
+    monkeypatch.setattr(report.figures, "_save", lambda fig, path: saved.setdefault("fig", fig))
     report.plot_response([res], ["ABC"], tmp_path / "x.png")
     labels = [ln.get_label() for ax in saved["fig"].axes for ln in ax.get_lines()]
     marks = [lb for lb in labels if "failed at" in lb]
