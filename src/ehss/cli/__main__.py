@@ -1,0 +1,5 @@
+"""``python -m ehss.cli ...``: the ``ehss`` command."""
+
+from . import main
+
+raise SystemExit(main())

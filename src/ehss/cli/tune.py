@@ -1,0 +1,75 @@
+"""``ehss tune``: tune a controller's gains for a problem file (docs/tuning.md)."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from .common import check_out_dir
+
+NAME = "tune"
+
+
+def add_parser(subparsers):
+    tu = subparsers.add_parser(
+        NAME,
+        help="tune a controller's gains for a problem file (nominally or robustly)",
+        description="Tune the gains of any registered controller for the plant, references, "
+        "cost, constraints and scenarios of a TOML problem file (docs/tuning.md); write "
+        "best.json, the resolved problem, convergence, responses, an out-of-sample check "
+        "and report.md/html to --out.",
+    )
+    tu.add_argument("problem", nargs="?", default=None, help="problem file (.toml or .json)")
+    tu.add_argument("--example", action="store_true", help="print a commented problem file")
+    tu.add_argument("--out", default="out-tune", help="output directory (default out-tune)")
+    tu.add_argument("--resume", action="store_true", help="continue from the checkpoints")
+    tu.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes (-1 all cores); default the problem's [execution]",
+    )
+    tu.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler")
+    tu.add_argument("--colony", type=int, default=None, help="override optimizer.colony")
+    tu.add_argument("--cycles", type=int, default=None, help="override optimizer.max_cycles")
+    tu.add_argument("--seed", type=int, default=None, help="override optimizer.seed")
+    return tu
+
+
+def _optimizer_changes(args) -> dict:
+    """The ``--colony``/``--cycles``/``--seed`` overrides, checked."""
+    changes = {k: v for k, v in (("colony", args.colony), ("max_cycles", args.cycles),
+                                 ("seed", args.seed)) if v is not None}  # fmt: skip
+    for k, v in changes.items():
+        if v < (4 if k == "colony" else 0) or (k == "colony" and v % 2):
+            raise ValueError(f"--{k.replace('max_', '')}: expected "
+                             f"{'an even integer >= 4' if k == 'colony' else 'an integer >= 0'}"
+                             f", got {v}")  # fmt: skip
+    return changes
+
+
+def run(args) -> int:
+    from ..tuning import EXAMPLE, load_problem, tune
+
+    if args.example:
+        print(EXAMPLE, end="")
+        return 0
+    if args.problem is None:
+        raise ValueError("tune needs a problem file (ehss tune problem.toml --out DIR), or "
+                         "--example to print one")  # fmt: skip
+    problem = load_problem(args.problem)
+    changes = _optimizer_changes(args)
+    if changes:
+        problem = problem.with_optimizer(**changes)
+    if args.workers is not None and args.workers != 1 and problem.optimizer.updating != "deferred":
+        raise ValueError("--workers needs the problem's optimizer.updating = 'deferred'")
+    out = check_out_dir(args.out)
+    best = tune(problem, out, resume=args.resume, workers=args.workers,
+                scheduler=args.scheduler, progress=sys.stderr.isatty(),
+                log=lambda m: print(m, file=sys.stderr))  # fmt: skip
+    gains = ", ".join(f"{k} = {v:.6g}" for k, v in best["gains"].items() if k in best["tuned"])
+    print(
+        f"best cost {best['objective']:.6g} at {gains} ({best['nfev']} evaluations, "
+        f"{best['wall_time_s']:.1f} s) -> {out}"
+    )
+    return 0 if math.isfinite(best["objective"]) else 1
