@@ -1,4 +1,4 @@
-"""Bad input and faults (issue 7): one clear error, nothing half-written, nothing made up.
+"""Bad input and faults: one clear error, nothing half-written, nothing made up.
 
 CLI cases run ``ehss.cli.main`` in-process (one through the console script) and check the
 exit status, that stderr is one line without a traceback, and what is on disk afterwards.
@@ -119,7 +119,7 @@ def test_radau_is_bounded_by_max_steps():
 
 
 def test_radau_with_a_huge_gain_fails_at_once_instead_of_running_on():
-    # The issue's case (lam = 1e6): the pressure limit is now checked at every Radau step.
+    # lam = 1e6: the pressure limit is checked at every Radau step, so the run stops there.
     ctrl = AdaptiveBackstepping(gains=BacksteppingGains(1e6, 1e-10))
     res = simulate(PLANT, ctrl, step(0.2), objective=Objective(t_final=2.0),
                    integrator=Integrator(method="radau"))  # fmt: skip
@@ -135,11 +135,12 @@ def test_reference_as_cli_string_or_a_clear_error():
 
 
 # --------------------------------------------------------------------- simulate: CLI checks
-def test_huge_horizon_is_refused_up_front_by_the_console_script(tmp_path):
+@pytest.mark.parametrize("module", ["ehss", "ehss.cli"])
+def test_huge_horizon_is_refused_up_front_by_the_console_script(module, tmp_path):
     out = tmp_path / "big"
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
     p = subprocess.run(
-        [sys.executable, "-m", "ehss.cli", "simulate", "--t-final", "1e6", "--out", str(out)],
+        [sys.executable, "-m", module, "simulate", "--t-final", "1e6", "--out", str(out)],
         capture_output=True, text=True, env=env, timeout=120,
     )  # fmt: skip
     assert p.returncode == 2, p.stderr
@@ -160,16 +161,45 @@ def test_out_that_is_a_file_is_refused_before_any_work(cmd, tmp_path, capsys):
     assert f.read_text() == "keep me"
 
 
-@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root may write anywhere")
-def test_out_in_an_unwritable_folder_is_refused(tmp_path, capsys):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        assert main(["simulate", "--out", str(ro / "x")]) == 2
-        one_line_error(capsys, "not writable")
-    finally:
-        ro.chmod(0o755)
+# What each command that writes an --out does first after its --out check (module, name):
+# made to fail, so a command that started its work before refusing the --out is caught.
+_WORK = {
+    "simulate": ("ehss.simulate", "simulate"),
+    "tune": ("ehss.tuning", "tune"),
+    "robustness": ("ehss.uncertainty", "robustness_study"),
+    "frequency-response": ("ehss.analysis.frequency", "frequency_response"),
+    "identify": ("ehss.analysis.identify", "identify"),
+}
+
+
+@pytest.mark.parametrize("cmd", sorted(_WORK))
+def test_out_that_no_one_can_create_is_refused_before_any_work(cmd, monkeypatch, tmp_path,
+                                                                capsys):  # fmt: skip
+    """An --out below a regular file cannot be created by any user, root included."""
+    import importlib
+
+    from ehss.tuning import EXAMPLE
+
+    def work(*args, **kwargs):
+        raise AssertionError(f"{cmd} started its work before refusing --out")
+
+    monkeypatch.setattr(importlib.import_module(_WORK[cmd][0]), _WORK[cmd][1], work)
+    problem = tmp_path / "problem.toml"
+    problem.write_text(EXAMPLE)
+    record = Path(__file__).resolve().parents[1] / "examples" / "identification_record.csv"
+    argv = {
+        "simulate": ["simulate"],
+        "tune": ["tune", str(problem)],
+        "robustness": ["robustness", "--n", "2"],
+        "frequency-response": ["frequency-response", "--freqs", "10,20"],
+        "identify": ["identify", str(record), "--params", "mass"],
+    }[cmd]
+    afile = tmp_path / "afile"
+    afile.write_text("keep me")
+    assert main(argv + ["--out", str(afile / "out" / "deeper")]) == 2
+    one_line_error(capsys, "--out", "cannot be created", f"{str(afile)!r} is a file")
+    assert afile.read_text() == "keep me"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "problem.toml"]
 
 
 @pytest.mark.parametrize("fault", ["enospc", "ctrl-c"])

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from .common import build_controller, parse_sets
+from .common import build_controller, check_out_dir, parse_sets
 
 NAME = "frequency-response"
 
@@ -51,6 +51,7 @@ def run(args) -> int:
     from ..plant import Disturbance, plant_from_name
 
     t0 = time.perf_counter()
+    check_out_dir(args.out)
     omegas = parse_frequencies(args.freqs)
     phase_at = parse_frequencies(args.phase_at) if args.phase_at else [
         w for w in (1.0, 10.0, 100.0, 1000.0) if omegas[0] <= w <= omegas[-1]

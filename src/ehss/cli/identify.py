@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from .common import check_out_dir
+
 NAME = "identify"
 
 
@@ -41,6 +43,7 @@ def run(args) -> int:
     from ..plant import Disturbance, plant_from_name
 
     t0 = time.perf_counter()
+    check_out_dir(args.out)
     names = [n.strip() for n in args.params.split(",") if n.strip()]
     bounds = parse_bounds(args.bounds, names)
     record = load_record(args.record)
