@@ -1,7 +1,7 @@
 """Suite-wide setup: compile the numba kernels in a second process beside the tests.
 
 On a fresh clone numba compiles every kernel on first use (about 130 s on a machine like CI's,
-one core at a time), while the suite itself runs mostly on one core. So the session starts
+one core at a time), while the suite itself runs mostly on one core. So a test run starts
 ``python -m ehss.warmup`` (the same as ``ehss compile``) in the background: the kernels it
 finishes first are loaded from the on-disk cache by the tests instead of compiled again
 (numba writes its cache files atomically, so two processes compiling one kernel only

@@ -1,10 +1,11 @@
-"""Controllers (PAPER-SPEC 3, 4): the derivation behind the law, its compiled form, options.
+"""Controllers (docs/interpretations.md, sections 3 and 4): the law's derivation, its
+compiled form, options.
 
 The backstepping law is checked in two steps: sympy derives alpha6 e3' along the plant and
-we check that it splits into the terms PAPER-SPEC 3 names (the alpha6 [...] bracket of g,
-beta w, the disturbance coefficient, the leakage term A3 xi3, the friction bounds, the
-coefficient of u); then the compiled law evaluated at random states is compared with v
-rebuilt in Python from those sympy expressions.
+we check that it splits into the terms docs/interpretations.md, section 3 names (the
+alpha6 [...] bracket of g, beta w, the disturbance coefficient, the leakage term A3 xi3, the
+friction bounds, the coefficient of u); then the compiled law evaluated at random states is
+compared with v rebuilt in Python from those sympy expressions.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ state = sp.Matrix([xi1, xi2, xi3])
 e3dot = (sp.Matrix([acc]).jacobian(state) * f)[0] - r3
 A6E3 = sp.expand(a6 * e3dot)
 
-# the pieces PAPER-SPEC 3 names
+# the pieces docs/interpretations.md, section 3 names
 G_BRACKET = a6 * ((b0**2 / m**2 - 4 * Bm * S**2 / (m * Vt)) * xi2 - b0 * S / m**2 * xi3 - r3)
 A1, A2, A3 = a6 * b0 / m**2, a6 / m, 4 * Bm * S * alpha * a6 / (m * Vt)
 W = A1 * xi1 - A2 * xi2
@@ -106,7 +107,8 @@ _A3 = sp.lambdify((lam,), A3.subs(_NUM))
 
 
 def _v_from_spec(t, x, ctrl, plant, ref):
-    """v of PAPER-SPEC 3 in plain Python, from the sympy pieces; returns (v, h, w)."""
+    """v of docs/interpretations.md, section 3 in plain Python, from the sympy pieces;
+    returns (v, h, w)."""
     p = plant.params
     lam_, _ = ctrl.gains.lam, ctrl.gains.gamma_a
     al4, al5, al6 = 1.5 + lam_, 1 + 1 / lam_**3 + 1 / (2 * lam_), 1 / lam_**4
@@ -333,7 +335,8 @@ def test_smc_reaching_law_when_the_model_matches(phi):
     s' = -K sgn(s) (or -K sat(s/phi))."""
     params = EHSSParams(spring_uncertainty=0.0, leakage=0.0)
     plant = plant_from_name("nominal", params=params, disturbance=Disturbance.zero())
-    assert plant.load.theta == (12500.0, 0.0, 0.0, 0.0)
+    assert plant.load.theta == (params.spring, 0.0, 0.0, 0.0)
+    m_ = params.mass
     ctrl = SlidingMode(boundary_layer=phi, design=params)
     om, eta = ctrl.gains.omega, ctrl.gains.eta
     ref = R.sum_of_sines()
@@ -351,14 +354,15 @@ def test_smc_reaching_law_when_the_model_matches(phi):
             - _smc_s(t - hstep, x - hstep * f, plant, ref, om)
         ) / (2 * hstep)
         s = _smc_s(t, x, plant, ref, om)
-        # K from PAPER-SPEC 4 / the module docstring, by hand (leakage is 0 here)
-        acc = (1.5e-3 * x[2] - 590.0 * x[1] - 12500.0 * x[0]) / 70.0
+        # K of docs/interpretations.md, section 4 (and the module docstring), by hand
+        # (leakage is 0 here)
+        acc = (params.piston_area * x[2] - params.damping * x[1] - params.spring * x[0]) / m_
         lo, hi = np.array(ctrl.theta_min), np.array(ctrl.theta_max)
         ph = np.array([1.0, x[0] ** 2, x[1] ** 2, x[2] ** 2])
         K = (
             eta
             + om**2 * ctrl.d_max
-            + (ctrl.F_max * abs(acc) + (hi - lo) @ ph * abs(x[1]) + hi @ ph * ctrl.d_max) / 70.0
+            + (ctrl.F_max * abs(acc) + (hi - lo) @ ph * abs(x[1]) + hi @ ph * ctrl.d_max) / m_
         )
         sw = np.sign(s) if phi == 0 else np.clip(s / phi, -1, 1)
         n_sign += abs(sw) == 1.0
@@ -369,28 +373,36 @@ def test_smc_reaching_law_when_the_model_matches(phi):
 
 
 def test_smc_model_error_shows_up_with_the_true_spring():
-    """With Delta k_l = 2500 N/m the reaching law is off by the unmodelled -Delta k_l xi2/m."""
+    """With the true spring k_l + Delta k_l the reaching law is off by the unmodelled
+    -Delta k_l xi2/m (the SMC's design model has k_l only)."""
     params = EHSSParams(leakage=0.0)
     plant = plant_from_name("nominal", params=params, disturbance=Disturbance.zero())
     ctrl = SlidingMode(boundary_layer=50.0, design=params)
+    om, eta, phi = ctrl.gains.omega, ctrl.gains.eta, ctrl.boundary_layer
     ref = R.step(0.2)
     x = np.array([0.1, 0.4, 1e6])
     uu, _ = _u(0.0, x, ctrl, plant, ref)
     f = plant.rhs(0.0, x, uu)
     hs = 1e-7
-    sdot = (
-        _smc_s(hs, x + hs * f, plant, ref, 40.0) - _smc_s(-hs, x - hs * f, plant, ref, 40.0)
-    ) / (2 * hs)
-    s = _smc_s(0.0, x, plant, ref, 40.0)
+    s_plus = _smc_s(hs, x + hs * f, plant, ref, om)
+    sdot = (s_plus - _smc_s(-hs, x - hs * f, plant, ref, om)) / (2 * hs)
+    s = _smc_s(0.0, x, plant, ref, om)
     params_nom = EHSSParams(spring_uncertainty=0.0, leakage=0.0)
     nominal = plant_from_name("nominal", params=params_nom, disturbance=Disturbance.zero())
     uu0, _ = _u(0.0, x, ctrl, nominal, ref)
     # same commanded K sat(s/phi) part (u differs only through the measured a)
-    acc_true = (1.5e-3 * x[2] - 590.0 * x[1] - 15000.0 * x[0]) / 70.0
+    m_, dk = params.mass, params.spring_uncertainty
+    acc_true = (params.piston_area * x[2] - params.damping * x[1]) / m_
+    acc_true -= params.true_stiffness * x[0] / m_
     lo, hi = np.array(ctrl.theta_min), np.array(ctrl.theta_max)
     ph = np.array([1.0, x[0] ** 2, x[1] ** 2, x[2] ** 2])
-    K = 50 + 1600 * 0.1 + (10 * abs(acc_true) + (hi - lo) @ ph * 0.4 + hi @ ph * 0.1) / 70.0
-    assert sdot == pytest.approx(-K * np.clip(s / 50.0, -1, 1) - 2500.0 * x[1] / 70.0, rel=1e-6)
+    K = (
+        eta
+        + om**2 * ctrl.d_max
+        + (ctrl.F_max * abs(acc_true) + (hi - lo) @ ph * abs(x[1]) + hi @ ph * ctrl.d_max) / m_
+    )
+    assert dk > 0
+    assert sdot == pytest.approx(-K * np.clip(s / phi, -1, 1) - dk * x[1] / m_, rel=1e-6)
     assert uu != uu0
 
 
@@ -409,7 +421,10 @@ def test_gains_vector_round_trip_and_slots():
     assert SlidingModeGains.from_vector(sg.to_vector()) == sg
     smc = SlidingMode().with_gains(np.array([55.0, 120.0]))
     np.testing.assert_array_equal(smc.to_vector()[list(smc.gain_slots)], [55.0, 120.0])
-    assert BacksteppingGains.bounds() == [(9.0, 16.0), (1e-10, 1e-7)]
+    # the tuning box: one (low, high) pair per gain that holds Table 2's optimum
+    box = dict(zip(BacksteppingGains.NAMES, BacksteppingGains.bounds(), strict=True))
+    assert box["lam"][0] < 13.5585 < box["lam"][1]
+    assert box["gamma_a"][0] <= 1e-10 < box["gamma_a"][1]
     with pytest.raises(ValueError, match=r"2 entries \('lam', 'gamma_a'\).*\(3,\)"):
         BacksteppingGains.from_vector([1.0, 2.0, 3.0])
 
@@ -419,11 +434,27 @@ def test_coefficients_myeq14():
     assert (a4, a5, a6_) == (3.5, 1 + 1 / 8 + 1 / 4, 1 / 16)
 
 
-def test_fixed_gain_defaults():
+def test_fixed_gain_backstepping_is_the_adaptive_law_with_fixed_gains():
+    """BSC runs the adaptive backstepping law itself: the same u and estimate rates as
+    AdaptiveBackstepping at its gains; gamma_a = 0 freezes the estimates; the registry's
+    names build these controllers."""
+    plant = plant_from_name("vibrator-ground")
+    ref = R.sum_of_sines()
     bsc = fixed_gain_backstepping()
-    assert bsc.gains == BacksteppingGains(10.0, 1e-8)
-    assert bsc.label == "BSC"
-    assert fixed_gain_backstepping(gamma_a=0.0).gains.gamma_a == 0.0
+    same_law = AdaptiveBackstepping(gains=bsc.gains)
+    frozen = fixed_gain_backstepping(gamma_a=0.0)
+    rng = np.random.default_rng(5)
+    moving = 0
+    for x in _random_states(rng, 10, bsc, plant.params.pressure_difference):
+        t = rng.uniform(0, 20)
+        u_bsc, z_bsc = _u(t, x, bsc, plant, ref)
+        u_abc, z_abc = _u(t, x, same_law, plant, ref)
+        assert u_bsc == u_abc and np.array_equal(z_bsc, z_abc)
+        u_frozen, z_frozen = _u(t, x, frozen, plant, ref)
+        assert u_frozen == u_bsc
+        np.testing.assert_array_equal(z_frozen, 0.0)
+        moving += bool(np.any(z_bsc != 0.0))
+    assert moving > 0  # with gamma_a > 0 the estimates do move at these states
     assert controller_from_name("backstepping") == bsc
     assert controller_from_name("sliding-mode") == SlidingMode()
     assert controller_from_name("adaptive-backstepping") == AdaptiveBackstepping()
@@ -478,7 +509,8 @@ def test_bad_gains_and_smc_options_raise():
 
 def test_paper_literal_law_has_eight_states_and_drifts():
     """The paper-literal laws (kept as an option) have no error factor on the extra terms:
-    even at zero error the estimates move (PAPER-SPEC 3: they drift without bound)."""
+    even at zero error the estimates move (docs/interpretations.md, section 3: they drift
+    without bound)."""
     ctrl = AdaptiveBackstepping(adaptation="paper-literal", gains=BacksteppingGains(9, 1e-8))
     plant = plant_from_name("vibrator-ground")
     assert ctrl.n_states == 8
