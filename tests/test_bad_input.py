@@ -304,7 +304,7 @@ def test_config_values_of_the_wrong_type_name_field_type_and_value(toml, needles
 
 
 def test_unreachable_scheduler_is_one_line_after_the_timeout(tmp_path, capsys):
-    pytest.importorskip("distributed")
+    # dask.distributed is in the test extra (pyproject's [project.optional-dependencies])
     out = tmp_path / "r"
     argv = ["reproduce", "table2", "--quick", "--scheduler", "tcp://127.0.0.1:1",
             "--scheduler-timeout", "1", "--out", str(out)]  # fmt: skip

@@ -283,7 +283,7 @@ def test_linearised_open_loop_poles():
     real = poles[np.abs(poles.imag) < 1e-9].real
     cplx = poles[poles.imag > 1e-9]
     assert real.size == 1 and cplx.size == 1
-    # the spec rounds to one digit (measured -0.0278)
+    # docs/interpretations.md, section 1 rounds to one digit (the pole is at -0.0278)
     assert real[0] == pytest.approx(-0.03, abs=0.005)
     assert cplx[0].real == pytest.approx(-22.6, rel=0.02)
     assert cplx[0].imag == pytest.approx(532.0, rel=0.02)
