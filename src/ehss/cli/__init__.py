@@ -16,6 +16,7 @@ from . import (
     frequency_response,
     identify,
     list_experiments,
+    plant,
     reproduce,
     robustness,
     simulate,
@@ -35,6 +36,7 @@ COMMANDS = (
     list_experiments,
     frequency_response,
     identify,
+    plant,
 )
 
 

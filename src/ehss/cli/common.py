@@ -8,6 +8,8 @@ import math
 import sys
 from pathlib import Path
 
+from ..io import check_out_dir
+
 __all__ = [
     "build_controller",
     "check_out_dir",
@@ -84,26 +86,6 @@ def int_option(option: str, text, low: int) -> int:
 
 
 # ------------------------------------------------------------------------ --out
-def check_out_dir(path, option: str = "--out") -> Path:
-    """Refuse an output folder that is a file or cannot be written, before any work."""
-    import os
-
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"{option} must be a directory, got {str(out)!r}, which is a file")
-    probe = out
-    while not probe.exists():  # the nearest existing ancestor must be writable
-        probe = probe.parent
-    if not probe.is_dir():
-        raise ValueError(f"{option} {str(out)!r} cannot be created: {str(probe)!r} is a file")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise ValueError(
-            f"{option} {str(out)!r} is not writable (no write access to {str(probe)!r})"
-        )
-    return out
-
-
-# ------------------------------------------------------------------------ gains files
 def _reject_constant(name):
     raise ValueError(f"non-standard JSON constant {name!r} (strict JSON has no NaN/Infinity)")
 
@@ -211,6 +193,9 @@ def run_guarded(command, args) -> int:
     except ValueError as exc:
         print(f"ehss: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of stdout went away (``| head``): nothing to say
+        sys.stderr.close()
+        return 0
     except OSError as exc:  # a full disk, a folder that vanished: one line, nothing half-done
         what = f" ({exc.filename})" if exc.filename else ""
         print(

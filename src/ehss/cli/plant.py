@@ -10,11 +10,7 @@ the natural frequency over the stroke.
 
 from __future__ import annotations
 
-import sys
-import tomllib
-from pathlib import Path
-
-__all__ = ["add_parser", "run", "load_plant_file"]
+NAME = "plant"
 
 _ROWS = (  # key, label, unit, scale
     ("area_a_m2", "area A (cap side)", "cm^2", 1e4),
@@ -37,42 +33,15 @@ _ROWS = (  # key, label, unit, scale
 )  # fmt: skip
 
 
-def load_plant_file(path):
-    """The plant of the ``[plant]`` table of a TOML file, validated (ValueError names the
-    file and the problem)."""
-    from .valve_cylinder import ValveCylinder
-
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
-    except FileNotFoundError:
-        raise ValueError(f"plant file {str(path)!r} does not exist") from None
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"plant file {str(path)!r} is not valid TOML: {exc}") from None
-    except IsADirectoryError:
-        raise ValueError(f"plant file {str(path)!r} is a directory") from None
-    table = data.get("plant")
-    if not isinstance(table, dict):
-        raise ValueError(f"{str(path)!r} has no [plant] table")
-    model = table.get("model", "valve-cylinder")
-    if model != "valve-cylinder":
-        raise ValueError(f"{str(path)!r}: plant.model must be 'valve-cylinder', got {model!r}")
-    try:
-        return ValveCylinder.from_dict(table)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{str(path)!r}: {exc}") from None
-
-
 def add_parser(subparsers):
     p = subparsers.add_parser(
-        "plant",
+        NAME,
         help="derived quantities of an axis (natural frequency, speeds, forces)",
         description=__doc__.split("\n\n")[1],
     )
     p.add_argument("file", help="plant or problem file (.toml) with a [plant] table")
     p.add_argument("--json", action="store_true", help="print one strict JSON object")
     p.add_argument("--out", default=None, help="also write plant.json and a figure here")
-    p.set_defaults(func=run)
     return p
 
 
@@ -104,6 +73,7 @@ def _figure(plant, path) -> None:
 
 def run(args) -> int:
     from ..io import OutputSet, check_out_dir, dumps_strict
+    from ..plants import load_plant_file
 
     out = None if args.out is None else check_out_dir(args.out)
     plant = load_plant_file(args.file)
@@ -124,19 +94,3 @@ def run(args) -> int:
     print(f"{'3x rule (valve >= 3 x load)':<{width}}  {verdict}")
     return 0
 
-
-def main(argv=None) -> int:
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="ehss")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["plant", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except ValueError as exc:
-        print(f"ehss: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
