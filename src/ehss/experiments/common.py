@@ -7,7 +7,6 @@ import hashlib
 import json
 import math
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ import numpy as np
 from ..controllers.backstepping import coefficients
 from ..io import dumps_strict, write_json_atomic
 from ..plant import Disturbance, plant_from_name
+from ..provenance import git_revision  # noqa: F401  (the command line's import)
 from ..report import PAPER_OPTIMUM  # noqa: F401  (one copy: (lambda, gamma_a) of Table 2)
 from .registry import ExperimentSpec
 
@@ -33,17 +33,6 @@ COMPARE = (
 
 def _log(msg: str) -> None:
     print(f"[ehss {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
-
-
-def git_revision() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-            cwd=Path(__file__).resolve().parent,
-        )  # fmt: skip
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def make_plant(spec: ExperimentSpec):
@@ -90,6 +79,116 @@ def fingerprint(spec: ExperimentSpec, fields: tuple[str, ...], **extra) -> str:
     data.update(extra)
     text = dumps_strict(dict(sorted(data.items())), indent=None)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def tuning_problem_dict(spec: ExperimentSpec, controller: str, tune: dict, *,
+                        settings: dict | None = None) -> dict:  # fmt: skip
+    """The tuning problem (the table of ``ehss tune``, docs/tuning.md) of ``spec``: its plant,
+    disturbance [m/s], reference, Obj over ``t_final`` [s], the tuning Integrator and the ABC
+    budget and seed, for registered ``controller`` with fixed ``settings`` and the tuned
+    gains ``tune`` (``{gain: {"low", "high", "scale"}}``, in the order they are tuned).
+    ``examples/table2.toml`` is this table for Table 2's paper variant."""
+    integrator = {
+        "method": spec.tuning_method, "rtol": spec.tuning_rtol,
+        "max_steps": spec.tuning_max_steps, "h_max": spec.tuning_h_max,
+        "bdf_startup": spec.tuning_bdf_startup, "atol_scale": list(spec.tuning_atol_scale),
+    }  # fmt: skip
+    if math.isfinite(spec.tuning_max_step_rate):  # absent: off (the Integrator's default)
+        integrator["max_step_rate"] = spec.tuning_max_step_rate
+    return {
+        "plant": {"load": spec.plant},
+        "disturbance": {"offset": spec.disturbance},
+        "references": [{"r": spec.reference, "weight": 1.0}],
+        "controller": {"name": controller, "settings": dict(settings or {}), "tune": tune},
+        "objective": {"t_final": spec.t_final, "integrator": integrator},
+        "optimizer": {"method": "abc", "colony": spec.colony_size,
+                      "max_cycles": spec.max_cycles, "seed": spec.seed, "stream": 0,
+                      "updating": spec.updating},
+    }  # fmt: skip
+
+
+def tuning_problem(spec: ExperimentSpec, controller: str, tune: dict, *,
+                   settings: dict | None = None):  # fmt: skip
+    """:func:`tuning_problem_dict` validated into a :class:`~ehss.tuning.TuningProblem`."""
+    from ..tuning import problem_from_dict
+
+    d = tuning_problem_dict(spec, controller, tune, settings=settings)
+    return problem_from_dict(d, source=f"registry[{spec.key}]")
+
+
+def plan_runs(rep, spec: ExperimentSpec, folder: Path, label: str, problem, **extra) -> dict:
+    """The independent ABC runs of ``problem`` in ``folder``: run k draws from child k - 1
+    of ``SeedSequence(spec.seed)`` (the problem's ``optimizer.stream``). Returns
+    ``{"folder", "runs", "todo"}``: the runs saved before (reloaded on resume, keyed by k)
+    and ``(k, seed, fingerprint, problem of run k, checkpoint, resume)`` of each run still
+    to do. ``extra`` (the variant or controller) goes into each run's fingerprint."""
+    folder.mkdir(parents=True, exist_ok=True)
+    runs: dict[int, dict] = {}
+    todo = []
+    for k, seed in enumerate(np.random.SeedSequence(spec.seed).spawn(spec.n_runs), start=1):
+        name = f"{label} run {k}/{spec.n_runs}"
+        fp = fingerprint(spec, _TUNING_FIELDS, **extra, run=k)
+        saved = reload_run(rep, folder / f"run{k}.json", fp, name)
+        if saved is not None:
+            runs[k] = saved
+            continue
+        ckpt = checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, name)
+        run_problem = problem.with_optimizer(stream=k - 1)
+        todo.append((k, seed, fp, run_problem, ckpt, rep.resume and ckpt.exists()))
+    return {"folder": folder, "runs": runs, "todo": todo}
+
+
+def abc_run(problem, ckpt: Path, resume: bool, progress, kw) -> dict:
+    """One ABC run of ``problem`` on its nominal plant through :func:`ehss.tuning.solve`
+    (``Reproduction.independent_runs``; ``kw`` is :meth:`Reproduction.eval_kwargs`): the
+    result as a dict of plain values, the gains under ``"x"``, with its wall time [s]."""
+    from ..tuning import solve
+
+    tr = time.perf_counter()
+    res = solve(problem, [problem.plant], workers=kw.get("workers", 1), checkpoint=ckpt,
+                resume=resume, progress=progress)  # fmt: skip
+    return {
+        "objective": float(res.fun),
+        "x": [float(v) for v in res.x],
+        "nfev": int(res.nfev),
+        "nit": int(res.nit),
+        "n_failed": int(res.n_failed),
+        "n_abandoned": int(res.n_abandoned),  # trials stopped early (exact)
+        "n_cached": int(res.n_cached),  # repeated points answered from the memo (exact)
+        "stop_reason": str(res.stop_reason),
+        "history": [float(v) for v in res.history],
+        "wall_time_s": time.perf_counter() - tr,
+    }
+
+
+def checkpoint_for(rep, ckpt: Path, fp: str, name: str) -> Path:
+    """Keep ``ckpt`` only when resuming and it is readable and of this configuration.
+
+    Its fingerprint lives beside it (``run<k>.ckpt.json``), written before the solver
+    can write a new checkpoint, so a checkpoint never outlives a change of configuration.
+    """
+    side = ckpt.with_suffix(".json")
+    if ckpt.exists():
+        why = None
+        if rep.resume:
+            saved, why = _read_json(side)
+            if why is None and (not isinstance(saved, dict) or saved.get("fingerprint") != fp):
+                why = "written for another configuration (fingerprint differs)"
+            if why is None:
+                try:
+                    with np.load(ckpt, allow_pickle=False) as z:
+                        json.loads(str(z["meta"]))
+                        for key in z.files:
+                            z[key]
+                except Exception as exc:  # truncated zip, EOF, missing member: redo
+                    why = f"unreadable: {type(exc).__name__}: {exc}"
+            if why is not None:
+                _log(f"{name}: checkpoint {ckpt} is not reusable ({why}); "
+                     "redoing this run from the start")  # fmt: skip
+        if why is not None or not rep.resume:
+            ckpt.unlink()
+    _write_json(side, {"fingerprint": fp})
+    return ckpt
 
 
 def _read_json(path: Path):

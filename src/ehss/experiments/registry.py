@@ -391,10 +391,9 @@ def _typed(key: str, name: str, value, default):
 
 
 def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> ExperimentSpec:
-    """The spec of ``key`` with the quick budget and the config's overrides applied."""
-    from . import kinds  # noqa: F401  (registers the handlers)
-    from .handlers import HANDLERS
-
+    """The spec of ``key`` with the quick budget and the config's overrides applied (its
+    ``kind`` is checked against the registered handlers where it runs,
+    :meth:`ehss.experiments.runner.Reproduction.spec`)."""
     if key not in REGISTRY:
         raise ValueError(f"experiment must be one of {sorted(REGISTRY)}, got {key!r}")
     spec = REGISTRY[key]
@@ -404,8 +403,4 @@ def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> Exp
             if not hasattr(spec, name) or name in ("key", "kind"):
                 raise ValueError(f"[{section}] has no field {name!r}")
             changes[name] = _typed(section, name, value, getattr(spec, name))
-    if spec.kind not in HANDLERS:
-        raise ValueError(
-            f"{key}: ExperimentSpec.kind must be one of {sorted(HANDLERS)}, got {spec.kind!r}"
-        )
     return dataclasses.replace(spec, **changes)

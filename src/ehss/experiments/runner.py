@@ -26,8 +26,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .. import __version__
 from ..objective import Objective
+from ..provenance import git_revision, version
 from ..references import parse_reference
 from ..simulate import SimulationResult, simulate
 from . import kinds  # noqa: F401  (registers every experiment kind)
@@ -39,7 +39,6 @@ from .common import (
     _write_json,
     call,
     fingerprint,
-    git_revision,
     in_processes,
     make_plant,
     ultimate_bound,
@@ -166,7 +165,13 @@ class Reproduction:
 
     def spec(self, key: str) -> ExperimentSpec:
         if key not in self.specs:
-            self.specs[key] = resolve(key, quick=self.quick, config=self.config)
+            spec = resolve(key, quick=self.quick, config=self.config)
+            if spec.kind not in HANDLERS:
+                raise ValueError(
+                    f"{key}: ExperimentSpec.kind must be one of {sorted(HANDLERS)}, got "
+                    f"{spec.kind!r}"
+                )
+            self.specs[key] = spec
         return self.specs[key]
 
     def objective(self, spec: ExperimentSpec) -> Objective:
@@ -468,7 +473,7 @@ def _reproduce(
     rep.timings["total"] = time.perf_counter() - t_all
     provenance = {
         "package": "ehss",
-        "version": __version__,
+        "version": version(),
         "git_revision": git_revision(),
         "python": sys.version.split()[0],
         "quick": quick,

@@ -221,12 +221,10 @@ def _best_record(problem: TuningProblem, res, label: str) -> dict:
 
 
 def _provenance(problem: TuningProblem) -> dict:
-    from .. import __version__
-    from ..experiments.common import git_revision
+    from ..provenance import stamp
 
     o = problem.optimizer
-    return {"ehss version": __version__, "git revision": git_revision(),
-            "problem": problem.source, "optimizer": o.method, "seed": o.seed,
+    return {**stamp(), "problem": problem.source, "optimizer": o.method, "seed": o.seed,
             "stream": o.stream}  # fmt: skip
 
 

@@ -22,8 +22,8 @@ or, from a TOML file (docs/uncertainty.md, examples/uncertainty.toml)::
 from . import plots
 from .robustness import RobustnessResult, peak_rss_mib, robustness_study
 from .run import COST_METRICS, ScenarioResults, run_scenarios
-from .samplers import NAMED_CORNERS, SAMPLERS, corner_values, sample, unit_points
-from .scenarios import ScenarioSet, read_json
+from .samplers import NAMED_CORNERS, SAMPLERS, corner_values, draw, unit_points
+from .scenarios import ScenarioSet, read_json, sample
 from .sensitivity import SensitivityResult, rank_correlations, sensitivity, sobol_indices
 from .space import (
     DISTRIBUTIONS,
@@ -68,6 +68,7 @@ __all__ = [
     "apply",
     "corner_values",
     "cvar",
+    "draw",
     "ecdf",
     "failed",
     "get_value",

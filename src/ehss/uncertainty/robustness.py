@@ -332,7 +332,7 @@ def _join(a: str, b: str | None) -> str:
 
 
 def _report(stage, res, summary, sens, title, figure_list, provenance) -> None:
-    from .. import __version__
+    from ..provenance import version
     from ..report import write_report
 
     s = res.scenario_set
@@ -418,7 +418,7 @@ def _report(stage, res, summary, sens, title, figure_list, provenance) -> None:
                  "per-step state is kept: only the metrics and the envelopes on the Obj "
                  "grid."),
     })  # fmt: skip
-    prov = {"ehss version": __version__, "sampler": s.sampler, "seed": s.seed, "n": len(s)}
+    prov = {"ehss version": version(), "sampler": s.sampler, "seed": s.seed, "n": len(s)}
     prov.update(dict(provenance or {}))
     write_report(stage, title, sections, prov)
 

@@ -24,10 +24,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from .scenarios import ScenarioSet
 from .space import ParameterSpace
 
-__all__ = ["SAMPLERS", "NAMED_CORNERS", "sample", "unit_points", "corner_values"]
+__all__ = ["SAMPLERS", "NAMED_CORNERS", "draw", "unit_points", "corner_values"]
 
 SAMPLERS = ("mc", "lhs", "sobol", "saltelli", "corners")
 NAMED_CORNERS = ("all-low", "all-high", "nominal")
@@ -136,15 +135,10 @@ def corner_values(space: ParameterSpace, corners) -> tuple[np.ndarray, tuple[str
     return values, tuple(labels)
 
 
-def sample(
-    space: ParameterSpace,
-    sampler: str = "lhs",
-    n: int = 256,
-    seed: int | None = None,
-    *,
-    corners=None,
-) -> ScenarioSet:
-    """Draw a scenario set from ``space``.
+def draw(space: ParameterSpace, sampler: str = "lhs", n: int = 256, seed: int | None = None,
+         *, corners=None) -> tuple[np.ndarray, tuple[str, ...], dict, int | None]:  # fmt: skip
+    """The values of a draw from ``space`` (:func:`ehss.uncertainty.scenarios.sample` makes
+    them a :class:`~ehss.uncertainty.scenarios.ScenarioSet`).
 
     Parameters
     ----------
@@ -154,13 +148,16 @@ def sample(
         Number of scenarios (for ``saltelli`` the base size: n (k + 2) rows; ignored for
         ``corners``).
     seed : int or None
-        Seed of every random draw; None draws one and records it in the set.
+        Seed of every random draw; None draws one and records it.
     corners : "all", a name, a dict or a list of them
         Only for ``sampler="corners"`` (default ``"all"``).
 
     Returns
     -------
-    ScenarioSet
+    (values, labels, spec, seed)
+        ``values`` (rows x parameters) [SI units of each column], the scenario labels
+        (corners, else empty), the JSON-able spec that draws the set again, the seed used
+        (None for corners).
     """
     if not isinstance(space, ParameterSpace):
         raise ValueError(f"space must be a ParameterSpace, got {type(space).__name__}")
@@ -170,15 +167,10 @@ def sample(
     if sampler == "corners":
         values, labels = corner_values(space, corners)
         spec["corners"] = "all" if corners is None else corners
-        seed = None
-    else:
-        if corners is not None:
-            raise ValueError(f"corners are only for sampler='corners', not {sampler!r}")
-        n, seed = _check_n(n, sampler), _check_seed(seed)
-        values = space.ppf(unit_points(sampler, n, len(space), seed))
-        labels = ()
-        spec.update(n=n, seed=seed)
-    return ScenarioSet(
-        names=space.names, units=space.units, values=values, nominal_values=space.nominal,
-        sampler=sampler, seed=seed, spec=spec, labels=labels,
-    )  # fmt: skip
+        return values, labels, spec, None
+    if corners is not None:
+        raise ValueError(f"corners are only for sampler='corners', not {sampler!r}")
+    n, seed = _check_n(n, sampler), _check_seed(seed)
+    values = space.ppf(unit_points(sampler, n, len(space), seed))
+    spec.update(n=n, seed=seed)
+    return values, (), spec, seed

@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .space import apply
+from .samplers import draw
+from .space import ParameterSpace, apply
 
-__all__ = ["ScenarioSet", "read_json", "FORMAT"]
+__all__ = ["ScenarioSet", "sample", "read_json", "FORMAT"]
 
 FORMAT = "ehss.scenario-set/1"
 
@@ -141,9 +142,6 @@ class ScenarioSet:
 
         ``n`` defaults to this set's n (the base size for saltelli).
         """
-        from .samplers import sample
-        from .space import ParameterSpace
-
         if self.sampler not in ("mc", "lhs", "sobol", "saltelli"):
             raise ValueError(
                 f"fresh() needs a random sampler (mc, lhs, sobol, saltelli); this set is "
@@ -264,6 +262,17 @@ def _jsonable(obj):
     if isinstance(obj, float | np.floating | np.integer) and not isinstance(obj, bool):
         return _json_number(obj)
     return obj
+
+
+def sample(space: ParameterSpace, sampler: str = "lhs", n: int = 256,
+           seed: int | None = None, *, corners=None) -> ScenarioSet:  # fmt: skip
+    """Draw a scenario set from ``space`` (:func:`ehss.uncertainty.samplers.draw`: the
+    samplers, ``n`` and ``seed``, and the ``corners`` of ``sampler="corners"``)."""
+    values, labels, spec, seed = draw(space, sampler, n, seed, corners=corners)
+    return ScenarioSet(
+        names=space.names, units=space.units, values=values, nominal_values=space.nominal,
+        sampler=sampler, seed=seed, spec=spec, labels=labels,
+    )  # fmt: skip
 
 
 def read_json(path) -> tuple[ScenarioSet, dict]:

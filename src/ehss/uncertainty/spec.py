@@ -35,8 +35,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .samplers import NAMED_CORNERS, SAMPLERS, sample
-from .scenarios import ScenarioSet
+from .samplers import NAMED_CORNERS, SAMPLERS
+from .scenarios import ScenarioSet, sample
 from .space import (
     DISTRIBUTIONS,
     Discrete,

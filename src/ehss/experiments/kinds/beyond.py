@@ -4,27 +4,11 @@ so the figures and the comparison table set them against ABC-BSC, BSC and SMC.""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ...controllers import REGISTRY as CONTROLLERS
-from ...controllers import controller_from_name
-from ...optimize import bee_colony
-from ...references import parse_reference
-from ...tuning import ClosedLoopObjective
-from ..common import (
-    _TUNING_FIELDS,
-    _fmt,
-    _log,
-    _write_json,
-    fingerprint,
-    make_plant,
-    reload_run,
-    write_convergence,
-)
+from ..common import _fmt, _log, _write_json, abc_run, plan_runs, tuning_problem, write_convergence
 from ..handlers import RunSet, register_kind
-from .table2 import _checkpoint_for
 
 
 def runs(rep, key) -> RunSet:
@@ -33,8 +17,8 @@ def runs(rep, key) -> RunSet:
     plans = {name: _plan(rep, spec, name) for name in spec.tune_controllers}
     jobs, fps = {}, {}
     for name, plan in plans.items():
-        for k, seed, fp, ckpt, resume in plan["todo"]:
-            jobs[name, k] = (plan["func"], name, spec, seed, ckpt, resume)
+        for k, _seed, fp, problem, ckpt, resume in plan["todo"]:
+            jobs[name, k] = (problem, ckpt, resume)
             fps[name, k] = fp
 
     def finish(job, res):  # saved as each run ends
@@ -45,55 +29,32 @@ def runs(rep, key) -> RunSet:
         return {name: _summarize(name, plan) for name, plan in plans.items()}
 
     n = spec.n_runs * max(1, len(spec.tune_controllers))
-    return RunSet("beyond", _abc_run, jobs, finish, done, spec.expected_time_s / n)
+    return RunSet("beyond", abc_run, jobs, finish, done, spec.expected_time_s / n)
+
+
+def problem(spec, name: str):
+    """The Table 2 problem for registered controller ``name``: every gain tuned inside its
+    documented box, on its documented scale."""
+    gt = CONTROLLERS[name].gains_type
+    tune = {g: {"low": lo, "high": hi, "scale": sc}
+            for g, (lo, hi), sc in zip(gt.NAMES, gt.bounds(), gt.SCALES, strict=True)}  # fmt: skip
+    return tuning_problem(spec, name, tune)
 
 
 def _plan(rep, spec, name: str) -> dict:
-    """Controller ``name``'s objective, its saved runs and the runs still to do."""
+    """Controller ``name``'s saved runs and the runs still to do."""
     folder = rep.out / "beyond" / name
-    folder.mkdir(parents=True, exist_ok=True)
-    func = ClosedLoopObjective(
-        make_plant(spec), controller_from_name(name), parse_reference(spec.reference),
-        objective=rep.objective(spec),
-        integrator=spec.integrator(),
-    )  # fmt: skip
-    runs, todo = {}, []
-    for k, seed in enumerate(np.random.SeedSequence(spec.seed).spawn(spec.n_runs), start=1):
-        label = f"beyond[{name}] run {k}/{spec.n_runs}"
-        fp = fingerprint(spec, _TUNING_FIELDS, controller=name, run=k)
-        saved = reload_run(rep, folder / f"run{k}.json", fp, label)
-        if saved is not None:
-            runs[k] = saved
-            continue
-        ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, label)
-        todo.append((k, seed, fp, ckpt, rep.resume and ckpt.exists()))
-    return {"folder": folder, "func": func, "runs": runs, "todo": todo}
-
-
-def _abc_run(func, name, spec, seed, ckpt, resume, progress, kw) -> dict:
-    """One ABC run of controller ``name`` (``Reproduction.independent_runs``), with its
-    wall time [s]."""
-    gt = CONTROLLERS[name].gains_type
-    tr = time.perf_counter()
-    res = bee_colony(
-        func, gt.bounds(), colony_size=spec.colony_size, max_cycles=spec.max_cycles,
-        rng=np.random.default_rng(seed), updating=spec.updating, scale=gt.SCALES,
-        checkpoint=ckpt, resume=resume, progress=progress, **kw,
-    )  # fmt: skip
-    return {
-        "objective": float(res.fun),
-        "gains": dict(zip(gt.NAMES, (float(v) for v in res.x), strict=True)),
-        "nfev": int(res.nfev), "n_failed": int(res.n_failed),
-        "n_abandoned": int(res.n_abandoned), "n_cached": int(res.n_cached),
-        "stop_reason": str(res.stop_reason),
-        "history": [float(v) for v in res.history],
-        "wall_time_s": time.perf_counter() - tr,
-    }  # fmt: skip
+    return plan_runs(rep, spec, folder, f"beyond[{name}]", problem(spec, name), controller=name)
 
 
 def _finish_run(plan: dict, spec, name: str, k: int, fp: str, res: dict) -> dict:
     """Save run ``k`` of ``name`` (run<k>.json) and log it; returns the saved record."""
-    run = {"run": k, "fingerprint": fp, "controller": name, **res}
+    gt = CONTROLLERS[name].gains_type
+    res = dict(res)
+    res.pop("nit")
+    gains = dict(zip(gt.NAMES, res.pop("x"), strict=True))
+    run = {"run": k, "fingerprint": fp, "controller": name, "objective": res.pop("objective"),
+           "gains": gains, **res}  # fmt: skip
     _write_json(plan["folder"] / f"run{k}.json", run)
     _log(f"beyond[{name}] run {k}/{spec.n_runs}: Obj {run['objective']:.6f} at "
          f"{run['gains']} ({run['nfev']} evaluations, {run['n_failed']} failed, "

@@ -2,26 +2,18 @@
 
 from __future__ import annotations
 
-import json
-import time
 from pathlib import Path
 
 import numpy as np
 
 from ... import report
-from ...controllers import AdaptiveBackstepping
-from ...optimize import bee_colony
-from ...references import parse_reference
-from ...tuning import ClosedLoopObjective
 from ..common import (
-    _TUNING_FIELDS,
     _fmt,
     _log,
-    _read_json,
     _write_json,
-    fingerprint,
-    make_plant,
-    reload_run,
+    abc_run,
+    plan_runs,
+    tuning_problem,
     write_convergence,
 )
 from ..handlers import RunSet, register_kind
@@ -35,8 +27,8 @@ def runs(rep, key) -> RunSet:
     plans = {variant: _plan(rep, spec, variant) for variant in spec.variants}
     jobs, meta = {}, {}
     for variant, plan in plans.items():
-        for k, seed, fp, ckpt, resume in plan["todo"]:
-            jobs[variant, k] = (plan["func"], spec, seed, ckpt, resume)
+        for k, seed, fp, problem, ckpt, resume in plan["todo"]:
+            jobs[variant, k] = (problem, ckpt, resume)
             meta[variant, k] = (seed, fp)
 
     def finish(job, res):  # saved as each run ends
@@ -49,32 +41,24 @@ def runs(rep, key) -> RunSet:
         return {variant: _summarize(spec, variant, plan) for variant, plan in plans.items()}
 
     n = spec.n_runs * len(spec.variants)
-    return RunSet("table2", _abc_run, jobs, finish, done, spec.expected_time_s / n)
+    return RunSet("table2", abc_run, jobs, finish, done, spec.expected_time_s / n)
+
+
+def problem(spec: ExperimentSpec, variant: str):
+    """Table 2's tuning problem for ``variant`` (``examples/table2.toml`` is the paper
+    variant's at the registry's budget): lambda [1] on a linear scale, gamma_a [1] on a log
+    scale, in the spec's boxes."""
+    (lam_lo, lam_hi), (g_lo, g_hi) = spec.lam_bounds, spec.gamma_bounds
+    tune = {"lam": {"low": lam_lo, "high": lam_hi, "scale": "linear"},
+            "gamma_a": {"low": g_lo, "high": g_hi, "scale": "log"}}  # fmt: skip
+    return tuning_problem(spec, "adaptive-backstepping", tune, settings={"variant": variant})
 
 
 def _plan(rep, spec: ExperimentSpec, variant: str) -> dict:
-    """Variant ``variant``'s objective, its saved runs (on resume) and the runs still to do."""
+    """Variant ``variant``'s saved runs (on resume) and the runs still to do."""
     folder = rep.out / "table2" / variant
-    folder.mkdir(parents=True, exist_ok=True)
-    func = ClosedLoopObjective(
-        make_plant(spec), AdaptiveBackstepping(variant=variant), parse_reference(spec.reference),
-        objective=rep.objective(spec),
-        integrator=spec.integrator(),
-    )  # fmt: skip
-    seeds = np.random.SeedSequence(spec.seed).spawn(spec.n_runs)
-    runs: dict[int, dict] = {}
-    todo = []
-    for k, seed in enumerate(seeds, start=1):
-        done = folder / f"run{k}.json"
-        name = f"table2[{variant}] run {k}/{spec.n_runs}"
-        fp = fingerprint(spec, _TUNING_FIELDS, variant=variant, run=k)
-        saved = reload_run(rep, done, fp, name)
-        if saved is not None:
-            runs[k] = saved
-            continue
-        ckpt = _checkpoint_for(rep, folder / f"run{k}.ckpt.npz", fp, name)
-        todo.append((k, seed, fp, ckpt, rep.resume and ckpt.exists()))
-    return {"folder": folder, "func": func, "runs": runs, "todo": todo}
+    return plan_runs(rep, spec, folder, f"table2[{variant}]", problem(spec, variant),
+                     variant=variant)  # fmt: skip
 
 
 def _summarize(spec: ExperimentSpec, variant: str, plan: dict) -> dict:
@@ -104,39 +88,19 @@ def _summarize(spec: ExperimentSpec, variant: str, plan: dict) -> dict:
     return summary
 
 
-def _abc_run(func, spec: ExperimentSpec, seed, ckpt: Path, resume: bool, progress, kw) -> dict:
-    """One ABC run of Table 2 (``Reproduction.independent_runs``): the result as a dict,
-    with its wall time [s]."""
-    tr = time.perf_counter()
-    res = bee_colony(
-        func, [spec.lam_bounds, spec.gamma_bounds],
-        colony_size=spec.colony_size, max_cycles=spec.max_cycles,
-        rng=np.random.default_rng(seed), updating=spec.updating,
-        scale=("linear", "log"), checkpoint=ckpt, resume=resume, progress=progress, **kw,
-    )  # fmt: skip
-    return {
-        "objective": float(res.fun),
-        "lam": float(res.x[0]),
-        "gamma_a": float(res.x[1]),
-        "nfev": int(res.nfev),
-        "nit": int(res.nit),
-        "n_failed": int(res.n_failed),
-        "n_abandoned": int(res.n_abandoned),  # trials stopped early (exact)
-        "n_cached": int(res.n_cached),  # repeated points answered from the memo (exact)
-        "stop_reason": str(res.stop_reason),
-        "history": [float(v) for v in res.history],
-        "wall_time_s": time.perf_counter() - tr,
-    }
-
-
 def _finish_run(folder: Path, variant: str, spec: ExperimentSpec, k: int, seed, fp: str,
                 res: dict) -> dict:  # fmt: skip
     """Save run ``k`` (run<k>.json) and log it; returns the saved record."""
+    res = dict(res)
+    lam, gamma_a = res.pop("x")
     run = {
         "run": k,
         "fingerprint": fp,
         "seed_entropy": str(seed.entropy),
         "seed_spawn_key": list(seed.spawn_key),
+        "objective": res.pop("objective"),
+        "lam": lam,
+        "gamma_a": gamma_a,
         **res,
     }
     _write_json(folder / f"run{k}.json", run)
@@ -147,36 +111,6 @@ def _finish_run(folder: Path, variant: str, spec: ExperimentSpec, k: int, seed, 
         f"{run['wall_time_s']:.1f} s)"
     )
     return run
-
-
-def _checkpoint_for(rep, ckpt: Path, fp: str, name: str) -> Path:
-    """Keep ``ckpt`` only when resuming and it is readable and of this configuration.
-
-    Its fingerprint lives beside it (``run<k>.ckpt.json``), written before the solver
-    can write a new checkpoint, so a checkpoint never outlives a change of configuration.
-    """
-    side = ckpt.with_suffix(".json")
-    if ckpt.exists():
-        why = None
-        if rep.resume:
-            saved, why = _read_json(side)
-            if why is None and (not isinstance(saved, dict) or saved.get("fingerprint") != fp):
-                why = "written for another configuration (fingerprint differs)"
-            if why is None:
-                try:
-                    with np.load(ckpt, allow_pickle=False) as z:
-                        json.loads(str(z["meta"]))
-                        for key in z.files:
-                            z[key]
-                except Exception as exc:  # truncated zip, EOF, missing member: redo
-                    why = f"unreadable: {type(exc).__name__}: {exc}"
-            if why is not None:
-                _log(f"{name}: checkpoint {ckpt} is not reusable ({why}); "
-                     "redoing this run from the start")  # fmt: skip
-        if why is not None or not rep.resume:
-            ckpt.unlink()
-    _write_json(side, {"fingerprint": fp})
-    return ckpt
 
 
 def section(rep, produced):
