@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 
 from ehss import uncertainty as unc
-from ehss.cli import main, read_gains_file
+from ehss.cli import main
 from ehss.controllers import controller_from_name
 from ehss.objective import Objective
 from ehss.plant import Disturbance, plant_from_name
 from ehss.references import parse_reference
 from ehss.simulate import Integrator, simulate_batch
+from ehss.tuning import read_gains_file
 
 T_FINAL = 0.3
 SHORT = ["--t-final", str(T_FINAL)]

@@ -475,8 +475,8 @@ def test_table2_problem_uses_the_registry_objective_and_stream():
 
 
 def test_best_json_reads_back_through_the_robustness_gains_reader(tmp_path):
-    from ehss.cli import read_gains_file
     from ehss.controllers import controller_from_name
+    from ehss.tuning import read_gains_file
 
     p = problem_from_dict(small())
     best = tune(p.with_optimizer(max_cycles=1), tmp_path, log=lambda m: None)

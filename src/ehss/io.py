@@ -1,9 +1,12 @@
-"""Strict, atomic output files: one place for how the package writes to disk.
+"""Strict JSON and atomic output files: one place for how the package writes to disk.
 
-Every JSON file the package writes goes through :func:`write_json_atomic`: non-finite numbers
-become ``null`` (strict JSON, ``allow_nan=False``), numpy scalars and arrays become Python
-values, and the file is written to a unique temporary file in the same folder and renamed
-into place, so a reader (or a crash, Ctrl-C or a full disk) never sees half a file.
+Every JSON file the package writes goes through :func:`write_json_atomic` (or
+:func:`dumps_strict` where the text goes elsewhere): non-finite numbers become ``null``
+(strict JSON, ``allow_nan=False``), numpy scalars and arrays become Python values,
+dataclasses their fields, and the file is written to a unique temporary file in the same
+folder and renamed into place, so a reader (or a crash, Ctrl-C or a full disk) never sees
+half a file. Every JSON file the package reads goes through :func:`read_json_strict` (or
+:func:`loads_strict`), which refuses ``NaN`` and ``Infinity``.
 :class:`OutputSet` does the same for a group of files that belong together (a simulation
 folder): all are written to temporaries first and renamed only when every one succeeded,
 the summary last.
@@ -12,6 +15,7 @@ the summary last.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -21,13 +25,22 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["to_jsonable", "dumps_strict", "write_json_atomic", "atomic_path", "OutputSet"]
+__all__ = [
+    "to_jsonable",
+    "dumps_strict",
+    "loads_strict",
+    "read_json_strict",
+    "write_json_atomic",
+    "atomic_path",
+    "OutputSet",
+]
 
 
 def to_jsonable(obj):
-    """``obj`` as plain JSON types: non-finite floats -> None, numpy -> Python, tuples -> lists.
+    """``obj`` as plain JSON types: non-finite floats -> None, numpy -> Python, tuples -> lists,
+    a dataclass instance -> the dict of its fields.
 
-    Anything else that JSON cannot hold (a dataclass, a path) becomes its ``str``.
+    Anything else that JSON cannot hold (a path, a callable) becomes its ``str``.
     """
     if obj is None or isinstance(obj, bool | str):
         return obj
@@ -44,12 +57,55 @@ def to_jsonable(obj):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple | set | frozenset):
         return [to_jsonable(v) for v in obj]
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return to_jsonable(dataclasses.asdict(obj))
     return str(obj)
 
 
 def dumps_strict(data, *, indent: int | None = 2) -> str:
     """Strict JSON text of ``data`` (see :func:`to_jsonable`); never emits NaN or Infinity."""
     return json.dumps(to_jsonable(data), indent=indent, allow_nan=False)
+
+
+def _reject_constant(name):
+    raise ValueError(f"non-standard JSON constant {name!r} (strict JSON has no NaN/Infinity)")
+
+
+def loads_strict(text: str):
+    """Parse strict JSON text; ``NaN``, ``Infinity`` and ``-Infinity`` are errors.
+
+    Raises
+    ------
+    ValueError
+        ``json.JSONDecodeError`` (a ValueError) for text that is not JSON, a ValueError
+        naming the constant for a non-standard one.
+    """
+    return json.loads(text, parse_constant=_reject_constant)
+
+
+def read_json_strict(path, *, what: str = "the file", where: str | None = None):
+    """The strict JSON held by file ``path`` (see :func:`loads_strict`).
+
+    Raises
+    ------
+    ValueError
+        One line ``WHERE: cannot read WHAT: reason`` (missing, unreadable, not UTF-8) or
+        ``WHERE: not valid JSON: reason``; ``where`` defaults to the path.
+    """
+    path = Path(path)
+    where = str(path) if where is None else where
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValueError(f"{where}: cannot read {what}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{where}: cannot read {what}: not UTF-8 text: {exc}") from None
+    try:
+        return loads_strict(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{where}: not valid JSON: {exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
 
 
 def _temp_in(folder: Path, name: str) -> Path:
@@ -82,9 +138,10 @@ def atomic_path(path):
         raise
 
 
-def write_json_atomic(path, data) -> Path:
-    """Write ``data`` as strict JSON to ``path`` through a temporary file in the same folder."""
-    text = dumps_strict(data)
+def write_json_atomic(path, data, *, indent: int | None = 2) -> Path:
+    """Write ``data`` as strict JSON (:func:`dumps_strict`) to ``path`` through a temporary
+    file in the same folder."""
+    text = dumps_strict(data, indent=indent)
     with atomic_path(path) as tmp:
         tmp.write_text(text + "\n", encoding="utf-8")
     return Path(path)

@@ -25,14 +25,14 @@ feedforward F) closed around the plant linearised at rest
 from __future__ import annotations
 
 import csv
-import json
 import math
 import time
-from dataclasses import asdict, dataclass, field, is_dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..io import to_jsonable, write_json_atomic
 from ..plant import PAPER, EHSSParams, Plant
 from .linearize import equilibrium, jacobians
 
@@ -545,7 +545,7 @@ def write_frequency_response(
         ],  # fmt: skip
         "n_failed": int((~resp.success).sum()),
         "linear": None,
-        "settings": _jsonable({**resp.settings, **(settings or {})}),
+        "settings": to_jsonable({**resp.settings, **(settings or {})}),
     }
     if linear is not None:
         lbw = bandwidth(resp.omega, lin_db)
@@ -560,25 +560,8 @@ def write_frequency_response(
                 )
             ],  # fmt: skip
         }
-    text = json.dumps(summary, indent=2, allow_nan=False)
-    (out / "summary.json").write_text(text)
+    write_json_atomic(out / "summary.json", summary)
     from .plots import plot_bode
 
     plot_bode(resp, out / "bode.png", linear=linear, title=title)
     return summary
-
-
-def _jsonable(obj):
-    if is_dataclass(obj) and not isinstance(obj, type):
-        return _jsonable(asdict(obj))
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float | np.floating):
-        return _finite(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if obj is None or isinstance(obj, bool | int | str):
-        return obj
-    return str(obj)

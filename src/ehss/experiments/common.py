@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..controllers.backstepping import coefficients
-from ..io import dumps_strict, write_json_atomic
+from ..io import dumps_strict, loads_strict, write_json_atomic
 from ..plant import Disturbance, plant_from_name
 from ..provenance import git_revision  # noqa: F401  (the command line's import)
 from ..report import PAPER_OPTIMUM  # noqa: F401  (one copy: (lambda, gamma_a) of Table 2)
@@ -194,7 +194,7 @@ def checkpoint_for(rep, ckpt: Path, fp: str, name: str) -> Path:
 def _read_json(path: Path):
     """The JSON in ``path``, or (None, why) when it is missing, truncated or not JSON."""
     try:
-        return json.loads(path.read_text()), None
+        return loads_strict(path.read_text(encoding="utf-8")), None
     except (OSError, ValueError) as exc:
         return None, f"{type(exc).__name__}: {exc}"
 

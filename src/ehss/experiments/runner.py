@@ -18,7 +18,6 @@ reloaded.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -26,6 +25,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..io import read_json_strict
 from ..objective import Objective
 from ..provenance import git_revision, version
 from ..references import parse_reference
@@ -253,7 +253,7 @@ class Reproduction:
         """Best ABC gains of Table 2 for ``variant`` if run, else the paper's optimum."""
         path = self.out / "table2" / variant / "summary.json"
         if path.exists():
-            best = json.loads(path.read_text())["best"]
+            best = read_json_strict(path, what="Table 2's summary")["best"]
             return (best["lam"], best["gamma_a"]), f"ABC, Table 2 ({variant})"
         return PAPER_OPTIMUM, "the paper's optimum (Table 2 not run here)"
 

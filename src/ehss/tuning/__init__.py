@@ -1,9 +1,10 @@
 """Tuning: the optimizer adapter of a closed loop, problem files and ``ehss tune``."""
 
 from .adapter import ClosedLoopObjective
+from .gains import read_gains, read_gains_file
 from .problem import EXAMPLE, TuningProblem, load_problem, problem_from_dict, save_problem
 from .robust import RobustObjective, make_objective
-from .run import read_gains, solve, tune
+from .run import solve, tune
 
 __all__ = [
     "ClosedLoopObjective",
@@ -15,6 +16,7 @@ __all__ = [
     "save_problem",
     "make_objective",
     "read_gains",
+    "read_gains_file",
     "solve",
     "tune",
 ]

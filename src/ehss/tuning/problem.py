@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import json
 import math
 import tomllib
 from collections.abc import Mapping
@@ -71,6 +70,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io import loads_strict
 from ..objective import Objective
 from ..plant import Disturbance, EHSSParams, LoadModel, Plant, Sensors, Variation, nominal_load
 
@@ -680,14 +680,13 @@ def load_problem(path) -> TuningProblem:
     except OSError as exc:
         raise ValueError(f"{path}: cannot read the problem file: {exc.strerror}") from None
     try:
-        if path.suffix == ".json":
-            data = json.loads(raw.decode("utf-8"))
-        else:
-            data = tomllib.loads(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: not UTF-8 text: {exc}") from None
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        kind = "JSON" if path.suffix == ".json" else "TOML"
+    kind = "JSON" if path.suffix == ".json" else "TOML"
+    try:
+        data = loads_strict(text) if kind == "JSON" else tomllib.loads(text)
+    except ValueError as exc:  # TOMLDecodeError and JSONDecodeError are ValueErrors
         raise ValueError(f"{path}: not valid {kind}: {exc}") from None
     return problem_from_dict(data, source=str(path))
 

@@ -15,18 +15,17 @@
 from __future__ import annotations
 
 import csv
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..io import atomic_path, dumps_strict, write_json_atomic
+from ..io import atomic_path, dumps_strict, loads_strict, write_json_atomic
 from .problem import TuningProblem, save_problem
 from .robust import RobustObjective, make_objective
 
-__all__ = ["solve", "tune", "abc_budget", "read_gains", "controller_with", "oos_costs"]
+__all__ = ["solve", "tune", "abc_budget", "controller_with", "oos_costs"]
 
 
 def _rng(problem: TuningProblem) -> np.random.Generator:
@@ -149,40 +148,6 @@ def controller_with(problem: TuningProblem, x):
     return problem.controller.with_tunables(G)
 
 
-def read_gains(problem: TuningProblem, path):
-    """The controller of ``problem`` with the gains of a ``best.json`` (checked against it)."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read the gains file: {exc.strerror}") from None
-    except ValueError as exc:
-        raise ValueError(f"{path}: not valid JSON: {exc}") from None
-    if not isinstance(data, dict) or not isinstance(data.get("gains"), dict):
-        raise ValueError(f"{path}: expected a JSON object with 'controller' and 'gains'")
-    if data.get("controller") != problem.controller_name:
-        raise ValueError(
-            f"{path}: controller: the gains are for {data.get('controller')!r}, the problem "
-            f"{problem.source} tunes {problem.controller_name!r}"
-        )
-    names = problem.controller.tunable_names()
-    gains = data["gains"]
-    unknown = sorted(set(gains) - set(names))
-    if unknown:
-        raise ValueError(f"{path}: gains: unknown gain(s) {unknown} (valid: {list(names)})")
-    vec = problem.controller.tunable_vector()
-    for i, n in enumerate(names):
-        if n in gains:
-            v = gains[n]
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"{path}: gains.{n}: expected a finite number, got {v!r}")
-            vec[i] = float(v)
-    try:
-        return problem.controller.with_tunables(vec)
-    except ValueError as exc:
-        raise ValueError(f"{path}: gains: {exc}") from None
-
-
 def oos_costs(problem: TuningProblem, X, plants) -> np.ndarray:
     """(len(X), len(plants)) per-scenario cost of each gain row on ``plants``."""
     return RobustObjective(problem, plants).scenario_costs(np.atleast_2d(X))
@@ -239,11 +204,11 @@ def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=N
     out = Path(out)
     workers = problem.workers if workers is None else workers
     scheduler = problem.scheduler if scheduler is None else scheduler
-    resolved = json.loads(dumps_strict(problem.to_dict()))
+    resolved = loads_strict(dumps_strict(problem.to_dict()))
     saved = out / "problem.resolved.json"
     if resume and saved.exists():
         try:
-            old = json.loads(saved.read_text(encoding="utf-8"))
+            old = loads_strict(saved.read_text(encoding="utf-8"))
         except ValueError:
             old = None
         budget = ("max_cycles", "max_evals", "max_time")  # a longer budget may resume

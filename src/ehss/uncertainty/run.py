@@ -11,8 +11,6 @@ per-step or per-scenario time series is kept.
 
 from __future__ import annotations
 
-import json
-import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -20,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io import write_json_atomic
 from .plots import Envelope, envelope
 from .scenarios import ScenarioSet
 from .stats import summarize
@@ -147,9 +146,7 @@ class ScenarioResults:
             "metrics": self.scenario_set.to_csv(d / "metrics.csv", results=cols),
         }
         summary = {"wall_time_s": self.wall_time, "summary": self.summary()}
-        text = json.dumps(_strict(summary), indent=1, allow_nan=False)
-        (d / "summary.json").write_text(text)
-        paths["summary"] = d / "summary.json"
+        paths["summary"] = write_json_atomic(d / "summary.json", summary, indent=1)
         if self.envelopes is not None:
             env = {
                 "t_s": self.t_grid.tolist(),
@@ -158,20 +155,8 @@ class ScenarioResults:
                     for (c, r), sigs in self.envelopes.items()
                 },
             }
-            text = json.dumps(_strict(env), allow_nan=False)
-            (d / "envelopes.json").write_text(text)
-            paths["envelopes"] = d / "envelopes.json"
+            paths["envelopes"] = write_json_atomic(d / "envelopes.json", env, indent=None)
         return paths
-
-
-def _strict(obj):
-    if isinstance(obj, dict):
-        return {k: _strict(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_strict(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def _reference_label(ref, i) -> str:

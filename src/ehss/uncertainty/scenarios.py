@@ -7,7 +7,6 @@ differences between controllers are then differences of the controllers, not of 
 from __future__ import annotations
 
 import csv
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -15,26 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io import dumps_strict, loads_strict, read_json_strict, to_jsonable, write_json_atomic
 from .samplers import draw
 from .space import ParameterSpace, apply
 
 __all__ = ["ScenarioSet", "sample", "read_json", "FORMAT"]
 
 FORMAT = "ehss.scenario-set/1"
-
-
-def _reject_constant(name):
-    raise ValueError(f"non-standard JSON constant {name!r} (strict JSON has no NaN/Infinity)")
-
-
-def _json_number(v):
-    """float for JSON: None where not finite (a failed run's metric)."""
-    if isinstance(v, bool | str) or v is None:
-        return v
-    if isinstance(v, int | np.integer):
-        return int(v)
-    v = float(v)
-    return v if math.isfinite(v) else None
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,10 +75,7 @@ class ScenarioSet:
         if labels and len(labels) != values.shape[0]:
             raise ValueError(f"ScenarioSet.labels must be empty or {values.shape[0]} names")
         # Normalised through JSON once, so a saved and reloaded set compares equal.
-        try:
-            spec = json.loads(json.dumps(_jsonable(dict(self.spec)), allow_nan=False))
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"ScenarioSet.spec must be JSON-able: {exc}") from None
+        spec = loads_strict(dumps_strict(dict(self.spec), indent=None))
         object.__setattr__(self, "spec", spec)
         values.setflags(write=False)
         nominal.setflags(write=False)
@@ -186,9 +169,9 @@ class ScenarioSet:
             "units": list(self.units),
             "sampler": self.sampler,
             "seed": self.seed,
-            "nominal": [_json_number(v) for v in self.nominal_values],
+            "nominal": to_jsonable(self.nominal_values),
             "labels": list(self.labels),
-            "spec": _jsonable(self.spec),
+            "spec": to_jsonable(self.spec),
             "values": self.values.tolist(),
         }
         if results is not None:
@@ -216,16 +199,12 @@ class ScenarioSet:
                 raise ValueError(
                     f"results[{name!r}] has {len(col)} entries, the set has {len(self)} scenarios"
                 )
-            out[str(name)] = [_json_number(v) for v in col] if json_ready else col
+            out[str(name)] = to_jsonable(col) if json_ready else col
         return out
 
     def save(self, path, results: Mapping | None = None) -> Path:
         """Strict JSON (no NaN/Infinity: a non-finite result is null) with optional results."""
-        path = Path(path)
-        text = json.dumps(self.to_dict(results), indent=1, allow_nan=False)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-        return path
+        return write_json_atomic(path, self.to_dict(results), indent=1)
 
     @classmethod
     def load(cls, path) -> ScenarioSet:
@@ -254,16 +233,6 @@ class ScenarioSet:
         return path
 
 
-def _jsonable(obj):
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float | np.floating | np.integer) and not isinstance(obj, bool):
-        return _json_number(obj)
-    return obj
-
-
 def sample(space: ParameterSpace, sampler: str = "lhs", n: int = 256,
            seed: int | None = None, *, corners=None) -> ScenarioSet:  # fmt: skip
     """Draw a scenario set from ``space`` (:func:`ehss.uncertainty.samplers.draw`: the
@@ -281,11 +250,7 @@ def read_json(path) -> tuple[ScenarioSet, dict]:
     A null result (a failed run's metric) is read back as NaN, which the statistics of
     :mod:`ehss.uncertainty.stats` count as a failure, as they do +inf.
     """
-    path = Path(path)
-    try:
-        d = json.loads(path.read_text(), parse_constant=_reject_constant)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read a scenario set: {exc}") from None
+    d = read_json_strict(path, what="a scenario set")
     s = ScenarioSet.from_dict(d)
     results = {}
     for name, col in d.get("results", {}).items():
