@@ -17,70 +17,107 @@ TINY = {"all": {"t_final": 0.5, "n_runs": 2, "colony_size": 4, "max_cycles": 1,
                 "grid_lam": 2, "grid_gamma": 2, "tuning_max_steps": 3000}}  # fmt: skip
 
 
-@pytest.mark.parametrize("key", sorted(REGISTRY))
-def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
+def _check_table2(out, key, spec, html):
+    for variant in spec.variants:
+        s = json.loads((out / "table2" / variant / "summary.json").read_text())
+        assert len(s["runs"]) == 2
+        assert np.isfinite(s["best"]["objective"])
+        assert 9 <= s["best"]["lam"] <= 16 and 1e-10 <= s["best"]["gamma_a"] <= 1e-7
+        conv = np.loadtxt(out / "table2" / variant / "convergence.csv",
+                          delimiter=",", skiprows=1, ndmin=2)  # fmt: skip
+        assert conv.shape[1] == 3 and np.all(np.diff(conv[:, 1:], axis=0) <= 0)
+
+
+def _check_response(out, key, spec, html):
+    data = np.loadtxt(out / key / f"{key}.csv", delimiter=",", skiprows=1)
+    assert data.shape[0] == 501 and np.isfinite(data).all()
+    for f in (out / "sims").glob("*.npz"):
+        assert SimulationResult.load(f).t[-1] == pytest.approx(0.5)
+
+
+def _check_chattering(out, key, spec, html):
+    assert len(list((out / "chattering").glob("*.png"))) == 2
+    assert "sqrt(g^2 + delta^2)" in html
+
+
+def _check_adaptation(out, key, spec, html):
+    pngs = sorted((out / "adaptation").glob("beta_hat_*.png"))
+    assert [p.name for p in pngs] == ["beta_hat_certainty-equivalence.png", "beta_hat_paper.png"]
+    assert "theta_hat3(20)" in html
+
+
+def _check_beyond(out, key, spec, html):
+    from ehss.controllers import REGISTRY as CONTROLLERS
+
+    for name in spec.tune_controllers:
+        s = json.loads((out / "beyond" / name / "summary.json").read_text())
+        assert len(s["runs"]) == 2 and np.isfinite(s["best"]["objective"])
+        bounds = CONTROLLERS[name].gains_type.bounds()
+        for (lo, hi), v in zip(bounds, s["best"]["gains"].values(), strict=True):
+            assert lo <= v <= hi
+    assert "Beyond the paper" in html
+
+
+def _check_robustness(out, key, spec, html):
+    s = json.loads((out / "robustness" / "robustness.json").read_text())
+    assert s["n_scenarios"] == 8  # the quick budget
+    labels = set(s["evidence"]["robustness"]["step:0.2"])
+    assert {"ABC-BSC (paper)", "ABC-BSC (CE)", "BSC", "SMC", "PID", "ARC"} == labels
+    assert len(s["evidence"]["varying"]) == 4 and len(s["digital"]) == 12
+    assert "Ledger of the paper" in html
+    # its plants vary in time: the Integrator's h_max, not the tuning runs' 1 s
+    summary = json.loads((out / "robustness" / "constant" / "summary.json").read_text())
+    assert summary["integrator"]["h_max"] == Integrator().h_max < spec.tuning_h_max
+
+
+def _check_robust_tuning(out, key, spec, html):
+    for name in ("gains", "gains_k_o_epsilon"):
+        best = json.loads((out / "robust_tuning" / name / "best.json").read_text())
+        assert 9 <= best["gains"]["lam"] <= 16 and "out_of_sample" in best
+    assert "Robust tuning" in html
+
+
+def _check_landscape(out, key, spec, html):
+    grid = np.loadtxt(out / "landscape" / "paper.csv", delimiter=",", skiprows=1)
+    assert grid.shape == (4, 4)
+
+
+# What each experiment kind's output must show at the tiny budget: kind -> check(out folder,
+# registry key, resolved spec, report HTML).
+KIND_CHECKS = {
+    "table2": _check_table2,
+    "response": _check_response,
+    "chattering": _check_chattering,
+    "adaptation": _check_adaptation,
+    "beyond": _check_beyond,
+    "robustness": _check_robustness,
+    "robust-tuning": _check_robust_tuning,
+    "landscape": _check_landscape,
+}
+
+
+def test_every_registered_kind_has_an_output_check_and_a_registry_entry():
+    from ehss.experiments.handlers import HANDLERS
+
+    assert set(KIND_CHECKS) == set(HANDLERS)
+    assert {s.kind for s in REGISTRY.values()} == set(HANDLERS)
+
+
+@pytest.mark.parametrize("kind", sorted(KIND_CHECKS))
+def test_every_kind_runs_and_its_outputs_parse(kind, tmp_path):
+    """Every registry entry of ``kind`` at the tiny budget, in one reproduction."""
     from ehss.experiments import reproduce
 
-    html = reproduce([key], out=tmp_path, quick=True, config=TINY)
-    assert html.exists() and html.read_text().count("<img") >= 1
+    keys = [k for k, s in REGISTRY.items() if s.kind == kind]
+    html = reproduce(keys, out=tmp_path, quick=True, config=TINY)
+    assert html.exists() and html.read_text().count("<img") >= len(keys)
     prov = json.loads((tmp_path / "provenance.json").read_text())
-    assert prov["experiments"] == [key] and prov["version"]
+    assert sorted(prov["experiments"]) == sorted(keys) and prov["version"]
     cfg = json.loads((tmp_path / "config.json").read_text())
-    assert cfg[key]["t_final"] == 0.5
-    spec = REGISTRY[key]
-    if spec.kind == "table2":
-        for variant in spec.variants:
-            s = json.loads((tmp_path / "table2" / variant / "summary.json").read_text())
-            assert len(s["runs"]) == 2
-            assert np.isfinite(s["best"]["objective"])
-            assert 9 <= s["best"]["lam"] <= 16 and 1e-10 <= s["best"]["gamma_a"] <= 1e-7
-            conv = np.loadtxt(tmp_path / "table2" / variant / "convergence.csv",
-                              delimiter=",", skiprows=1, ndmin=2)  # fmt: skip
-            assert conv.shape[1] == 3 and np.all(np.diff(conv[:, 1:], axis=0) <= 0)
-    elif spec.kind == "response":
-        data = np.loadtxt(tmp_path / key / f"{key}.csv", delimiter=",", skiprows=1)
-        assert data.shape[0] == 501 and np.isfinite(data).all()
-        for f in (tmp_path / "sims").glob("*.npz"):
-            assert SimulationResult.load(f).t[-1] == pytest.approx(0.5)
-    elif spec.kind == "chattering":
-        assert len(list((tmp_path / "chattering").glob("*.png"))) == 2
-        assert "sqrt(g^2 + delta^2)" in html.read_text()
-    elif spec.kind == "adaptation":
-        pngs = sorted((tmp_path / "adaptation").glob("beta_hat_*.png"))
-        assert [p.name for p in pngs] == [
-            "beta_hat_certainty-equivalence.png",
-            "beta_hat_paper.png",
-        ]
-        assert "theta_hat3(20)" in html.read_text()
-    elif spec.kind == "beyond":
-        from ehss.controllers import REGISTRY as CONTROLLERS
-
-        for name in spec.tune_controllers:
-            s = json.loads((tmp_path / "beyond" / name / "summary.json").read_text())
-            assert len(s["runs"]) == 2 and np.isfinite(s["best"]["objective"])
-            bounds = CONTROLLERS[name].gains_type.bounds()
-            for (lo, hi), v in zip(bounds, s["best"]["gains"].values(), strict=True):
-                assert lo <= v <= hi
-        assert "Beyond the paper" in html.read_text()
-    elif spec.kind == "robustness":
-        s = json.loads((tmp_path / "robustness" / "robustness.json").read_text())
-        assert s["n_scenarios"] == 8  # the quick budget
-        labels = set(s["evidence"]["robustness"]["step:0.2"])
-        assert {"ABC-BSC (paper)", "ABC-BSC (CE)", "BSC", "SMC", "PID", "ARC"} == labels
-        assert len(s["evidence"]["varying"]) == 4 and len(s["digital"]) == 12
-        assert "Ledger of the paper" in html.read_text()
-        # its plants vary in time: the Integrator's h_max, not the tuning runs' 1 s
-        summary = json.loads((tmp_path / "robustness" / "constant" / "summary.json").read_text())
-        assert summary["integrator"]["h_max"] == Integrator().h_max < spec.tuning_h_max
-    elif spec.kind == "robust-tuning":
-        for name in ("gains", "gains_k_o_epsilon"):
-            best = json.loads((tmp_path / "robust_tuning" / name / "best.json").read_text())
-            assert 9 <= best["gains"]["lam"] <= 16 and "out_of_sample" in best
-        assert "Robust tuning" in html.read_text()
-    else:
-        assert spec.kind == "landscape"
-        grid = np.loadtxt(tmp_path / "landscape" / "paper.csv", delimiter=",", skiprows=1)
-        assert grid.shape == (4, 4)
+    text = html.read_text()
+    for key in keys:
+        assert cfg[key]["t_final"] == 0.5
+        KIND_CHECKS[kind](tmp_path, key, resolve(key, quick=True, config=TINY), text)
 
 
 def _toml(config: dict) -> str:

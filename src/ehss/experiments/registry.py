@@ -14,30 +14,38 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..controllers.backstepping import BacksteppingGains
+from ..controllers import REGISTRY as CONTROLLERS
+from ..controllers.backstepping import VARIANTS, BacksteppingGains
 
 __all__ = ["ExperimentSpec", "REGISTRY", "resolve", "load_config", "QUICK"]
 
 
-# The controllers a figure can compare.
-# The controllers the figures compare: label -> (registered controller name, its settings,
-# where its gains come from). Gains: "table2" = the Table 2 best of each variant (one
-# entry per variant), "beyond" = the ABC tuning of the `beyond` experiment, None = the
-# controller's own defaults. ``controller_settings`` in a spec (or a TOML override)
-# changes the settings per label.
-COMPARED = {
-    "ABC-BSC": ("adaptive-backstepping", {}, "table2"),
-    "BSC": ("backstepping", {}, None),  # lambda = 10, gamma_a = 1e-8 (PAPER-SPEC 3)
-    "SMC": ("sliding-mode", {"sample_period": 1e-4}, None),  # ZOH 1e-4 s (PAPER-SPEC 4)
-    "PID": ("pid", {}, "beyond"),
-    "ARC": ("adaptive-robust", {}, "beyond"),
-}
+# The controllers the `beyond` experiment tunes by ABC on the Table 2 problem (its default
+# ``tune_controllers``); the figures compare them with those gains.
+BEYOND_CONTROLLERS = ("pid", "adaptive-robust")
+# Settings the figures give a compared controller over its defaults: the sliding-mode law
+# as a digital loop, zero-order hold at 1e-4 s (docs/interpretations.md, section 4).
+COMPARED_SETTINGS = {"sliding-mode": {"sample_period": 1e-4}}
 
 
-def _variants() -> tuple[str, ...]:
-    from ..controllers.backstepping import VARIANTS
+def _compared() -> dict:
+    """Every registered controller under its figure label (its ``label`` default): label ->
+    (registered name, its settings, where its gains come from). Gains: "table2" = the Table 2
+    best of each variant (one entry per variant) for the adaptive backstepping law,
+    "beyond" = the ABC tuning of the `beyond` experiment, None = the controller's own
+    defaults (the backstepping law's lambda = 10, gamma_a = 1e-8, docs/interpretations.md,
+    section 3)."""
+    out = {}
+    for name, cls in CONTROLLERS.items():
+        source = "table2" if name == "adaptive-backstepping" else None
+        source = "beyond" if name in BEYOND_CONTROLLERS else source
+        out[cls.label] = (name, dict(COMPARED_SETTINGS.get(name, {})), source)
+    return out
 
-    return VARIANTS
+
+# The controllers a figure can compare (``controller_settings`` in a spec, or a TOML
+# override, changes the settings per label).
+COMPARED = _compared()
 
 
 # +-20 % over m_t, B, P_s, the load coefficients and the leakage coefficients (the
@@ -69,7 +77,7 @@ class ExperimentSpec:
     reference: str = "step:0.2"
     disturbance: float = 0.1  # d [m/s]
     variants: tuple[str, ...] = ("paper", "certainty-equivalence")
-    controllers: tuple[str, ...] = ("ABC-BSC", "BSC", "SMC", "PID", "ARC")
+    controllers: tuple[str, ...] = tuple(COMPARED)
     panel: str = "output"  # what the paper's figure shows: "output" or "control"
     # Table 2 / ABC settings.
     n_runs: int = 8
@@ -126,7 +134,7 @@ class ExperimentSpec:
     # Settings per compared label (over COMPARED's), e.g. {"SMC": {"sample_period": 1e-3}}.
     controller_settings: dict = field(default_factory=dict)
     # Registered controllers the `beyond` experiment tunes by ABC on the Table 2 problem.
-    tune_controllers: tuple[str, ...] = ("pid", "adaptive-robust")
+    tune_controllers: tuple[str, ...] = BEYOND_CONTROLLERS
     # Robustness: the [uncertainty] table (ehss.uncertainty.spec), its size, the references
     # and the sample periods [s] of the digital study.
     uncertainty: dict = field(default_factory=lambda: dict(ROBUSTNESS_UNCERTAINTY))
@@ -157,10 +165,8 @@ class ExperimentSpec:
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"{self.key}.{name} must satisfy low < high, got ({lo}, {hi})")
-        from ..controllers import REGISTRY as CONTROLLERS
-
         for name, known in (
-            ("controllers", tuple(COMPARED)), ("variants", _variants()),
+            ("controllers", tuple(COMPARED)), ("variants", VARIANTS),
             ("tune_controllers", tuple(CONTROLLERS)),
         ):  # fmt: skip
             unknown = [c for c in getattr(self, name) if c not in known]
