@@ -12,20 +12,22 @@ script) and the largest relative difference of a run's best Obj from the first's
 
 Configurations (``--configs``):
 
-- ``before``: the 2026-12-15 tuning integrator (SDIRK, 20 000-step budget, no step-rate
-  check);
-- ``sdirk``: SDIRK from t = 0 with the chattering recogniser (``tuning_max_step_rate``) and
-  the former ``h_max`` of 0.05 s: the tuning integrator of the first 2026-12-17 session;
-- ``prev``: the tuning integrator until 2026-12-21: ``auto``, i.e. SDIRK after its 10 ms
-  BDF start-up (``Integrator.bdf_startup``) for the paper variant and BDF (box-constrained
-  Newton) for the certainty-equivalence reading, with the recogniser and ``h_max`` 0.2 s;
+- ``before``: SDIRK from t = 0 with the 20 000-step budget, ``h_max`` 0.05 s and no
+  step-rate check;
+- ``sdirk``: ``before`` with the chattering recogniser (``tuning_max_step_rate``);
+- ``prev``: ``auto``, i.e. SDIRK after its 10 ms BDF start-up (``Integrator.bdf_startup``)
+  for the paper variant and BDF (box-constrained Newton) for the certainty-equivalence
+  reading, with the recogniser and ``h_max`` 0.2 s;
 - ``now``: the registry's ``spec.integrator()``: ``prev`` with ``h_max`` 1 s
-  (``tuning_h_max``), a 0.2 s BDF start-up (``tuning_bdf_startup``; 0.1 s before the second
-  2026-12-22 session) and the pressure's absolute tolerance at rtol x 1e7 Pa
-  (``tuning_atol_scale``);
+  (``tuning_h_max``), a 0.2 s BDF start-up (``tuning_bdf_startup``) and the pressure's
+  absolute tolerance at rtol x 1e7 Pa (``tuning_atol_scale``);
 - ``bdf``: BDF for both variants (docs/numerics.md says why not for the paper variant);
 - ``now-nomemo``: ``now`` with the optimizer's memo of repeated points off
   (``bee_colony(memoize=False)``; every other configuration runs with it, the default).
+
+Each run is the registry's ABC call (``ehss.experiments.kinds.table2.problem`` through
+``ehss.tuning.solve`` uses the same ``bee_colony`` arguments), here with the integrator
+swapped and the memo switchable.
 """
 
 from __future__ import annotations

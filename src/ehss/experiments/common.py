@@ -40,7 +40,8 @@ def make_plant(spec: ExperimentSpec):
 
 
 def ultimate_bound(lam: float, d_max: float) -> float:
-    """The Theorem's ||e||^2 <= d_max^2 / (lambda sigma_min(Phi Phi^T)) [PAPER-SPEC 3].
+    """The Theorem's ||e||^2 <= d_max^2 / (lambda sigma_min(Phi Phi^T)) [m^2]
+    (docs/interpretations.md, section 3).
 
     Phi is the matrix of MyEq phi2 with (alpha1, alpha2, alpha3) = (alpha4, alpha5, alpha6).
     """

@@ -108,25 +108,17 @@ class ExperimentSpec:
     # The robustness study, whose plants vary in time, keeps the Integrator's default.
     tuning_h_max: float = 1.0
     # SDIRK's BDF start-up in the tuning runs [s] (Integrator.bdf_startup, default 0.01 s).
-    # Table 2 sets 0.1 s: the adaptive backstepping law after its first 10 ms costs SDIRK
-    # about 1 350 RHS evaluations up to 0.1 s against BDF's 460 at lambda = 16, and the Hopf
-    # chattering that BDF would damp sets in after 0.35 s (measured over 80 + 120 candidates:
-    # 0.93x per candidate, statuses unchanged but at the Hopf boundary lambda 12.6-12.9,
-    # where the tolerance itself decides; Obj within 1.6e-7 of SDIRK at rtol 1e-9). PID and
-    # the adaptive robust law keep 10 ms (ARC 1.18x the time with 0.1 s; docs/numerics.md).
-    # Since the second 2026-12-22 session Table 2 sets 0.2 s: with its pressure tolerance
-    # (below) BDF's 0.1-0.2 s costs less than SDIRK's, the benchmark's smooth candidates'
-    # median 1.053 -> 0.945 ms, the Obj within 5.0e-7 of the 0.1 s start-up over 235 of 300
-    # candidates; 14 of the 300 change status, all at the two tolerance-decided boundaries
-    # (lambda 10.9-11.1, where the tight reference is smooth, and 12.3-12.9, where it
-    # chatters; docs/numerics.md).
+    # Table 2 sets 0.2 s: the adaptive backstepping law's start-up costs SDIRK more RHS
+    # evaluations than BDF, and with Table 2's pressure tolerance (below) BDF up to 0.2 s
+    # is the cheaper, its Obj within 5.0e-7 of a 0.1 s start-up; the candidates that change
+    # status lie at the two tolerance-decided boundaries (lambda 10.9-11.1 and 12.3-12.9).
+    # PID and the adaptive robust law keep 10 ms (docs/numerics.md, section 'Step control').
     tuning_bdf_startup: float = 0.01
     # Absolute-tolerance magnitudes of the tuning runs (Integrator.atol_scale: xi1 [m], xi2
     # [m/s], xi3 [Pa]; atol = rtol x scale). Table 2 sets the pressure's to 1e7 Pa (a third
     # of P_d) instead of 1e6: the load pressure dominates the error norm where the start-up
-    # spends its steps (5.26-5.5 ms at lambda = 16), and there 0.86x the RHS evaluations
-    # over the benchmark's smooth candidates, the Obj within 5.1e-7 of SDIRK at rtol 1e-9
-    # (1.8e-7 with 1e6; docs/numerics.md, second session of 2026-12-22).
+    # spends its steps, so 1e7 Pa saves RHS evaluations there, the Obj within 5.1e-7 of
+    # SDIRK at rtol 1e-9 (docs/numerics.md).
     tuning_atol_scale: tuple[float, float, float] = (0.01, 0.1, 1e6)
     # Landscape grid.
     grid_lam: int = 15
@@ -144,8 +136,8 @@ class ExperimentSpec:
     # ~25 000 steps when the plant is perturbed; a chattering one is cut here (and says so).
     robust_max_steps: int = 50000
     # The chattering recogniser is off there (inf): a loop that chatters for a while and
-    # settles is a completed run of the study, as it was before the recogniser (with it at
-    # 20 000/s one ABC-BSC (paper) step scenario of 256 is cut, measured 2026-12-17).
+    # settles is a completed run of the study (at 20 000 steps/s one ABC-BSC (paper) step
+    # scenario of 256 would be cut).
     robust_max_step_rate: float = math.inf
     digital_periods: tuple[float, ...] = (1e-4, 1e-3)
     # Robust tuning: sample period [s] of the tuned digital loop, out-of-sample set size.
@@ -232,10 +224,9 @@ _TABLE2_PAPER = {
     "lam": [13.5585, 13.5580, 13.5583, 13.5585, 13.5580, 13.5585, 13.5581, 13.5589],
 }
 
-# expected_time_s: wall time measured in full `ehss reproduce` runs on the 2-core development
-# machine on 2026-12-17 (last run, kernels compiled: total 539 s; Table 2 109 s, beyond 47 s,
-# robustness 168-193 s, robust-tuning 128-148 s), rounded up; compile time (first run only,
-# about 45-55 s) excluded.
+# expected_time_s: the wall time of a full `ehss reproduce` on a 2-core machine with the
+# kernels compiled, rounded up (compile time, about 45-55 s on the first run only, excluded);
+# it orders the shared pool of independent runs (longest first).
 REGISTRY: dict[str, ExperimentSpec] = {
     s.key: s
     for s in (
@@ -275,13 +266,13 @@ REGISTRY: dict[str, ExperimentSpec] = {
             title="Output, r = 0.05 sin t m", expected_time_s=5.0,
         ),
         ExperimentSpec(
-            key="adaptation", kind="adaptation", paper_ref="(PAPER-SPEC 3)",
+            key="adaptation", kind="adaptation", paper_ref="(docs/interpretations.md, section 3)",
             title="What adaptation does: scalar gain vs normalised regressor",
             reference="step:0.2", variants=("paper", "certainty-equivalence"),
             expected_time_s=2.0,
         ),
         ExperimentSpec(
-            key="chattering", kind="chattering", paper_ref="(PAPER-SPEC 8)",
+            key="chattering", kind="chattering", paper_ref="(docs/interpretations.md, section 8)",
             title="The paper variant's chattering, its cause (|g| in M) and a smooth bound",
             variants=("paper",), expected_time_s=15.0,
             paper_values={"cases": [["sine:0.05", 13.5585], ["step:0.2", 12.0]]},
@@ -359,7 +350,7 @@ def _typed(key: str, name: str, value, default):
     def fail(expected):
         return ValueError(f"[{key}] {name} must be {expected}, got {value!r}")
 
-    if isinstance(default, bool):  # pragma: no cover - no bool fields today
+    if isinstance(default, bool):  # pragma: no cover - no bool field yet
         if not isinstance(value, bool):
             raise fail("true or false")
         return value

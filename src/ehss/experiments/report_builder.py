@@ -10,7 +10,7 @@ from .registry import REGISTRY
 
 __all__ = ["build_report", "INTERPRETATIONS"]
 
-# (paper equation, what the paper says, what we do) -- PAPER-SPEC sections 1-7.
+# (paper equation, what the paper says, what we do) -- docs/interpretations.md, sections 1-7.
 INTERPRETATIONS = (
     ("Table 1", "gamma in s^-1", "gamma in 1/A (gamma|u| must be dimensionless)"),
     (
@@ -117,7 +117,7 @@ def build_report(rep, produced: dict, provenance: dict):
     if ledger_section is not None:
         sections.append(ledger_section)
     sections.append({
-        "title": "Interpretations of the paper (PAPER-SPEC) behind every difference",
+        "title": "Interpretations of the paper (docs/interpretations.md) behind every difference",
         "body": "Each row names a gap of the paper and how this package resolves it.",
         "figures": [],
         "tables": [{"caption": "Spec interpretations", "header": ["paper", "says", "we do"],

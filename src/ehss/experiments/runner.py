@@ -130,9 +130,8 @@ def default_run_workers(quick: bool) -> int:
     get by default: the cores this process may use, or 1 with ``quick`` (a smoke test's runs
     take less than the processes' start).
 
-    At the paper's budget on two cores, 2026-12-18: all of Table 2 279.8 s with two processes
-    against 322.0 s in one (0.87x; paper variant 0.85x, certainty-equivalence 0.91x),
-    ``beyond`` 131.1 s against 186.7 s (0.70x); the same results (docs/numerics.md).
+    Processes, each with its share of the cores as numba threads, scale better than threads
+    in one batch, with the same results (docs/numerics.md).
     """
     return 1 if quick else usable_cores()
 
@@ -336,7 +335,7 @@ class Reproduction:
         reproduction does not have yet, in ``run_workers`` processes side by side
         (:func:`~.common.in_processes`), each saved as it finishes; later
         :meth:`simulation` calls find them. One process, or fewer than two runs to do: nothing
-        here (the kinds simulate them one after the other as before). Each run is the same
+        here (the kinds simulate them one after the other). Each run is the same
         computation either way (the single-run kernels do not use threads)."""
         if self.run_workers <= 1:
             return

@@ -11,7 +11,8 @@ __all__ = ["ClosedLoopObjective"]
 
 
 class ClosedLoopObjective:
-    """Vectorized objective for the optimizer: ``f(X) -> Obj`` for rows X = (lambda, gamma_a).
+    """Vectorized objective for the optimizer: ``f(X) -> Obj`` for rows X of the controller's
+    gains (``controller.gains_type.NAMES`` order, in their units).
 
     Calls :func:`ehss.simulate.simulate_batch` once per batch; failed candidates score +inf.
     Picklable (plain dataclasses inside), so it also runs on process pools and Dask workers.
@@ -69,8 +70,9 @@ class ClosedLoopObjective:
 
         Parameters
         ----------
-        X : array (n, 2) or (2,)
-            Gain rows (lambda [1/s], gamma_a [1]); a single row gives a float.
+        X : array (n, n_gains) or (n_gains,)
+            Gain rows (the controller's gains in ``gains_type.NAMES`` order, in their units);
+            a single row gives a float.
         caps : array (n,) or float
             Objective caps [m^2 + A^2]; ``inf`` for none. A run stops once its partial Obj
             reaches its cap and reports that partial sum (status "abandoned").

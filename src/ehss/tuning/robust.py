@@ -14,6 +14,7 @@ import numpy as np
 from ..objective import METRIC_INDEX
 from ..simulate import simulate_batch
 from .adapter import ClosedLoopObjective
+from .problem import SETTLING_BAND
 
 __all__ = ["RobustObjective", "make_objective", "run_costs", "grid_metrics"]
 
@@ -33,7 +34,8 @@ def grid_metrics(t, x_grid, r_grid, r_final: float) -> dict:
 
     ITAE = sum_{k>=1} t_k |e1(t_k)| dt (rectangle rule, like the kernels' ISE/IAE);
     overshoot = max(0, max_k sign(r_f) (xi1_k - r_f)) / |r_f|; settling time = the last grid
-    time at which |e1| > 2 % |r_f| (0 if never). Rows with NaN samples (a failure) give NaN.
+    time at which |e1| > SETTLING_BAND |r_f| (2 %; 0 if never). Rows with NaN samples (a
+    failure) give NaN.
     """
     dt = t[1] - t[0]
     e = x_grid - r_grid[None, :]
@@ -42,7 +44,7 @@ def grid_metrics(t, x_grid, r_grid, r_final: float) -> dict:
     if r_final != 0.0:
         s = np.sign(r_final)
         over = np.maximum(0.0, np.max(s * (x_grid - r_final), axis=1)) / abs(r_final)
-        outside = np.abs(x_grid - r_final) > 0.02 * abs(r_final)
+        outside = np.abs(x_grid - r_final) > SETTLING_BAND * abs(r_final)
         last = np.where(outside.any(axis=1), x_grid.shape[1] - 1 - np.argmax(outside[:, ::-1],
                         axis=1), -1)  # fmt: skip
         settle = np.where(last < 0, 0.0, t[np.clip(last, 0, None)])

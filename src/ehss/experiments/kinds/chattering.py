@@ -1,4 +1,5 @@
-"""PAPER-SPEC 8's chattering, its cause (|g| in M) and the smooth bound."""
+"""The paper variant's chattering (docs/interpretations.md, section 8), its cause (|g| in M)
+and the smooth bound."""
 
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ def plan(rep, key) -> list:
 
 
 def run(rep, key) -> dict:
-    """PAPER-SPEC 8's chattering cases with |g|, sqrt(g^2 + 1) and no g in M."""
+    """The chattering cases of docs/interpretations.md, section 8, with |g|, sqrt(g^2 + 1) and
+    no g in M."""
     out = {}
     for ref, lam, g_bound, case, label, ctrl in _cases(rep, key):
         res = rep.simulation(case, label, ctrl)
