@@ -7,6 +7,7 @@ import dataclasses
 import json
 import logging
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 
 from ehss.cli import main
+from ehss.experiments import resolve
 from ehss.objective import Objective
 from ehss.tuning import (
     RobustObjective,
@@ -102,6 +104,23 @@ def test_table2_example_matches_the_registry_spec():
     assert p.plant.disturbance.offset == spec.disturbance
     # the design model is the plant's nominal constants
     assert p.controller.design == p.plant.params
+    # the registry tunes this very problem (its run k is stream k - 1)
+    from ehss.experiments.kinds import table2
+
+    assert table2.problem(resolve("table2"), "paper") == p
+    assert table2.problem(resolve("table2"), "certainty-equivalence") != p
+
+
+def test_beyond_tunes_every_gain_of_each_controller_in_its_documented_box():
+    from ehss.controllers import REGISTRY as CONTROLLERS
+    from ehss.experiments.kinds import beyond
+
+    spec = resolve("beyond")
+    for name in spec.tune_controllers:
+        p = beyond.problem(spec, name)
+        gt = CONTROLLERS[name].gains_type
+        assert p.names == gt.NAMES and p.bounds == gt.bounds() and p.scales == gt.SCALES
+        assert p.integrator == spec.integrator() and p.optimizer.stream == 0
 
 
 def test_example_prints_a_valid_problem(capsys):
@@ -510,3 +529,45 @@ def test_tuning_k_o_and_epsilon_beside_the_gains(tmp_path, capsys):
     with pytest.raises(ValueError, match="no gain 'k_0'.*did you mean 'k_o'"):
         d["controller"]["tune"]["k_0"] = {}
         problem_from_dict(d)
+
+
+# ------------------------------------------------------------------------ settings parser
+def test_one_settings_parser_types_text_and_file_values_by_the_field():
+    from ehss.tuning.settings import SettingTypeError, parse_assignments, typed
+
+    got = parse_assignments("adaptive-backstepping",
+                            ["lam=13.5", "variant=paper", "sample_period=none"])  # fmt: skip
+    assert got == {"lam": 13.5, "variant": "paper", "sample_period": None}
+    assert parse_assignments("pid", ["kp=0.1"]) == {"kp": 0.1}
+    for item, needle in (("lam=abc", "--set lam: expected a number, got 'abc'"),
+                         ("lam=inf", "--set lam: expected a finite number, got 'inf'"),
+                         ("lambda=9", "--set: unknown key 'lambda'"),
+                         ("lam", "--set expects KEY=VALUE"),
+                         ("theta0=1", "--set theta0: expected a tuple")):  # fmt: skip
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            parse_assignments("adaptive-backstepping", [item])
+    assert typed([1, 2.5], "tuple[float, float]") == (1.0, 2.5)
+    assert typed(["a"], "tuple[str, ...]") == ("a",)
+    assert typed(float("inf"), "float", finite=False) == float("inf")
+    with pytest.raises(SettingTypeError, match="a list of 2 numbers"):
+        typed([1.0], "tuple[float, float]")
+    with pytest.raises(SettingTypeError, match="an integer"):
+        typed(True, "int")
+    # a problem file's settings go through the same parser (lists become tuples)
+    d = small()
+    d["controller"]["settings"]["theta0"] = [1e4, 5e4, 100.0, 1e-10]
+    assert problem_from_dict(d).controller.theta0 == (1e4, 5e4, 100.0, 1e-10)
+    d["controller"]["settings"]["k_o"] = "big"
+    with pytest.raises(ValueError, match="controller.settings.k_o: expected a number, got 'big'"):
+        problem_from_dict(d, "p.toml")
+
+
+def test_registry_controller_settings_are_typed_and_checked():
+    spec = resolve("fig5", config={"fig5": {"controller_settings": {
+        "SMC": {"sample_period": 1e-3}}}})  # fmt: skip
+    assert spec.controller_settings == {"SMC": {"sample_period": 1e-3}}
+    with pytest.raises(ValueError, match=r"controller_settings.*'XYZ'"):
+        resolve("fig5", config={"fig5": {"controller_settings": {"XYZ": {}}}})
+    with pytest.raises(ValueError, match=r"controller_settings.SMC sample_period: expected"):
+        resolve("fig5", config={"fig5": {"controller_settings": {
+            "SMC": {"sample_period": "fast"}}}})  # fmt: skip

@@ -344,47 +344,38 @@ def load_config(path) -> dict:
     return data
 
 
+_FIELD_TYPES = {f.name: str(f.type) for f in dataclasses.fields(ExperimentSpec)}
+
+
 def _typed(key: str, name: str, value, default):
-    """``value`` converted to the type of the field's ``default``, or a ValueError naming it."""
+    """``value`` as the type of field ``name`` (:func:`ehss.tuning.settings.typed`; numbers may
+    be infinite), or a ValueError naming the section, the field and the value."""
+    from ..tuning.settings import SettingTypeError, typed
 
-    def fail(expected):
-        return ValueError(f"[{key}] {name} must be {expected}, got {value!r}")
+    try:
+        return typed(value, _FIELD_TYPES[name], finite=False)
+    except SettingTypeError as exc:
+        eg = f", e.g. {list(default)}" if isinstance(default, tuple) and default else ""
+        raise ValueError(f"[{key}] {name} must be {exc.expected}{eg}, got {value!r}") from None
 
-    if isinstance(default, bool):  # pragma: no cover - no bool field yet
-        if not isinstance(value, bool):
-            raise fail("true or false")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise fail("an integer")
-        return value
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise fail("a number")
-        return float(value)
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise fail("a string")
-        return value
-    if isinstance(default, tuple):
-        kind = type(default[0]) if default else str
-        n = len(default) if kind is float else None  # bounds are (low, high) pairs
-        expected = f"a list of {n} numbers, e.g. {list(default)}" if n else "a list of strings"
-        if not isinstance(value, list | tuple) or (n is not None and len(value) != n):
-            raise fail(expected)
-        items = []
-        for v in value:
-            if kind is float and (isinstance(v, bool) or not isinstance(v, int | float)):
-                raise fail(expected)
-            if kind is str and not isinstance(v, str):
-                raise fail(expected)
-            items.append(float(v) if kind is float else v)
-        return tuple(items)
-    if isinstance(default, dict):
-        if not isinstance(value, dict):
-            raise fail("a table")
-        return value
-    return value  # pragma: no cover
+
+def _controller_settings(section: str, table: dict) -> dict:
+    """The ``controller_settings`` of a config section: label -> settings of that compared
+    controller, each typed by its field; unknown labels and keys are errors."""
+    from ..tuning.settings import parse_settings
+
+    out = {}
+    for label, settings in table.items():
+        if label not in COMPARED:
+            raise ValueError(
+                f"[{section}] controller_settings: unknown controller label {label!r}; valid: "
+                f"{list(COMPARED)}"
+            )
+        where = f"[{section}] controller_settings.{label}"
+        if not isinstance(settings, dict):
+            raise ValueError(f"{where} must be a table of settings, got {settings!r}")
+        out[label] = parse_settings(COMPARED[label][0], settings, where=where)
+    return out
 
 
 def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> ExperimentSpec:
@@ -400,4 +391,6 @@ def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> Exp
             if not hasattr(spec, name) or name in ("key", "kind"):
                 raise ValueError(f"[{section}] has no field {name!r}")
             changes[name] = _typed(section, name, value, getattr(spec, name))
+            if name == "controller_settings":
+                changes[name] = _controller_settings(section, changes[name])
     return dataclasses.replace(spec, **changes)

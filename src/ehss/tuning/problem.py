@@ -73,6 +73,7 @@ import numpy as np
 from ..io import loads_strict
 from ..objective import Objective
 from ..plant import Disturbance, EHSSParams, LoadModel, Plant, Sensors, Variation, nominal_load
+from .settings import SettingTypeError, parse_setting
 
 __all__ = [
     "TuningProblem",
@@ -421,12 +422,11 @@ def _references(ctx: _Ctx, items) -> tuple[Reference, ...]:
 
 
 def _setting(ctx: _Ctx, key: str, cls, name: str, value):
-    """A controller setting from TOML/JSON: lists become tuples, numbers stay numbers."""
-    if isinstance(value, list):
-        return tuple(ctx.number(f"{key}[{i}]", v) for i, v in enumerate(value))
-    if name in cls.gains_type.NAMES:
-        return ctx.number(key, value)
-    return value
+    """A controller setting from TOML/JSON, typed by its field (:mod:`.settings`)."""
+    try:
+        return parse_setting(cls, name, value)
+    except SettingTypeError as exc:
+        raise ctx.error(key, str(exc)) from None
 
 
 def _controller(ctx: _Ctx, data, plant: Plant):
