@@ -30,6 +30,7 @@ __all__ = [
     "dumps_strict",
     "loads_strict",
     "read_json_strict",
+    "write_json",
     "write_json_atomic",
     "atomic_path",
     "OutputSet",
@@ -138,10 +139,18 @@ def atomic_path(path):
         raise
 
 
-def write_json_atomic(path, data, *, indent: int | None = 2) -> Path:
-    """Write ``data`` as strict JSON (:func:`dumps_strict`) to ``path`` through a temporary
-    file in the same folder."""
+def write_json(path, data, *, indent: int | None = 2) -> Path:
+    """Write ``data`` as strict JSON (:func:`dumps_strict`, one trailing newline) to ``path``
+    itself: for a temporary that is renamed into place later (:meth:`OutputSet.path`)."""
     text = dumps_strict(data, indent=indent)
+    Path(path).write_text(text + "\n", encoding="utf-8")
+    return Path(path)
+
+
+def write_json_atomic(path, data, *, indent: int | None = 2) -> Path:
+    """Write ``data`` as strict JSON (:func:`write_json`) to ``path`` through a temporary
+    file in the same folder."""
+    text = dumps_strict(data, indent=indent)  # before the temporary: a bad value leaves none
     with atomic_path(path) as tmp:
         tmp.write_text(text + "\n", encoding="utf-8")
     return Path(path)
@@ -167,6 +176,10 @@ class OutputSet:
             self.folder.mkdir(parents=True, exist_ok=True)
             self._staged[name] = _temp_in(self.folder, name)
         return self._staged[name]
+
+    def write_json(self, name: str, data, *, indent: int | None = 2) -> Path:
+        """Stage ``folder/name`` as strict JSON (:func:`write_json`); returns the temporary."""
+        return write_json(self.path(name), data, indent=indent)
 
     def __enter__(self):
         return self

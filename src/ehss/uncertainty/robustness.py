@@ -247,7 +247,7 @@ def _controller_objects(controllers, labels) -> dict:
 
 
 def _write(out: Path, res, summary, sens, title, captions, provenance, say, t0) -> dict:
-    from ..io import dumps_strict
+    from ..io import write_json
     from . import plots
 
     out.mkdir(parents=True, exist_ok=True)
@@ -310,7 +310,7 @@ def _write(out: Path, res, summary, sens, title, captions, provenance, say, t0) 
         _report(stage, res, summary, sens, title, figure_list, provenance)
         summary["wall_time_s"] = time.perf_counter() - t0
         summary["peak_rss_MiB"] = peak_rss_mib()
-        (stage / "summary.json").write_text(dumps_strict(summary) + "\n")
+        write_json(stage / "summary.json", summary)
         # Into place: the old summary goes first, the new one comes last.
         old = out / "summary.json"
         if old.exists():
