@@ -22,31 +22,18 @@ import numpy as np
 from ...controllers import AdaptiveBackstepping
 from ...simulate import simulate_batch
 from ...tuning import problem_from_dict, tune
-from ..common import _fmt, _log, make_plant
+from ..common import _fmt, _log, make_plant, tuning_problem_dict
 from ..handlers import register_kind
 from .robustness import SENSORS
 
 
 def _problem(spec, tuned: dict, robust: bool) -> dict:
-    d = {
-        "plant": {"load": spec.plant, "sensors": dataclasses.asdict(SENSORS)},
-        "disturbance": {"offset": spec.disturbance},
-        "references": [{"r": spec.reference, "weight": 1.0}],
-        "controller": {
-            "name": "adaptive-backstepping",
-            "settings": {"variant": "certainty-equivalence",
-                         "sample_period": spec.robust_sample_period},
-            "tune": tuned,
-        },
-        "objective": {"t_final": spec.t_final,
-                      "integrator": {"method": spec.tuning_method, "rtol": spec.tuning_rtol,
-                                     "max_steps": spec.tuning_max_steps,
-                                     "max_step_rate": spec.tuning_max_step_rate,
-                                     "h_max": spec.tuning_h_max,
-                                     "bdf_startup": spec.tuning_bdf_startup}},
-        "optimizer": {"colony": spec.colony_size, "max_cycles": spec.max_cycles,
-                      "seed": spec.seed, "updating": spec.updating},
-    }  # fmt: skip
+    """The Table 2 problem (:func:`~ehss.experiments.common.tuning_problem_dict`) of the
+    digital certainty-equivalence loop with the robustness study's sensors, over the
+    robustness experiment's scenarios (CVaR_0.9 when ``robust``, else the nominal plant)."""
+    settings = {"variant": "certainty-equivalence", "sample_period": spec.robust_sample_period}
+    d = tuning_problem_dict(spec, "adaptive-backstepping", tuned, settings=settings)
+    d["plant"]["sensors"] = dataclasses.asdict(SENSORS)
     unc = {k: v for k, v in spec.uncertainty.items()}
     unc.update(
         n=spec.n_scenarios,
