@@ -303,6 +303,36 @@ def test_json_rejects_non_strict(tmp_path):
     bad.write_text('{"format": "ehss.scenario-set/1", "values": [[NaN]]}')
     with pytest.raises(ValueError, match="non-standard JSON constant 'NaN'"):
         unc.read_json(bad)
+    with pytest.raises(ValueError, match=r"missing.json: cannot read a scenario set"):
+        unc.read_json(tmp_path / "missing.json")
+
+
+def test_the_package_json_writer_and_reader_are_strict(tmp_path):
+    """Every JSON file goes through ehss.io: non-finite -> null, numpy and dataclasses to
+    plain values, and the reader refuses NaN and Infinity naming the file."""
+    import dataclasses
+
+    from ehss.io import OutputSet, read_json_strict, write_json_atomic
+
+    @dataclasses.dataclass
+    class Box:
+        low: float
+        high: float
+
+    data = {"a": np.float64(np.inf), "b": np.arange(2), "c": (1, 2.5), "d": Box(0.0, 1.0)}
+    path = write_json_atomic(tmp_path / "x.json", data, indent=None)
+    text = '{"a": null, "b": [0, 1], "c": [1, 2.5], "d": {"low": 0.0, "high": 1.0}}\n'
+    assert path.read_text() == text
+    assert read_json_strict(path)["d"] == {"low": 0.0, "high": 1.0}
+    with OutputSet(tmp_path / "set", last="summary.json") as files:
+        files.write_json("summary.json", {"n": 1})
+    assert read_json_strict(tmp_path / "set" / "summary.json") == {"n": 1}
+    (tmp_path / "bad.json").write_text('{"x": Infinity}')
+    with pytest.raises(ValueError, match=r"bad.json: non-standard JSON constant 'Infinity'"):
+        read_json_strict(tmp_path / "bad.json")
+    (tmp_path / "cut.json").write_text('{"x": ')
+    with pytest.raises(ValueError, match=r"cut.json: not valid JSON"):
+        read_json_strict(tmp_path / "cut.json")
 
 
 def test_csv_has_header_and_units(tmp_path, space):
