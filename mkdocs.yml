@@ -25,7 +25,7 @@ nav:
   - Analysis: analysis.md
   - Adaptive robust control: arc.md
   - Equation numbers: equations.md
-  - App: app.md
+  - Plant models: plants.md
   - API reference:
       - Simulation: reference/simulate.md
       - Plant: reference/plant.md

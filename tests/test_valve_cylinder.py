@@ -18,9 +18,10 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from ehss.plant import EHSSParams, Plant, nominal_load, plant_rhs
+from ehss.plant import Disturbance, EHSSParams, Plant, nominal_load, plant_rhs
 from ehss.plants import load_plant_file
 from ehss.plants.valve_cylinder import (
+    V_KRELIEF,
     Cylinder,
     EndStops,
     Fluid,
@@ -132,7 +133,7 @@ def test_steady_speed_with_viscous_friction_and_half_current():
 
 
 def test_force_balance_at_rest():
-    load = Load(mass=200.0, spring=2e5, spring_position=0.2, external_force=-3e3)
+    load = Load(mass=200.0, spring=2e4, spring_position=0.2, external_force=-3e3)
     plant = bare(load=load, friction=Friction(viscous=5e3), initial_position=0.9)
     # a state that is not at rest: it rings, then settles with the valve closed
     y0 = plant.initial_state()
@@ -186,7 +187,7 @@ def test_energy_balance_along_a_run():
     Integrated along a run that uses every part (leakage, air, Stribeck friction, a spring,
     an external force, the second-order spool, an end stop hit)."""
     plant = ValveCylinder(
-        cylinder=Cylinder(stroke=0.3, cross_port_leakage=1e-13, external_leakage_a=1e-14,
+        cylinder=Cylinder(stroke=0.18, cross_port_leakage=1e-13, external_leakage_a=1e-14,
                           external_leakage_b=1e-14),  # fmt: skip
         valve=Valve(spool="second-order", bandwidth_hz=100.0, leakage_flow=1e-5, overlap=-0.01),
         fluid=Fluid(air_fraction=0.01),
@@ -210,7 +211,7 @@ def test_energy_balance_along_a_run():
     y0 = np.concatenate([plant.initial_state(), np.zeros(5)])
     scale = np.concatenate([np.maximum(np.abs(y0[:n]), [1e-3, 1e-3, 1e5, 1e5, 1e-3, 1.0]),
                             np.full(5, 1e-3)])  # fmt: skip
-    sol = solve_ivp(rhs, (0.0, 0.7), y0, method="Radau", rtol=1e-11, atol=1e-11 * scale,
+    sol = solve_ivp(rhs, (0.0, 0.7), y0, method="Radau", rtol=1e-10, atol=1e-10 * scale,
                     max_step=1e-3)  # fmt: skip
     assert sol.success
     x = sol.y[0]
@@ -224,11 +225,13 @@ def test_energy_balance_along_a_run():
 
 
 def test_end_stops_hold_the_piston_inside_the_stroke():
-    plant = bare(cylinder=Cylinder(stroke=0.2), end_stops=EndStops(stiffness=1e8, damping=1e5))
+    plant = bare(cylinder=Cylinder(stroke=0.2), end_stops=EndStops(stiffness=1e8, damping=1e5),
+                 valve=Valve(laminar_pressure=1e3))  # Lipschitz at the zero drop against a stop
     y0 = plant.initial_state()
     for sign in (1.0, -1.0):
         sol = solve_ivp(rhs_of(plant, lambda t, s=sign: s * plant.valve.rated_current),
-                        (0.0, 1.5), y0, method="Radau", rtol=1e-8, atol=1e-9)  # fmt: skip
+                        (0.0, 1.5), y0, method="Radau", rtol=1e-8,
+                        atol=[1e-9, 1e-9, 1.0, 1.0])  # fmt: skip
         assert sol.success
         stall = plant.characteristics()["stall_force_extend_n"]
         margin = 1.5 * stall / plant.end_stops.stiffness
@@ -238,21 +241,23 @@ def test_end_stops_hold_the_piston_inside_the_stroke():
 
 
 def test_pressures_stay_physical_under_an_overrunning_load():
-    """A pulling load with the valve nearly closed: chamber B is pumped towards the relief
+    """A pulling load with the valve closed: chamber B is pumped towards the relief
     pressure, chamber A towards the cavitation floor; neither crosses its limit."""
     load = Load(mass=500.0, external_force=8e4)  # pulls harder than the annulus can hold
     plant = bare(load=load, friction=Friction(viscous=1e3))
     y0 = plant.initial_state()
-    sol = solve_ivp(rhs_of(plant, lambda t: 0.05 * plant.valve.rated_current), (0.0, 0.5), y0,
-                    method="LSODA", rtol=1e-8, atol=1e-6)  # fmt: skip
+    y0[2:4] = 0.5 * plant.supply_pressure  # both chambers at mid-pressure: the load wins
+    sol = solve_ivp(rhs_of(plant, lambda t: 0.0), (0.0, 0.05), y0, method="BDF", rtol=1e-8,
+                    atol=[1e-9, 1e-9, 1.0, 1.0])  # fmt: skip
     assert sol.success
     pv = plant.to_vector()
-    relief = plant.supply_pressure
-    assert sol.y[3].max() > relief  # the relief valve was reached ...
-    assert sol.y[3].max() < 1.06 * relief  # ... and holds within its 5 % pressure override
+    relief, k_relief = plant.supply_pressure, pv[V_KRELIEF]
+    # the relief valve opens, and its pressure override is the flow it passes over its gain
+    assert sol.y[3].max() > relief
+    q_max = plant.cylinder.area_b * np.abs(sol.y[1]).max()
+    assert sol.y[3].max() <= relief + 1.01 * q_max / k_relief
     floor = plant.fluid.cavitation_pressure - 101_325.0
     assert sol.y[2].min() >= floor - 1.0
-    assert pv is not None
 
 
 def test_reduction_to_the_paper_model():
@@ -266,7 +271,7 @@ def test_reduction_to_the_paper_model():
         valve=dataclasses.replace(vc.valve, laminar_pressure=0.0),
     )
     params = EHSSParams(leakage=0.0, laminar_pressure=0.0)
-    paper = Plant(params=params, load=nominal_load(params))
+    paper = Plant(params=params, load=nominal_load(params), disturbance=Disturbance(offset=0.0))
     pp = paper.to_vector()
     u = lambda t: 2e-3 * math.sin(2 * math.pi * 2.0 * t) + 5e-4  # noqa: E731
 

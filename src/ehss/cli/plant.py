@@ -81,7 +81,7 @@ def run(args) -> int:
     if out is not None:
         with OutputSet(out, last="plant.json") as files:
             _figure(plant, files.path("natural_frequency.png"))
-            files.path("plant.json").write_text(dumps_strict(ch) + "\n", encoding="utf-8")
+            files.write_json("plant.json", ch)
     if args.json:
         print(dumps_strict(ch))
         return 0

@@ -202,9 +202,10 @@ def _scenarios(args, plant):
 
 
 def run(args) -> int:
-    from ..experiments.common import _log, git_revision
+    from ..experiments.common import _log
     from ..objective import Objective
     from ..plant import Disturbance, plant_from_name
+    from ..provenance import git_revision
     from ..references import parse_reference
     from ..simulate import Integrator
     from ..uncertainty import robustness_study

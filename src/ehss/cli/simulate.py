@@ -87,7 +87,7 @@ def run(args) -> int:
         return _run_problem(args)
     if args.gains is not None:
         raise ValueError("--gains needs --problem (the problem the gains were tuned on)")
-    from ..io import OutputSet, dumps_strict
+    from ..io import OutputSet
     from ..objective import Objective
     from ..plant import Disturbance, plant_from_name
     from ..references import parse_reference
@@ -127,7 +127,7 @@ def run(args) -> int:
         res.write_files(files)
         plot_response([res], [controller.label], files.path("response.png"),
                       title=f"{args.controller}, {args.reference}, {args.plant}")  # fmt: skip
-        files.path("summary.json").write_text(dumps_strict(summary) + "\n")
+        files.write_json("summary.json", summary)
     _print_result(args, res, summ, out)
     return 0 if res.success else 1
 
@@ -154,7 +154,7 @@ def _run_problem(args) -> int:
     plant (and, with an [uncertainty] table, the problem's aggregate over its scenarios)."""
     import numpy as np
 
-    from ..io import OutputSet, dumps_strict
+    from ..io import OutputSet
     from ..report import plot_response
     from ..simulate import simulate
     from ..tuning import load_problem, read_gains
@@ -193,7 +193,7 @@ def _run_problem(args) -> int:
         for k, (ref, res) in enumerate(zip(problem.references, sims, strict=True)):
             plot_response([res], [controller.label], files.path(f"response_{k}.png"),
                           title=f"{problem.controller_name}, {ref.r}")  # fmt: skip
-        files.path("summary.json").write_text(dumps_strict(summary) + "\n")
+        files.write_json("summary.json", summary)
     agg = f"; {problem.aggregate.label()} over the scenarios = {robust:.6g}" if robust else ""
     ok = all(r.success for r in sims)
     print(

@@ -16,7 +16,6 @@ import numpy as np
 from ..controllers.backstepping import coefficients
 from ..io import dumps_strict, loads_strict, write_json_atomic
 from ..plant import Disturbance, plant_from_name
-from ..provenance import git_revision  # noqa: F401  (the command line's import)
 from ..report import PAPER_OPTIMUM  # noqa: F401  (one copy: (lambda, gamma_a) of Table 2)
 from .registry import ExperimentSpec
 

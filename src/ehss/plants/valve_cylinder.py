@@ -797,23 +797,36 @@ def vc_flows(x, u, p, f):
     f[15] = p[V_AA] * pa - p[V_AB] * pb
 
 
+CAVITATION_BAND = 1e5  # [Pa] width above the cavitation floor over which a falling pressure stops
+
+
+@nb.njit(**LEAF, inline="always")
+def _floored(rate, pressure, floor):
+    """A falling pressure's rate [Pa/s] scaled down linearly to 0 over ``CAVITATION_BAND``
+    above the cavitation floor (continuous, so implicit integrators keep converging; a
+    rising rate is unchanged): the pressure never crosses the floor (docs/plants.md)."""
+    if rate >= 0.0:
+        return rate
+    w = (pressure - floor) / CAVITATION_BAND
+    if w >= 1.0:
+        return rate
+    return rate * max(w, 0.0)
+
+
 @nb.njit(**LEAF)
 def vc_rhs(t, x, u, p, f, out):
     """Write the state rates of ``x`` under the valve current ``u`` [A] into ``out``
-    (``f``: 16 scratch values, see :func:`vc_flows`). A chamber at the cavitation floor
-    does not fall further; the spool command is u / rated current, clipped to +-1."""
+    (``f``: 16 scratch values, see :func:`vc_flows`). A falling chamber pressure slows to a
+    stop at the cavitation floor (:func:`_floored`); the spool command is u / rated current,
+    clipped to +-1."""
     vc_flows(x, u, p, f)
     vel = x[1]
     out[0] = vel
     out[1] = (f[15] - f[5] - f[6] - f[7]) / p[V_MASS]
     dpa = f[10] / f[8] * (f[0] - p[V_AA] * vel)
     dpb = f[11] / f[9] * (f[1] + p[V_AB] * vel)
-    if x[2] <= p[V_PFLOOR] and dpa < 0.0:
-        dpa = 0.0
-    if x[3] <= p[V_PFLOOR] and dpb < 0.0:
-        dpb = 0.0
-    out[2] = dpa
-    out[3] = dpb
+    out[2] = _floored(dpa, x[2], p[V_PFLOOR])
+    out[3] = _floored(dpb, x[3], p[V_PFLOOR])
     ns = int(p[V_SPOOL])
     cmd = min(max(u / p[V_IRATED], -1.0), 1.0)
     if ns == 1:
