@@ -8,7 +8,7 @@ import pytest
 
 from ehss._jit import LEAF
 from ehss.controllers import backstepping, registry
-from ehss.kernels import bdf, common, linalg, sdirk
+from ehss.kernels import bdf, common, linalg, rodas, sdirk
 from ehss.plant import plant_rhs_acc, pressure_rate
 from ehss.references import reference_eval
 
@@ -20,14 +20,17 @@ HOT = (
     linalg._apply, linalg._norm, common._hermite, common._switch_time,
     bdf._change_d, common._dense, bdf._accept_d, bdf._restart_d, common._branch_after_step,
     common._hold_residual, common._zero_held, plant_rhs_acc, pressure_rate, reference_eval,
-    common._record, common._u_coeffs, common._u_at, common._dense_x1, sdirk._x1_coeffs,
-    sdirk._x1_ok, sdirk._hermite_x1, sdirk._crossed_u, sdirk._record_crossed,
+    common._record, common._u_coeffs, common._u_at, common._dense_x1, common.grid_size,
+    sdirk._x1_coeffs, sdirk._x1_ok, sdirk._hermite_x1, sdirk._crossed_u,
+    sdirk._record_crossed, sdirk._stages, sdirk._step_error, sdirk._attempt, bdf._predict,
+    bdf._newton, bdf._step_error, bdf._locate, bdf._flip_branch, bdf._record_step,
+    bdf._next_order, rodas._stages, rodas._dense_to_grid,
 )  # fmt: skip
 
 
 def test_the_hot_path_is_compiled_without_reference_counting():
     """Each of these took about a dozen atomic reference-count updates per closed-loop
-    evaluation with the runtime on (docs/numerics.md, 2026-12-21)."""
+    evaluation with the runtime on (docs/numerics.md)."""
     on = [f.py_func.__qualname__ for f in HOT if f.targetoptions.get("_nrt", True)]
     assert on == []
 

@@ -32,7 +32,7 @@ def iteration_matrices(ctrl, hs=(1e-7, 1e-5, 1e-3, 0.2)):
         y[2] = rng.uniform(-0.5, 0.5) * pp[0]
         f0, J, yt, fp = np.empty(n), np.empty((n, n)), np.empty(n), np.empty(n)
         closed_loop(0.1, y, pp, rp, cp, dp, f0)
-        fd_jacobian(0.1, y, f0, pp, rp, cp, dp, atol, 1e-7, J, yt, fp)
+        fd_jacobian(0.1, y, f0, (pp, rp, cp, dp), atol, 1e-7, J, yt, fp)
         out += [(np.eye(n) - 0.25 * h * J, y, atol) for h in hs]
     return out
 
@@ -110,7 +110,7 @@ def test_pressure_column_of_the_jacobian_keeps_the_steep_side_of_the_orifice_kin
     closed_loop(t, y, pp, rp, cp, dp, f0)
     step = 1.4901161193847656e-08 * abs(y[2])
     assert res.u[-1] > 10.0 and 0.0 < gap < step  # the case: u > 0, nearer the kink than a step
-    fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, 1e-7, J, yt, fp)
+    fd_jacobian(t, y, f0, (pp, rp, cp, dp), atol, 1e-7, J, yt, fp)
 
     def rate(x3):
         z = y.copy()
@@ -145,7 +145,7 @@ def test_position_column_of_the_jacobian_resolves_the_boundary_layer_approach():
     assert 0.0 < res.u[-1] < 1e-5  # [A]: the approach to the switch
     f0, J, yt, fp = np.empty(n), np.empty((n, n)), np.empty(n), np.empty(n)
     closed_loop(t, y, pp, rp, cp, dp, f0)
-    fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, 1e-7, J, yt, fp)
+    fd_jacobian(t, y, f0, (pp, rp, cp, dp), atol, 1e-7, J, yt, fp)
 
     def rates(k, d):
         z = y.copy()

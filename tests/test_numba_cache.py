@@ -60,8 +60,23 @@ def test_kernel_sources_are_the_import_closure_of_every_compiling_module():
             closure.add(m)
             stack.extend(_imports(m, modules[m], trees[m], modules))
     listed = {modules[m].relative_to(ROOT).as_posix() for m in closure}
-    assert listed == set(nc.KERNEL_SOURCES)
-    assert all((ROOT / name).is_file() for name in nc.KERNEL_SOURCES)
+    assert listed == set(nc.kernel_sources()) == set(nc.KERNEL_SOURCES)
+    assert all((ROOT / name).is_file() for name in nc.kernel_sources())
+
+
+def test_a_new_kernel_module_is_a_kernel_source(tmp_path):
+    """The list is computed from the source: a module that compiles with numba, and what it
+    imports from the package, join it without an edit of ``_numba_cache``."""
+    copy = tmp_path / "ehss"
+    shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    (copy / "kernels" / "extra.py").write_text(
+        "import numba as nb\n\nfrom ..io import atomic_path  # noqa: F401\n\n\n"
+        "@nb.njit\ndef f(x):\n    return x\n",
+        encoding="utf-8",
+    )
+    before = set(nc.kernel_sources(ROOT))
+    after = set(nc.kernel_sources(copy))
+    assert after - before == {"kernels/extra.py", "io.py"}
 
 
 def test_source_hash_changes_with_a_kernel_source_and_only_then(tmp_path, monkeypatch):
@@ -90,7 +105,9 @@ def test_a_changed_kernel_source_drops_the_cache_files(tmp_path, monkeypatch):
     nc.ensure_consistent()  # nothing changed: kept
     assert cached.exists()
     (copy / "report.py").write_text("# edited\n", encoding="utf-8")
-    nc.ensure_consistent()  # not a kernel source: kept
+    nc.ensure_consistent()  # not a kernel source: kept (the package's signature changed)
+    assert cached.exists()
+    nc.ensure_consistent()  # nothing changed since
     assert cached.exists()
     with open(copy / "plant.py", "a", encoding="utf-8") as fh:
         fh.write("\n# edited\n")

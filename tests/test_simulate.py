@@ -1,4 +1,4 @@
-"""Simulation engine: PAPER-SPEC 8 numbers, integrator accuracy and order, chattering,
+"""Simulation engine: the numbers of docs/interpretations.md section 8, integrator accuracy and order, chattering,
 tracking, failures as results, batch path, persistence.
 
 Cost is kept small: SDIRK runs take milliseconds; the few scipy Radau references take
@@ -51,7 +51,7 @@ def ce(lam, gamma_a=1e-10, **kw):
 
 
 # ---------------------------------------------------------------------------------------
-# (1) PAPER-SPEC 8
+# (1) docs/interpretations.md, section 8
 
 
 @pytest.mark.parametrize(
@@ -97,7 +97,7 @@ def test_spec_certainty_equivalence_values(lam, obj):
 
 
 def test_objective_falls_with_lambda_and_is_flat_in_gamma():
-    """PAPER-SPEC 8: Obj falls with lambda over [9, 16] and barely depends on gamma_a."""
+    """docs/interpretations.md, section 8: Obj falls with lambda over [9, 16] and barely depends on gamma_a."""
     g = np.array([[9.0, 1e-10], [11.0, 1e-10], [13.5585, 1e-10], [16.0, 1e-10], [16.0, 1e-7]])
     res = simulate_batch(PLANT, paper(9.0), STEP, g)
     assert res.success.all()
@@ -235,9 +235,9 @@ def test_rk4_kernel_is_fourth_order():
     dt <= 4e-6 the error is at round-off, hence the larger steps here.)
     Measured errors of Obj: 2.52e-10, 1.52e-11, 4.7e-13 (ratios 16.6, 32.2; e1: 16.5,
     24.4). The finest level is 1e5 steps, whose round-off (a few 1e-13) is as large as its
-    truncation error (about 1e-12): its ratio moved from 27.8 to 32.2 when the reference's
-    linear solves changed their rounding (reciprocal pivots, 2026-12-21; the reference
-    itself moved by 8e-14). So the fourth order is asserted on the two coarser levels
+    truncation error (about 1e-12): its ratio depends on the rounding of the reference's
+    linear solves (27.8 or 32.2 with two orders of their operations, the reference moving
+    by 8e-14). So the fourth order is asserted on the two coarser levels
     (ratio 16 +- 4) and the finest only has to keep converging.
     """
     ctrl = ce(13.5585, 0.0)
@@ -277,7 +277,7 @@ def test_sdirk_error_falls_with_rtol():
 
 
 def test_paper_variant_chatters_on_sinusoid_at_large_lambda():
-    """PAPER-SPEC 8: at lambda = 13.5585 on 0.05 sin t the paper variant chatters (TV ~125
+    """docs/interpretations.md, section 8: at lambda = 13.5585 on 0.05 sin t the paper variant chatters (TV ~125
     over 20 s); at lambda = 9 it does not. Two seconds suffice (measured TV 14.3 vs 0.097)."""
     ob = Objective(t_final=2.0)
     hi = simulate(PLANT, paper(13.5585), R.sine(), objective=ob)
@@ -295,7 +295,7 @@ def test_chattering_run_agrees_with_converged_references():
     reference for sum e1^2 is RODAS (Rosenbrock, another family than SDIRK) at rtol 1e-8 and
     for TV(u) SDIRK at rtol 1e-10 (TV 14.473, 14.286, 14.260, 14.251 at rtol 1e-7 .. 1e-10).
     Fixed-step RK4 at 1e-7 s is converged for sum e1^2 (5e-8 and 2.5e-8 s agree to 3e-8) and
-    RODAS at 1e-8 / 1e-9 agrees with it to 9.1e-8 / 5.1e-8 (2026-12-18), at 0.4x its time
+    RODAS at 1e-8 / 1e-9 agrees with it to 9.1e-8 / 5.1e-8, at 0.4x its time
     (the 2e7 RK4 steps took 49 s of the suite). Fixed-step TV is no reference: it grows as dt
     falls (39.9, 53.8, 75.8 at 1e-7, 5e-8, 2.5e-8 s), the per-step jitter of a high-gain law
     summed over 2e7+ steps. Measured: sum e1^2 1.7e-6 relative, TV 1.6%."""
@@ -404,7 +404,7 @@ def test_every_controller_tracks_every_reference(ctrl_name, ref_name):
     [
         (PLANT, paper(13.5585, k_o=1e9), 3),  # step size underflow at t ~ 6e-12 s
         (plant_from_name("vibrator-ground", params=EHSSParams(supply_pressure=2e5)), ce(9.0), 1),
-        (PLANT, paper(13.5585, sample_period=1e-5), 1),  # PAPER-SPEC 4: diverges under ZOH
+        (PLANT, paper(13.5585, sample_period=1e-5), 1),  # docs/interpretations.md, section 4: diverges under ZOH
     ],
 )
 def test_failed_run_is_a_result(plant, ctrl, status):
@@ -432,9 +432,8 @@ def test_batch_equals_single_run_for_each_error_controlled_method(method):
 
 
 def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
-    """The hard start (9.3, 3e-8): SDIRK from t = 0 took 171 722 RHS evaluations, 31 571
-    with the default 10 ms BDF start-up; since the Jacobian's position and velocity columns
-    step by 1e-11 (fifth 2026-12-21 session) 20 556 and 10 837 (measured). Both agree with
+    """The hard start (9.3, 3e-8): SDIRK from t = 0 takes 20 556 RHS evaluations, 10 837
+    with the default 10 ms BDF start-up (measured). Both agree with
     SDIRK at rtol 1e-9 from t = 0; off (0) is pure SDIRK."""
     ctrl = paper(9.3, 3e-8)
     ref = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk", rtol=1e-9, bdf_startup=0.0))
@@ -455,17 +454,14 @@ def test_sdirk_start_up_by_bdf_agrees_and_costs_a_fraction():
 @pytest.mark.parametrize("variant", ["paper", "certainty-equivalence"])
 def test_table2_tuning_runs_step_longer_at_the_same_accuracy(variant):
     """Table 2 tunes with ``h_max`` = 1 s (``tuning_h_max``; the Integrator's default is
-    0.2 s), a 0.2 s BDF start-up (``tuning_bdf_startup``; default 0.01 s; 0.1 s until the
-    second 2026-12-22 session) and the pressure's
-    absolute tolerance at rtol x 1e7 Pa (``tuning_atol_scale``; default 1e6 Pa; since the
-    second 2026-12-22 session: at the three points 1.1e-7, 5.1e-8, 1.3e-7 of the paper variant
-    and 9.8e-8, 1.4e-7, 1.4e-7 of certainty-equivalence against SDIRK at rtol 1e-9, against
-    2.0e-8, 4.7e-8, 7.5e-8 and 5.6e-8, 5.2e-8, 1.1e-7 with 1e6 Pa, 0.82-0.92x the RHS
-    evaluations): at lambda = 16
-    and at two points inside the box the Obj stays within 3e-7 of SDIRK at rtol 1e-9
-    (measured: 2.4e-7 at most, at (10.5, 5e-9) with the defaults, since the Jacobian's
-    position and velocity columns step by 1e-11; 1.8e-7 before), with fewer RHS evaluations
-    in all. `beyond` keeps the 10 ms start-up (the
+    0.2 s), a 0.2 s BDF start-up (``tuning_bdf_startup``; default 0.01 s) and the
+    pressure's absolute tolerance at rtol x 1e7 Pa (``tuning_atol_scale``; default 1e6 Pa:
+    at the three points 1.1e-7, 5.1e-8, 1.3e-7 of the paper variant and 9.8e-8, 1.4e-7,
+    1.4e-7 of certainty-equivalence against SDIRK at rtol 1e-9, against 2.0e-8, 4.7e-8,
+    7.5e-8 and 5.6e-8, 5.2e-8, 1.1e-7 with 1e6 Pa, at 0.82-0.92x the RHS evaluations): at
+    lambda = 16 and at two points inside the box the Obj stays within 3e-7 of SDIRK at rtol
+    1e-9 (measured: 2.4e-7 at most, at (10.5, 5e-9) with the defaults), with fewer RHS
+    evaluations in all. `beyond` keeps the 10 ms start-up (the
     robustness study's h_max: tests/test_cli_experiments.py)."""
     from ehss.experiments.registry import resolve
 

@@ -69,7 +69,7 @@ def test_specialised_batch_is_the_generic_batch_bit_for_bit(monkeypatch):
 
 def test_a_size_tag_that_is_not_the_state_size_is_refused():
     """The specialised kernels index by len(dim): a mismatch would read past the arrays."""
-    from ehss.kernels import bdf_run, sdirk_run
+    from ehss.kernels import METHOD_SDIRK, bdf_run, run_settings, sdirk_run
     from ehss.simulate import _prepare
 
     ctrl = PID()  # 5 states, run with the 7-state tag
@@ -77,8 +77,8 @@ def test_a_size_tag_that_is_not_the_state_size_is_refused():
     pp, rp, cp, dp, x0, atol = _prepare(PLANT, ctrl, step(0.2), OBJ, integ)
     n_out = int(round(OBJ.t_final / OBJ.sample_dt))
     X, U, m = np.empty((n_out + 1, x0.size)), np.empty(n_out + 1), np.zeros(16)
-    args = (x0, OBJ.t_final, pp, rp, cp, dp, 1e-7, atol, 1e-6, 1.0, 1000, np.inf, 0.0,
-            OBJ.sample_dt, 1, OBJ.t_late, 1.0, 1.0, np.inf, True, X, U, m)  # fmt: skip
+    s = run_settings(integ, OBJ, method=METHOD_SDIRK)
+    args = (x0, pp, rp, cp, dp, atol, s, X, U, m)
     for kernel in (sdirk_run, bdf_run):
         with pytest.raises(ValueError, match="size_tag"):
             kernel(*args, (None,) * 7)

@@ -6,7 +6,7 @@ without numba's reference-counting runtime (NRT), such a function neither increm
 decrements the reference count of each array it receives or slices on every call; with the
 runtime, every call of the closed loop made about a dozen atomic increments and decrements
 (17 % of a paper-variant run's samples in ``perf``), and the runs are 0.61-0.85x as long
-without them (paper variant 0.74x), bit for bit the same (docs/numerics.md, 2026-12-21). A
+without them (paper variant 0.74x), bit for bit the same (docs/numerics.md). A
 ``LEAF`` function may take arrays, index them and pass views of them on (the caller holds
 the arrays for the whole call); it may not create one (``np.empty``, slice assignment
 ``a[:] = b``, an array expression): numba then refuses to compile it ("NRT required but

@@ -58,7 +58,8 @@ __all__ = [
     "STATUS_MESSAGES",
 ]
 
-METHODS = ("auto", "sdirk", "bdf", "rodas", "rk4", "radau")
+# Every Integrator.method (kernels/settings.py: METHOD_CODES, with its compiled kernel).
+METHODS = tuple(_k.METHOD_CODES)
 
 STATUS_MESSAGES = {int(k): v for k, v in MESSAGES.items()}
 
@@ -84,10 +85,10 @@ class Integrator:
     zoh_substeps : int
         RK4 substeps of the plant per zero-order-hold period.
     h_init, h_max : float
-        First and largest step [s]. ``h_max`` 0.2 s (0.05 s until 2026-12-17: the quiet
-        stretch after the transient then took 360 of a run's steps; at 0.2 s, 0.88x the RHS
-        evaluations of the paper variant's SDIRK and 0.62x of BDF's at 15 points, where the
-        largest Obj error against SDIRK at rtol 1e-9 stayed 7.0e-8 / 7.6e-8; docs/numerics.md).
+        First and largest step [s]. ``h_max`` 0.2 s: at 0.05 s the quiet stretch after the
+        transient takes 360 of a run's steps; at 0.2 s the paper variant's SDIRK needs 0.88x
+        the RHS evaluations and BDF 0.62x at 15 points, where the largest Obj error against
+        SDIRK at rtol 1e-9 stays 7.0e-8 / 7.6e-8 (docs/numerics.md).
     max_steps : int
         Step budget of the error-controlled methods and of fixed-step RK4; a run past it
         fails with status MAX_STEPS (bounds the cost of a chattering candidate during
@@ -428,8 +429,11 @@ def simulate(
     Parameters
     ----------
     plant : Plant
-    controller : AdaptiveBackstepping or SlidingMode
+    controller
+        A registered controller (``ehss.controllers.registry``: adaptive-backstepping,
+        backstepping, sliding-mode, pid, adaptive-robust).
     reference : SineSum
+        r(t) (or its CLI spelling, e.g. ``"step:0.2"``).
     objective : Objective
         Horizon, sampling grid and weights of Obj (defaults: 20 s, 0.01 s, 1, 1).
     integrator : Integrator
@@ -464,28 +468,22 @@ def simulate(
     t0 = time.perf_counter()
     if fixed is not None:
         dt, hold = fixed
-        _k.fixed_run(
-            x0, objective.t_final, pp, rp, cp, dp, dt, hold, int(integrator.zoh_substeps),
-            int(integrator.max_steps), objective.sample_dt, refine, objective.t_late,
-            objective.weight_error, objective.weight_control, math.inf, True, X, U, m,
-        )  # fmt: skip
+        s = _k.run_settings(
+            integrator, objective, method=_k.METHOD_FIXED, refine=refine, dt=dt, hold=hold
+        )
+        _k.fixed_run(x0, pp, rp, cp, dp, s, X, U, m)
         method = "zoh" if hold else "rk4"
     elif resolve_method(controller, integrator) == "radau":
         _radau(x0, objective, pp, rp, cp, dp, integrator, atol, refine, X, U, m)
         method = "radau"
     else:
         method = resolve_method(controller, integrator)
-        kernel = {"sdirk": _k.sdirk_run, "bdf": _k.bdf_run, "rodas": _k.rodas_run}[method]
+        code = _k.ADAPTIVE_METHODS[method]
+        s = _k.run_settings(integrator, objective, method=code, refine=refine)
         # SDIRK and BDF compiled with the state size a constant where it is specialised
         # (kernels/linalg.py); RODAS, off the tuning path, keeps its one generic version
-        dim = () if method == "rodas" else (_k.size_tag(x0.size),)
-        kernel(
-            x0, objective.t_final, pp, rp, cp, dp, integrator.rtol, atol, integrator.h_init,
-            integrator.h_max, int(integrator.max_steps), float(integrator.max_step_rate),
-            float(integrator.bdf_startup), objective.sample_dt, refine,
-            objective.t_late, objective.weight_error, objective.weight_control, math.inf, True,
-            X, U, m, *dim,
-        )  # fmt: skip
+        dim = () if code == _k.METHOD_RODAS else (_k.size_tag(x0.size),)
+        _k.ADAPTIVE_KERNELS[code](x0, pp, rp, cp, dp, atol, s, X, U, m, *dim)
     wall = time.perf_counter() - t0
     status = int(m[_k.M_STATUS])
     if status != int(Status.OK):
@@ -538,12 +536,12 @@ def _radau(x0, objective, pp, rp, cp, dp, integrator, atol, refine, X, U, m):
 
     t_grid = np.arange(X.shape[0]) * (objective.sample_dt / refine)
     pd = pp[P_PD]
+    s = _k.run_settings(integrator, objective, method=None, refine=refine)
     _k._init_metrics(m)
 
     def record(j, y):
         u = _k.control_only(t_grid[j], y, pp, rp, cp, dp, scratch)
-        _k._record(j, t_grid[j], y, u, rp, objective.sample_dt, refine, objective.t_late,
-                   objective.weight_error, objective.weight_control, True, X, U, m)  # fmt: skip
+        _k._record(j, t_grid[j], y, u, rp, s, (X, U, m))
         _k._track_u(u, y, pd, m)
         return _k._check_state(t_grid[j], y, u, pd, math.inf, m)
 
@@ -655,10 +653,13 @@ def simulate_batch(
             )
     fixed = _fixed_step(controller, integrator, objective, 1)
     if fixed is None:
-        method = _k.ADAPTIVE_METHODS[resolve_method(controller, integrator)]
-        dt, hold = 1.0, False
+        code = _k.ADAPTIVE_METHODS[resolve_method(controller, integrator)]
+        settings = _k.run_settings(integrator, objective, method=code, store=grid)
     else:
-        method, (dt, hold) = _k.METHOD_FIXED, fixed
+        dt, hold = fixed
+        settings = _k.run_settings(
+            integrator, objective, method=_k.METHOD_FIXED, store=grid, dt=dt, hold=hold
+        )
     n_grid = objective.n_samples + 1 if grid else 1
     out = np.zeros((n_rows, _k.N_METRICS))
     XG = np.full((n_rows, n_grid), np.nan)
@@ -670,15 +671,12 @@ def simulate_batch(
         sub = np.empty((run.size, _k.N_METRICS))
         xg = np.full((run.size, n_grid), np.nan)
         ug = np.full((run.size, n_grid), np.nan)
+        S = np.tile(settings, (run.size, 1))  # one settings row per run, with its cap
+        S[:, _k.S_CAP] = caps[run]
         _k.batch_run(
-            np.ascontiguousarray(X0[run]), objective.t_final, np.ascontiguousarray(PP[run]), rp,
-            np.ascontiguousarray(CP[run]), np.ascontiguousarray(DP[run]),
-            np.ascontiguousarray(caps[run]), method, integrator.rtol, atol, integrator.h_init,
-            integrator.h_max, int(integrator.max_steps), float(integrator.max_step_rate),
-            float(integrator.bdf_startup), dt, hold,
-            int(integrator.zoh_substeps),
-            objective.sample_dt, 1, objective.t_late, objective.weight_error,
-            objective.weight_control, bool(grid), xg, ug, sub, _k.size_tag(X0.shape[1]),
+            np.ascontiguousarray(X0[run]), np.ascontiguousarray(PP[run]), rp,
+            np.ascontiguousarray(CP[run]), np.ascontiguousarray(DP[run]), atol, S, xg, ug, sub,
+            _k.size_tag(X0.shape[1]),
         )  # fmt: skip
         out[run] = sub
         XG[run], UG[run] = xg, ug

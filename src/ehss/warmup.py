@@ -2,13 +2,13 @@
 
 numba compiles a kernel at its first call and keeps it in its on-disk cache (beside the
 package's sources; ``_numba_cache`` drops the cache when a source changes), so the first
-simulation after an install pays for the compilation: 113 s on a 2.1 GHz two-core machine
-for all of them, in the order below (rodas 16-20 s, as the first it also compiles the
+simulation after an install pays for the compilation: about two minutes on a 2.1 GHz
+two-core machine for all of them, in the order below (rodas first, which also compiles the
 closed loop; then BDF, SDIRK and the thread-parallel batch for each state size compiled
-with the size a constant, 42-45 s per size, and once generic; docs/numerics.md, seventh
-2026-12-21 session). This does it in one go, through the public calls (so with exactly the
-types the package uses): in an image build, after ``pip install``, or in a second process
-while something else runs (the test suite starts one beside itself: ``tests/conftest.py``).
+with the size a constant, and once generic; docs/numerics.md). This does it in one go,
+through the public calls (so with exactly the types the package uses): in an image build,
+after ``pip install``, or in a second process while something else runs (the test suite
+starts one beside itself: ``tests/conftest.py``).
 Each kernel already in the cache only loads.
 
 Run: ``ehss compile`` or ``python -m ehss.warmup``.
@@ -20,6 +20,27 @@ import sys
 import time
 
 
+def _loops(sizes):
+    """(label, controller) for each state size in ``sizes`` and one for the generic code:
+    the first registered controller (its defaults) of each size, among those an
+    error-controlled method can run (not a pure sign-switching law without a sample
+    period). A size no registered controller has is refused here instead of going
+    uncompiled."""
+    from .controllers.registry import REGISTRY, controller_from_name
+    from .plant import N_PLANT_STATES
+
+    by_size = {}
+    for name in REGISTRY:
+        c = controller_from_name(name)
+        if not (c.discontinuous and c.sample_period is None):
+            by_size.setdefault(N_PLANT_STATES + c.n_states, c)
+    missing = [n for n in sizes if n not in by_size]
+    if missing:
+        raise ValueError(f"no registered controller has a state of size {missing}")
+    generic = next(c for n, c in by_size.items() if n not in sizes)
+    return [(f"{n} states", by_size[n]) for n in sizes] + [("generic state size", generic)]
+
+
 def _cases():
     """(name, thunk) in the order compiled: the kernels the other code paths do not share
     first, the SDIRK chain and the batch built on it last."""
@@ -28,8 +49,6 @@ def _cases():
     from . import references as R
     from .analysis.identify import simulate_open_loop
     from .controllers import AdaptiveBackstepping, BacksteppingGains, SlidingMode
-    from .controllers.adaptive_robust import AdaptiveRobust
-    from .controllers.pid import PID
     from .kernels import SPECIALISED_SIZES
     from .objective import Objective
     from .plant import plant_from_name
@@ -39,7 +58,6 @@ def _cases():
     step = R.step(0.2)
     ob = Objective(t_final=0.01)
     ctrl = AdaptiveBackstepping(gains=BacksteppingGains(16.0, 1e-8))
-    sized = {5: PID(), 6: AdaptiveRobust(), 7: ctrl}
 
     def run(**kw):
         return lambda: simulate(plant, ctrl, step, objective=ob, **kw)
@@ -54,12 +72,8 @@ def _cases():
          lambda: simulate_open_loop(plant, t, np.zeros(t.size), [0.0, 0.0, 0.0])),
     ]  # fmt: skip
     # SDIRK, BDF and the batch once per specialised state size (kernels/linalg.py:
-    # SPECIALISED_SIZES; ``sized``: a controller of each size that may be listed there, so a
-    # size listed without one fails here instead of going uncompiled) and once generic (the
-    # sliding mode's three states)
-    loops = [(f"{n} states", sized[n]) for n in SPECIALISED_SIZES]
-    loops.append(("generic state size", SlidingMode(boundary_layer=10.0)))
-    for label, c in loops:
+    # SPECIALISED_SIZES) and once generic
+    for label, c in _loops(SPECIALISED_SIZES):
         g = [list(c.gains.to_vector())]
         cases += [
             (f"bdf, {label}",

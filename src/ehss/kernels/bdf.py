@@ -68,9 +68,11 @@ from .common import (
     closed_loop,
     control_only,
     fd_jacobian,
+    grid_size,
     start_run,
 )
 from .linalg import _lu, _norm, _size, _solve
+from .settings import S_CAP, S_H_INIT, S_H_MAX, S_MAX_RATE, S_MAX_STEPS, S_RTOL, S_STORE
 from .status import ST_MAXSTEPS, ST_UNDERFLOW
 
 MAX_ORDER = 5
@@ -167,81 +169,299 @@ def _restart_d(D, y, f, h, dim=None):
 
 
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
-def bdf_run(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
-    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, dim=None,
-):  # fmt: skip
+def bdf_run(x0, pp, rp, cp, dp, atol, s, X, U, m, dim=None):
     """Integrate the closed loop with variable-order NDF/BDF; metrics into ``m``.
 
-    Same arguments and outputs as :func:`ehss.kernels.sdirk.sdirk_run` (``startup`` is
+    Same arguments and outputs as :func:`ehss.kernels.sdirk.sdirk_run` (``s[S_STARTUP]`` is
     SDIRK's: this method is BDF throughout). Grid points inside an accepted step get the
     state of the step's interpolating polynomial and u interpolated between step endpoints
     where that passes its check, else from the law at the polynomial's state. ``dim``: the
     state size as a compile-time constant (:func:`ehss.kernels.linalg.size_tag`) or None.
     """
     y_end = np.empty(x0.shape[0] + 1)
-    bdf_core(
-        x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
-        dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end, dim,
-    )  # fmt: skip
+    bdf_core(x0, (pp, rp, cp, dp), atol, s, (X, U, m), y_end, dim)
 
 
 @nb.njit(cache=True)
-def bdf_core(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate,
-    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end, dim=None,
-):  # fmt: skip
-    """:func:`bdf_run` that also returns the state reached and the next step size [s] in
-    ``y_end`` (n + 1 entries), for a method that continues from there (SDIRK's start-up)."""
-    if dim is not None and len(dim) != x0.shape[0]:
-        raise ValueError("dim must be size_tag(x0.size): the kernel indexes by its length")
-    n = _size(dim, x0)
-    pd = pp[P_PD]
-    f0 = np.empty(n)
-    fp = np.empty(n)
-    yt = np.empty(n)
-    held = np.zeros(n, dtype=np.bool_)
-    y_new = np.empty(n)
-    y_pred = np.empty(n)
-    psi = np.empty(n)
-    d = np.empty(n)
-    dy = np.empty(n)
-    J = np.empty((n, n))
-    E = np.empty((n, n))
-    piv = np.empty(n, dtype=np.int64)
-    D = np.zeros((MAX_ORDER + 3, n))
-    R = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
-    RU = np.empty((MAX_ORDER + 1, MAX_ORDER + 1))
-    tmp = np.empty((MAX_ORDER + 1, n))
+def _workspace(y, f0, n):
+    """BDF's work arrays around the state ``y`` and its slope ``f0``: vectors (y, f0, fp,
+    yt, y_new, y_pred, psi, d: Newton's total correction, dy), matrices (J, E = I - c J),
+    the pivots, the mask ``held`` of estimates on a bound, and the history (D: the
+    differences, D_step: those of a step being located, R, RU, tmp: for rescaling D)."""
+    vec = (y, f0, np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+           np.empty(n), np.empty(n))  # fmt: skip
+    mats = (np.empty((n, n)), np.empty((n, n)))
+    hist = (
+        np.zeros((MAX_ORDER + 3, n)), np.empty((MAX_ORDER + 3, n)),
+        np.empty((MAX_ORDER + 1, MAX_ORDER + 1)), np.empty((MAX_ORDER + 1, MAX_ORDER + 1)),
+        np.empty((MAX_ORDER + 1, n)),
+    )  # fmt: skip
+    return vec, mats, np.empty(n, dtype=np.int64), np.zeros(n, dtype=np.bool_), hist
+
+
+@nb.njit(**LEAF)
+def _predict(D, order, y_pred, psi, dim=None):
+    """The predictor y_pred (the history's polynomial at the new step's end) and psi =
+    sum gamma_i D[i] / alpha of the order, the known part of the implicit equation."""
+    for c in range(_size(dim, y_pred)):
+        s = 0.0
+        for i in range(order + 1):
+            s += D[i, c]
+        y_pred[c] = s
+        s = 0.0
+        for i in range(1, order + 1):
+            s += D[i, c] * _GAMMA[i]
+        psi[c] = s / _ALPHA[order]
+
+
+@nb.njit(**LEAF)
+def _newton(t_new, cc, loop, atol, rtol, ws, need_lu, current_jac, dim=None):
+    """Simplified Newton for the step's state y_new at t_new [s] (from the predictor, the
+    total correction into ``d``), on E = I - cc J (factored again where ``need_lu``); a
+    stale Jacobian (``current_jac`` False) is refreshed once at the predictor.
+
+    Returns (converged, iterations, u_it, need_lu, current_jac, RHS evaluations): u_it [A]
+    is u at the last iterate."""
+    (y, f0, fp, yt, y_new, y_pred, psi, d, dy), (J, E), piv, held, hist = ws
+    pp, rp, cp, dp = loop
+    n = _size(dim, y)
     newton_tol = max(10.0 * 2.220446049250313e-16 / rtol, min(0.03, math.sqrt(rtol)))
-    D_step = np.empty((MAX_ORDER + 3, n))  # the differences of a step being located
+    converged = False
+    n_iter = 0
+    u_it = math.nan
+    nrhs = 0
+    while True:  # Newton, refreshing a stale Jacobian once
+        if need_lu:
+            for i in range(n):
+                for c in range(n):
+                    E[i, c] = -cc * J[i, c]
+                E[i, i] += 1.0
+            if not _lu(E, piv, dim):
+                break
+            need_lu = False
+        for c in range(n):
+            y_new[c] = y_pred[c]
+            d[c] = 0.0
+        dn_old = -1.0
+        for c in range(n):
+            held[c] = False
+        for k in range(NEWTON_MAXITER):
+            u_it = closed_loop(t_new, y_new, pp, rp, cp, dp, fp)
+            nrhs += 1
+            n_iter = k + 1
+            finite = True
+            for c in range(n):
+                dy[c] = cc * fp[c] - psi[c] - d[c]
+                if not math.isfinite(dy[c]):
+                    finite = False
+            if not finite:
+                break
+            # an estimate held on its bound is not iterated (else the history's
+            # extrapolation, which does not know the bound, pulls it back inside
+            # at the next iteration, and Newton fails however short the step)
+            _hold_residual(held, fp, dy, dim)
+            _solve(E, piv, dy, dim)
+            _zero_held(held, dy, dim)
+            _box_correction(y_new, dy, cp, yt, held, dim)
+            dn = _norm(dy, y_pred, atol, rtol, dim)
+            if not math.isfinite(dn):
+                break
+            rate = dn / dn_old if dn_old > 0.0 else -1.0
+            if rate >= 0.0 and (
+                rate >= 1.0 or rate ** (NEWTON_MAXITER - k) / (1.0 - rate) * dn > newton_tol
+            ):
+                break
+            for c in range(n):
+                y_new[c] += dy[c]
+                d[c] += dy[c]
+            if dn == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dn < newton_tol):
+                converged = True
+                break
+            dn_old = dn
+        if converged or current_jac:
+            break
+        closed_loop(t_new, y_pred, pp, rp, cp, dp, f0)
+        fd_jacobian(t_new, y_pred, f0, loop, atol, rtol, J, yt, fp, dim)
+        nrhs += n + 1
+        current_jac = True
+        need_lu = True
+    return converged, n_iter, u_it, need_lu, current_jac, nrhs
+
+
+@nb.njit(**LEAF)
+def _step_error(order, atol, rtol, ws, dim=None):
+    """The error estimate [1] of the step just solved (a component held at its bound by
+    the box is exact there)."""
+    (y, f0, fp, yt, y_new, y_pred, psi, d, dy), mats, piv, held, hist = ws
+    for c in range(_size(dim, y)):
+        dy[c] = 0.0 if held[c] else _ERRC[order] * d[c]
+    return _norm(dy, y_new, atol, rtol, dim)
+
+
+@nb.njit(**LEAF)
+def _locate(t, h_abs, u0, u_it, order, loop, ws, dim=None):
+    """Where u changes sign on the step [t, t + h_abs] just solved: regula falsi on the
+    step's polynomial (a copy of the differences, updated as if accepted)."""
+    (y, f0, fp, yt, y_new, y_pred, psi, d, dy), mats, piv, held, hist = ws
+    D, D_step = hist[0], hist[1]
+    for i in range(order + 3):
+        for c in range(_size(dim, y)):
+            D_step[i, c] = D[i, c]
+    _accept_d(D_step, order, d, dim)
+    return _switch_time((t, h_abs, y, f0, y_new, fp), u0, u_it, D_step, order, loop, yt, fp, dim)
+
+
+@nb.njit(**LEAF)
+def _flip_branch(t, h_abs, flips, loop, atol, rtol, ws, dim=None):
+    """The step starts on the switch: the other branch from t (a branch that sends u
+    straight back twice leaves this step to the model's switching), x' on it into f0, the
+    history restarted at order 1, a fresh Jacobian. Returns the order (1)."""
+    (y, f0, fp, yt, y_new, y_pred, psi, d, dy), (J, E), piv, held, hist = ws
+    pw, rp, cp, dp = loop
+    pw[P_UMODE] = -pw[P_UMODE] if flips <= 2 else 0.0
+    closed_loop(t, y, pw, rp, cp, dp, f0)
+    order = _restart_d(hist[0], y, f0, h_abs, dim)
+    fd_jacobian(t, y, f0, loop, atol, rtol, J, yt, fp, dim)
+    return order
+
+
+@nb.njit(**LEAF)
+def _record_step(j_next, step, uhist, loop, s, rec, ws, dim=None):
+    """Record the grid points inside (t, t_new] of the accepted step ``step`` = (t, t_new,
+    h_abs, order, u0, u_it): the state of the step's polynomial; u interpolated between the
+    step endpoints (``uhist`` = (th, uh, n_hist), the two endpoints before t) where its
+    check passes, else from the law at the polynomial's state. Returns the next grid index."""
+    (y, f0, fp, yt, y_new, y_pred, psi, d, dy), mats, piv, held, hist = ws
+    pw, rp, cp, dp = loop
+    D = hist[0]
+    t, t_new, h_abs, order, u0, u_it = step
+    th, uh, n_hist = uhist
+    n = _size(dim, y)
+    rtol = s[S_RTOL]
+    store = s[S_STORE] != 0.0
+    n_out, dt_store = grid_size(s)
+    ku_new = True  # the step's interpolation coefficients of u not yet computed
+    ku = _U_UNSET
+    while j_next <= n_out and j_next * dt_store <= t_new + 1e-12 * max(1.0, t_new):
+        tj = j_next * dt_store
+        if abs(tj - t_new) <= 1e-12 * max(1.0, t_new):
+            for c in range(n):
+                yt[c] = y_new[c]
+            uj = control_only(tj, yt, pw, rp, cp, dp, fp)
+        else:
+            uj = math.nan
+            if n_hist == 2:
+                if ku_new:
+                    ku = _u_coeffs(th, uh, t, u0, t_new, u_it)
+                    ku_new = False
+                uj = _u_at(tj, ku, rtol, U_SCALE)
+            if math.isfinite(uj) and not store:
+                yt[0] = _dense_x1(tj, t_new, h_abs, order, D)  # all _record reads then
+            else:
+                _dense(tj, t_new, h_abs, order, D, yt, dim)
+                # the estimates' polynomial may swing out of their box between
+                # endpoints (an estimate held on a bound leaves a kink in the history);
+                # the solution does not
+                project_states(yt[NP:], cp)
+                if not math.isfinite(uj):
+                    uj = control_only(tj, yt, pw, rp, cp, dp, fp)
+        _record(j_next, tj, yt, uj, rp, s, rec, dim)
+        j_next += 1
+    return j_next
+
+
+@nb.njit(**LEAF)
+def _next_order(order, err, safety, atol, rtol, ws, dim=None):
+    """Order and step factor for the next steps: the one of orders k-1, k, k+1 whose error
+    estimate allows the largest step. Returns (order, factor)."""
+    (y, f0, fp, yt, y_new, y_pred, psi, d, dy), mats, piv, held, hist = ws
+    D = hist[0]
+    n = _size(dim, y)
+    if order > 1:
+        for c in range(n):
+            dy[c] = _ERRC[order - 1] * D[order, c]
+        e_m = _norm(dy, y, atol, rtol, dim)
+    else:
+        e_m = math.inf
+    if order < MAX_ORDER:
+        for c in range(n):
+            dy[c] = _ERRC[order + 1] * D[order + 2, c]
+        e_p = _norm(dy, y, atol, rtol, dim)
+    else:
+        e_p = math.inf
+    f_m = e_m ** (-1.0 / order) if e_m > 0.0 else math.inf
+    f_0 = err ** (-1.0 / (order + 1)) if err > 0.0 else math.inf
+    f_p = e_p ** (-1.0 / (order + 2)) if e_p > 0.0 else math.inf
+    best = f_0
+    delta = 0
+    if f_m > best:
+        best = f_m
+        delta = -1
+    if f_p > best:
+        best = f_p
+        delta = 1
+    return order + delta, min(MAX_FACTOR, safety * best)
+
+
+@nb.njit(cache=True)
+def _start(x0, loop, atol, s, rec, dim=None):
+    """The first point of a BDF run (:func:`ehss.kernels.common.start_run`), its history
+    at order 1 and its first Jacobian; ``loop``: (pp, rp, cp, dp).
+
+    Returns (ok, wloop, ws, u, h_abs, order, nrhs): ``ok`` False where the run has already
+    ended; ``wloop`` is ``loop`` with the plant vector whose valve branch is frozen between
+    switches (``P_UMODE``), ``ws`` the work arrays (:func:`_workspace`), u [A] at t = 0,
+    the first step [s], the order and the RHS evaluations so far."""
+    pp, rp, cp, dp = loop
+    n = _size(dim, x0)
+    f0 = np.empty(n)
     # The plant vector with the valve's flow branch frozen between switches (P_UMODE), as
     # in SDIRK: every step integrates one branch, and steps end on the switch u = 0.
     pw = pp.copy()
     pw[P_UMODE] = 0.0
-    y, u, n_out, dt_store, ok = start_run(
-        x0, t_final, pw, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
-    )
+    wloop = (pw, rp, cp, dp)
+    y, u, n_out, dt_store, ok = start_run(x0, wloop, s, rec, f0)
+    ws = _workspace(y, f0, n)
+    if not ok:
+        return False, wloop, ws, u, 0.0, 0, 1
+    vec, (J, E), piv, held, hist = ws
+    pw[P_UMODE] = 1.0 if u >= 0.0 else -1.0
+    h_abs = min(s[S_H_INIT], s[S_H_MAX], n_out * dt_store)
+    order = _restart_d(hist[0], y, f0, h_abs, dim)
+    nrhs = 1
+    fd_jacobian(0.0, y, f0, wloop, atol, s[S_RTOL], J, vec[3], vec[2], dim)
+    nrhs += n
+    return True, wloop, ws, u, h_abs, order, nrhs
+
+
+@nb.njit(cache=True)
+def bdf_core(x0, loop, atol, s, rec, y_end, dim=None):
+    """:func:`bdf_run` on ``loop`` = (pp, rp, cp, dp) into ``rec`` = (X, U, m), that also
+    returns the state reached and the next step size [s] in ``y_end`` (n + 1 entries), for a
+    method that continues from there (SDIRK's start-up)."""
+    if dim is not None and len(dim) != x0.shape[0]:
+        raise ValueError("dim must be size_tag(x0.size): the kernel indexes by its length")
+    m = rec[2]
+    n = _size(dim, x0)
+    rtol = s[S_RTOL]
+    h_max = s[S_H_MAX]
+    max_steps = int(s[S_MAX_STEPS])
+    ok, wloop, ws, u, h_abs, order, nrhs = _start(x0, loop, atol, s, rec, dim)
     if not ok:
         return
-    pw[P_UMODE] = 1.0 if u >= 0.0 else -1.0
+    (y, f0, fp, yt, y_new, y_pred, psi, d, dy), (J, E), piv, held, hist = ws
+    D, R, RU, tmp = hist[0], hist[2], hist[3], hist[4]
+    pw, rp, cp, dp = wloop
+    pd = pw[P_PD]
+    n_out, dt_store = grid_size(s)
     located = False  # the step being taken was shortened to end at a located switch
     flips = 0  # branch changes at the current t without a step taken (a guard against Zeno)
     restart = False  # the accepted step ended on the switch: restart at order 1
     win = np.array([-1.0, 0.0])
     t = 0.0
-    nrhs = 1
     t_end = n_out * dt_store
-    j_next = 1
-    h_abs = min(h_init, h_max, t_end)
-    order = _restart_d(D, y, f0, h_abs, dim)
-    n_equal = 0
-    fd_jacobian(0.0, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
-    nrhs += n
-    need_lu = True
-    u_it = u
-    nstep = 0
-    nrej = 0
+    j_next, n_equal, need_lu = 1, 0, True
+    nstep, nrej = 0, 0
     # The two step endpoints (time, u) before t, for interpolating u; u0 = u at t.
     th = np.zeros(2)
     uh = np.zeros(2)
@@ -272,73 +492,11 @@ def bdf_core(
             t_new = t + h_abs
             if t_end - t_new <= 1e-12 * max(1.0, t_end):
                 t_new = t_end
-            for c in range(n):
-                s = 0.0
-                for i in range(order + 1):
-                    s += D[i, c]
-                y_pred[c] = s
-                s = 0.0
-                for i in range(1, order + 1):
-                    s += D[i, c] * _GAMMA[i]
-                psi[c] = s / _ALPHA[order]
-            cc = h_abs / _ALPHA[order]
-            converged = False
-            n_iter = 0
-            while True:  # Newton, refreshing a stale Jacobian once
-                if need_lu:
-                    for i in range(n):
-                        for c in range(n):
-                            E[i, c] = -cc * J[i, c]
-                        E[i, i] += 1.0
-                    if not _lu(E, piv, dim):
-                        break
-                    need_lu = False
-                for c in range(n):
-                    y_new[c] = y_pred[c]
-                    d[c] = 0.0
-                dn_old = -1.0
-                for c in range(n):
-                    held[c] = False
-                for k in range(NEWTON_MAXITER):
-                    u_it = closed_loop(t_new, y_new, pw, rp, cp, dp, fp)
-                    nrhs += 1
-                    n_iter = k + 1
-                    finite = True
-                    for c in range(n):
-                        dy[c] = cc * fp[c] - psi[c] - d[c]
-                        if not math.isfinite(dy[c]):
-                            finite = False
-                    if not finite:
-                        break
-                    # an estimate held on its bound is not iterated (else the history's
-                    # extrapolation, which does not know the bound, pulls it back inside
-                    # at the next iteration, and Newton fails however short the step)
-                    _hold_residual(held, fp, dy, dim)
-                    _solve(E, piv, dy, dim)
-                    _zero_held(held, dy, dim)
-                    _box_correction(y_new, dy, cp, yt, held, dim)
-                    dn = _norm(dy, y_pred, atol, rtol, dim)
-                    if not math.isfinite(dn):
-                        break
-                    rate = dn / dn_old if dn_old > 0.0 else -1.0
-                    if rate >= 0.0 and (
-                        rate >= 1.0 or rate ** (NEWTON_MAXITER - k) / (1.0 - rate) * dn > newton_tol
-                    ):
-                        break
-                    for c in range(n):
-                        y_new[c] += dy[c]
-                        d[c] += dy[c]
-                    if dn == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dn < newton_tol):
-                        converged = True
-                        break
-                    dn_old = dn
-                if converged or current_jac:
-                    break
-                closed_loop(t_new, y_pred, pw, rp, cp, dp, f0)
-                fd_jacobian(t_new, y_pred, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
-                nrhs += n + 1
-                current_jac = True
-                need_lu = True
+            _predict(D, order, y_pred, psi, dim)
+            converged, n_iter, u_it, need_lu, current_jac, used = _newton(
+                t_new, h_abs / _ALPHA[order], wloop, atol, rtol, ws, need_lu, current_jac, dim
+            )
+            nrhs += used
             if not converged:
                 nrej += 1
                 _change_d(D, order, 0.5, R, RU, tmp, dim)
@@ -347,10 +505,7 @@ def bdf_core(
                 need_lu = True
                 continue
             safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
-            for c in range(n):
-                # a component held at its bound by the box is exact there
-                dy[c] = 0.0 if held[c] else _ERRC[order] * d[c]
-            err = _norm(dy, y_new, atol, rtol, dim)
+            err = _step_error(order, atol, rtol, ws, dim)
             if err > 1.0:
                 nrej += 1
                 factor = max(MIN_FACTOR, safety * err ** (-1.0 / (order + 1)))
@@ -361,15 +516,8 @@ def bdf_core(
                 continue
             switch = u_it * pw[P_UMODE] < 0.0  # never under the model's switching (0)
             if switch and not located:
-                # locate u = 0 on the step's polynomial (a copy of the differences, updated
-                # as if accepted) and redo the step to end there
-                for i in range(order + 3):
-                    for c in range(n):
-                        D_step[i, c] = D[i, c]
-                _accept_d(D_step, order, d, dim)
-                ts = _switch_time(
-                    t, h_abs, u0, u_it, pw, rp, cp, dp, yt, fp, y, f0, y_new, fp, D_step, order, dim
-                )  # fmt: skip
+                # locate u = 0 on the step's polynomial and redo the step to end there
+                ts = _locate(t, h_abs, u0, u_it, order, wloop, ws, dim)
                 if ts - t > SWITCH_RTOL * h_abs:
                     located = True
                     _change_d(D, order, (ts - t) / h_abs, R, RU, tmp, dim)
@@ -378,13 +526,9 @@ def bdf_core(
                     need_lu = True
                     nrej += 1
                     continue
-                # the step starts on the switch: the other branch from t (a branch that
-                # sends u straight back twice leaves this step to the model's switching)
+                # the step starts on the switch: the other branch from t
                 flips += 1
-                pw[P_UMODE] = -pw[P_UMODE] if flips <= 2 else 0.0
-                closed_loop(t, y, pw, rp, cp, dp, f0)
-                order = _restart_d(D, y, f0, h_abs, dim)
-                fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
+                order = _flip_branch(t, h_abs, flips, wloop, atol, rtol, ws, dim)
                 nrhs += n + 1
                 n_equal = 0
                 need_lu = True
@@ -395,45 +539,18 @@ def bdf_core(
         # accepted: update the differences (D^{j+1} y_n = D^j y_n - D^j y_{n-1})
         n_equal += 1
         _accept_d(D, order, d, dim)
-        # grid points inside (t, t_new]: the step's polynomial; u interpolated between the
-        # step endpoints where its check passes, else from the law at the polynomial's state
-        ku_new = True  # the step's interpolation coefficients of u not yet computed
-        ku = _U_UNSET
-        while j_next <= n_out and j_next * dt_store <= t_new + 1e-12 * max(1.0, t_new):
-            tj = j_next * dt_store
-            if abs(tj - t_new) <= 1e-12 * max(1.0, t_new):
-                for c in range(n):
-                    yt[c] = y_new[c]
-                uj = control_only(tj, yt, pw, rp, cp, dp, fp)
-            else:
-                uj = math.nan
-                if n_hist == 2:
-                    if ku_new:
-                        ku = _u_coeffs(th, uh, t, u0, t_new, u_it)
-                        ku_new = False
-                    uj = _u_at(tj, ku, rtol, U_SCALE)
-                if math.isfinite(uj) and not store:
-                    yt[0] = _dense_x1(tj, t_new, h_abs, order, D)  # all _record reads then
-                else:
-                    _dense(tj, t_new, h_abs, order, D, yt, dim)
-                    # the estimates' polynomial may swing out of their box between
-                    # endpoints (an estimate held on a bound leaves a kink in the history);
-                    # the solution does not
-                    project_states(yt[NP:], cp)
-                    if not math.isfinite(uj):
-                        uj = control_only(tj, yt, pw, rp, cp, dp, fp)
-            _record(j_next, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m, dim)
-            j_next += 1
+        j_next = _record_step(
+            j_next, (t, t_new, h_abs, order, u0, u_it), (th, uh, n_hist), wloop, s, rec, ws, dim
+        )
         # u at the endpoint: that of the last Newton iterate, whose state is within the
         # Newton tolerance (a small fraction of the local error tolerance) of y_new
         u = u_it
-        changed = _branch_after_step(pw, located, switch, u, u0)
-        located = False
-        flips = 0
-        if changed:
+        if _branch_after_step(pw, located, switch, u, u0):
             u = closed_loop(t_new, y_new, pw, rp, cp, dp, f0)
             nrhs += 1
             restart = True
+        located = False
+        flips = 0
         th[0], th[1] = th[1], t
         uh[0], uh[1] = uh[1], u0
         u0 = u
@@ -443,46 +560,22 @@ def bdf_core(
             y[c] = y_new[c]
         nstep += 1
         _track_u(u, y, pd, m)
-        if not (_check_state(t, y, u, pd, cap, m, dim) and _rate_ok(t, nstep, win, max_rate, m)):
+        if not (_check_state(t, y, u, pd, s[S_CAP], m, dim)
+                and _rate_ok(t, nstep, win, s[S_MAX_RATE], m)):  # fmt: skip
             break
         if restart:
             # past the switch the solution has a kink (xi3' in u): the history's polynomial
             # does not hold across it, so BDF restarts at order 1 on the new branch's slope
             restart = False
             order = _restart_d(D, y, f0, h_abs, dim)
-            fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
+            fd_jacobian(t, y, f0, wloop, atol, rtol, J, yt, fp, dim)
             nrhs += n
             n_equal = 0
             need_lu = True
             continue
         if n_equal < order + 1:
             continue
-        # order and step size for the next steps (orders k-1, k, k+1)
-        if order > 1:
-            for c in range(n):
-                dy[c] = _ERRC[order - 1] * D[order, c]
-            e_m = _norm(dy, y, atol, rtol, dim)
-        else:
-            e_m = math.inf
-        if order < MAX_ORDER:
-            for c in range(n):
-                dy[c] = _ERRC[order + 1] * D[order + 2, c]
-            e_p = _norm(dy, y, atol, rtol, dim)
-        else:
-            e_p = math.inf
-        f_m = e_m ** (-1.0 / order) if e_m > 0.0 else math.inf
-        f_0 = err ** (-1.0 / (order + 1)) if err > 0.0 else math.inf
-        f_p = e_p ** (-1.0 / (order + 2)) if e_p > 0.0 else math.inf
-        best = f_0
-        delta = 0
-        if f_m > best:
-            best = f_m
-            delta = -1
-        if f_p > best:
-            best = f_p
-            delta = 1
-        order += delta
-        factor = min(MAX_FACTOR, safety * best)
+        order, factor = _next_order(order, err, safety, atol, rtol, ws, dim)
         _change_d(D, order, factor, R, RU, tmp, dim)
         h_abs *= factor
         n_equal = 0

@@ -29,6 +29,7 @@ from ..plant import (
 )
 from ..references import reference_eval
 from .linalg import _size
+from .settings import S_CAP, S_DT_OBJ, S_G1, S_G2, S_REFINE, S_STORE, S_T_FINAL, S_T_LATE
 from .status import ST_ABANDONED, ST_CHATTER, ST_NONFINITE, ST_PRESSURE, ST_UNDERFLOW
 
 NP = N_PLANT_STATES  # controller states start at x[NP]
@@ -46,7 +47,7 @@ N_METRICS = 16
 # step and lands on the grid for the next sdirk.LAND_AFTER_MISS steps (some 13 RHS evaluations
 # each), with U_SCALE_CROSS: an absolute u error of rtol x 0.1 A moves the objective's
 # sum of u^2 by about what the xi1 check's atol(xi1) = rtol x 0.01 m moves its sum of e1^2
-# (docs/numerics.md, second session of 2026-12-22).
+# (docs/numerics.md).
 U_SCALE = 1e-2
 U_SCALE_CROSS = 1e-1
 
@@ -113,8 +114,11 @@ def _zero_held(held, dy, dim=None):
 
 
 @nb.njit(**LEAF)
-def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp, dim=None):
-    """One-sided difference Jacobian of the closed loop at (t, y), f0 = f(t, y).
+def fd_jacobian(t, y, f0, loop, atol, rtol, J, yt, fp, dim=None):
+    """One-sided difference Jacobian ``J`` of the closed loop at (t, y), f0 = f(t, y).
+
+    ``loop``: the closed loop's parameter vectors (pp, rp, cp, dp); ``yt``, ``fp``: scratch
+    of the state's length.
 
     Column c steps by ``s max(|y_c|, atol_c / rtol)``, with s = sqrt(machine epsilon)
     (``FD_REL_STEP``) except for the position and the velocity, whose relative step is
@@ -126,8 +130,7 @@ def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp, dim=None):
     the adaptive laws' ``M^2 / (M |h| + eps)`` varies on the scale of |h| itself as h
     approaches its boundary layer: at the second transit of the Table 2 optimum (0.215 s)
     a step of 1.5e-8 of the position (3e-9 m) gives d(xi3')/d(xi1) 23-32 % off, a step of
-    1e-10 of it or less within 2e-4 of each other (docs/numerics.md, fifth session of
-    2026-12-21). At 1e-11 the difference's round-off is about 1e-5 of the column.
+    1e-10 of it or less within 2e-4 of each other (docs/numerics.md). At 1e-11 the difference's round-off is about 1e-5 of the column.
 
     The pressure column steps away from the orifice law's kink at |xi3| = P_d, where the
     valve flow stops. A loop that pins the pressure at supply (the adaptive robust law's
@@ -136,6 +139,7 @@ def fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp, dim=None):
     slope that Newton needs (0.52x the adaptive robust law's batch time with the step
     toward zero; the others unchanged, docs/numerics.md).
     """
+    pp, rp, cp, dp = loop
     n = _size(dim, y)
     for i in range(n):
         yt[i] = y[i]
@@ -197,19 +201,25 @@ def _init_metrics(m):
 
 
 @nb.njit(**LEAF)
-def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m, dim=None):
-    """Sample point j (time t) of the output grid: objective, metrics, storage.
+def _record(j, t, y, u, rp, s, rec, dim=None):
+    """Sample point j (time t [s]) of the output grid: objective, metrics, storage.
+
+    ``s``: the run's settings (kernels/settings.py); ``rec``: its outputs (X, U, m), the
+    stored states and u [A] (when ``s[S_STORE]``) and the metrics.
 
     Compiled without numba's runtime (``LEAF``; the row is copied by a loop, a slice
     assignment would need the runtime): called at each of a run's 2 000 grid points, it
     took five reference-count updates on entry and five on exit, 13 % of a
     certainty-equivalence run's samples with the other entries of the runtime
     (docs/numerics.md)."""
-    if store:
+    X, U, m = rec
+    refine = int(s[S_REFINE])
+    if s[S_STORE] != 0.0:
         for c in range(_size(dim, y)):
             X[j, c] = y[c]
         U[j] = u
     if j > 0 and (refine == 1 or j % refine == 0):  # no integer division in the usual case
+        dt_obj, g1, g2 = s[S_DT_OBJ], s[S_G1], s[S_G2]
         r = reference_eval(t, rp)[0]
         e1 = y[0] - r
         m[M_SE1] += e1 * e1
@@ -217,7 +227,7 @@ def _record(j, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m, dim=
         m[M_OBJ] += g1 * e1 * e1 + g2 * u * u
         m[M_ISE] += e1 * e1 * dt_obj
         m[M_IAE] += abs(e1) * dt_obj
-        if t > t_late and abs(e1) > m[M_LATE]:
+        if t > s[S_T_LATE] and abs(e1) > m[M_LATE]:
             m[M_LATE] = abs(e1)
         m[M_SS] = e1
 
@@ -281,8 +291,10 @@ def _hermite_weights(s):
 
 
 @nb.njit(**LEAF)
-def _hermite(tj, t, h, y, f0, Y, f1, out, dim=None):
-    """Cubic Hermite state at tj in [t, t + h] from both endpoints and their slopes."""
+def _hermite(tj, step, out, dim=None):
+    """Cubic Hermite state at tj in [t, t + h] from both endpoints and their slopes:
+    ``step`` = (t, h, y, f0, Y, f1)."""
+    t, h, y, f0, Y, f1 = step
     h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
     for i in range(_size(dim, y)):
         out[i] = h00 * y[i] + h10 * h * f0[i] + h01 * Y[i] + h11 * h * f1[i]
@@ -313,13 +325,16 @@ def _dense_x1(tj, t_new, h, order, D):
 
 
 @nb.njit(**LEAF)
-def _switch_time(t, h, u0, u1, pp, rp, cp, dp, yt, scratch, y, f0, Y, f1, D, order, dim=None):
-    """Where u changes sign on a step [t, t + h] whose endpoint u values u0, u1 have
+def _switch_time(step, u0, u1, D, order, loop, yt, scratch, dim=None):
+    """Where u changes sign on a step [t, t + h] whose endpoint u values u0, u1 [A] have
     opposite signs: Illinois regula falsi on u at the step's interpolated states, on the
-    branch frozen over the step (smooth). The interpolant is SDIRK's cubic Hermite through
-    (y, f0) and (Y, f1) where ``order`` < 0, else BDF's polynomial of that order through
-    the differences ``D`` (the step's, updated). Returns a time at or just past the
-    switch [s]."""
+    branch frozen over the step (smooth). ``step`` = (t, h, y, f0, Y, f1): the step and its
+    endpoints' states and slopes. The interpolant is SDIRK's cubic Hermite through (y, f0)
+    and (Y, f1) where ``order`` < 0, else BDF's polynomial of that order through the
+    differences ``D`` (the step's, updated). ``loop``: (pp, rp, cp, dp); ``yt``,
+    ``scratch``: work vectors. Returns a time at or just past the switch [s]."""
+    pp, rp, cp, dp = loop
+    t, h = step[0], step[1]
     a, b = t, t + h
     ua, ub = u0, u1
     side = 0
@@ -330,7 +345,7 @@ def _switch_time(t, h, u0, u1, pp, rp, cp, dp, yt, scratch, y, f0, Y, f1, D, ord
         if not (a < c < b):
             c = 0.5 * (a + b)
         if order < 0:
-            _hermite(c, t, h, y, f0, Y, f1, yt, dim)
+            _hermite(c, step, yt, dim)
         else:
             _dense(c, t + h, h, order, D, yt, dim)
         uc = control_only(c, yt, pp, rp, cp, dp, scratch)
@@ -382,8 +397,9 @@ def _track_u(u, y, pd, m):
 
 @nb.njit(**LEAF)
 def _check_state(t, y, u, pd, cap, m, dim=None):
-    """Flag a run that ends here: non-finite state or u, |xi3| >= P_d (PAPER-SPEC 1, 5), or
-    the partial objective at or above ``cap`` (abandoned: the value is a lower bound)."""
+    """Flag a run that ends here: non-finite state or u, |xi3| >= P_d
+    (docs/interpretations.md, sections 1 and 5), or the partial objective at or above
+    ``cap`` (abandoned: the value is a lower bound)."""
     if not math.isfinite(u):
         m[M_STATUS] = ST_NONFINITE
         m[M_TFAIL] = t
@@ -443,23 +459,34 @@ def _rate_ok(t, nstep, win, max_rate, m):
 
 
 @nb.njit(cache=True)
-def start_run(x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U,
-              m, f0):  # fmt: skip
+def start_run(x0, loop, s, rec, f0):
     """The first point of an error-controlled run, the same for every method: reset the
-    metrics, u(0) and x'(0) into ``f0``, record sample 0, check the state.
+    metrics, u(0) and x'(0) into ``f0``, record sample 0, check the state. ``loop``: (pp,
+    rp, cp, dp); ``s``: the settings; ``rec``: the outputs (X, U, m).
 
-    Returns (y, u, n_out, dt_store, ok); y is a copy of x0. When ``ok`` is False the run
-    has already ended (status set, one RHS evaluation counted).
+    Returns (y, u, n_out, dt_store, ok): y is a copy of x0, n_out the last grid index,
+    dt_store the storage step [s]. When ``ok`` is False the run has already ended (status
+    set, one RHS evaluation counted).
     """
+    pp, rp, cp, dp = loop
+    m = rec[2]
     _init_metrics(m)
     y = x0.copy()
     pd = pp[P_PD]
     u = closed_loop(0.0, y, pp, rp, cp, dp, f0)
-    _record(0, 0.0, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+    _record(0, 0.0, y, u, rp, s, rec)
     _track_u(u, y, pd, m)
-    n_out = int(round(t_final / dt_obj)) * refine
-    dt_store = dt_obj / refine
-    ok = _check_state(0.0, y, u, pd, cap, m)
+    n_out, dt_store = grid_size(s)
+    ok = _check_state(0.0, y, u, pd, s[S_CAP], m)
     if not ok:
         m[M_NRHS] = 1
     return y, u, n_out, dt_store, ok
+
+
+@nb.njit(**LEAF)
+def grid_size(s):
+    """(n_out, dt_store) of the settings ``s``: the last index of the storage grid and its
+    step [s] (``refine`` stored samples per objective sample)."""
+    refine = int(s[S_REFINE])
+    dt_obj = s[S_DT_OBJ]
+    return int(round(s[S_T_FINAL] / dt_obj)) * refine, dt_obj / refine

@@ -26,20 +26,24 @@ from .common import (
     closed_loop,
     sampled_control,
 )
+from .settings import S_CAP, S_DT, S_DT_OBJ, S_HOLD, S_MAX_STEPS, S_NSUB, S_REFINE, S_T_FINAL
 from .status import ST_MAXSTEPS
 
 
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
-def fixed_run(
-    x0, t_final, pp, rp, cp, dp, dt, hold, nsub, max_steps,
-    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
-):  # fmt: skip
-    """Fixed-step RK4 (continuous law) or zero-order hold of period ``dt`` (``hold``).
+def fixed_run(x0, pp, rp, cp, dp, s, X, U, m):
+    """Fixed-step RK4 (continuous law) or zero-order hold (``s[S_HOLD]``) of period
+    ``s[S_DT]`` [s]; the other arguments are :func:`ehss.kernels.sdirk.sdirk_run`'s.
 
-    ``dt`` must divide the storage step dt_obj / refine (checked by the caller).
+    The step must divide the storage step dt_obj / refine (checked by the caller).
     """
     n = x0.shape[0]
     pd = pp[P_PD]
+    rec = (X, U, m)
+    dt = s[S_DT]
+    hold = s[S_HOLD] != 0.0
+    nsub = int(s[S_NSUB])
+    cap = s[S_CAP]
     _init_metrics(m)
     y = x0.copy()
     yt = np.empty(n)
@@ -49,12 +53,12 @@ def fixed_run(
     k4 = np.empty(n)
     zd = np.empty(n)
     held = np.zeros(1)  # the delayed current of a one-sample computation delay [A]
-    n_steps = int(round(t_final / dt))
-    stride = int(round(dt_obj / refine / dt))
+    n_steps = int(round(s[S_T_FINAL] / dt))
+    stride = int(round(s[S_DT_OBJ] / int(s[S_REFINE]) / dt))
     nrhs = 0
     # The budget bounds the continuous RK4 reference; a zero-order hold takes exactly one
     # step per sample period, a cost known before the run, and is never cut short.
-    if n_steps > max_steps and not hold:
+    if n_steps > int(s[S_MAX_STEPS]) and not hold:
         m[M_STATUS] = ST_MAXSTEPS
         m[M_TFAIL] = 0.0
         return
@@ -68,7 +72,7 @@ def fixed_run(
             u = closed_loop(t, y, pp, rp, cp, dp, zd)
         nrhs += 1
         if k % stride == 0:
-            _record(k // stride, t, y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
+            _record(k // stride, t, y, u, rp, s, rec)
         _track_u(u, y, pd, m)
         if not _check_state(t, y, u, pd, cap, m):
             break

@@ -33,7 +33,7 @@ SPECIALISED_SIZES = (7,)
 # the same; a fresh compilation ~9 % longer. Inlined as well and measured slower (more
 # code in kernels that are already large): ``_solve`` (1.04x), the projection of the
 # estimates (1.02x), the closed loop at the Newton iterations and the Jacobian (1.14x)
-# (docs/numerics.md, 2026-12-22).
+# (docs/numerics.md).
 
 
 def size_tag(n: int):

@@ -12,6 +12,7 @@ import math
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
 from ..plant import P_PD
 from .common import (
     M_NREJ,
@@ -26,9 +27,11 @@ from .common import (
     closed_loop,
     control_only,
     fd_jacobian,
+    grid_size,
     start_run,
 )
 from .linalg import _lu, _solve
+from .settings import S_CAP, S_H_INIT, S_H_MAX, S_MAX_RATE, S_MAX_STEPS, S_RTOL
 from .status import ST_MAXSTEPS, ST_UNDERFLOW
 
 # RODAS (rodas.f, METH = 1) coefficients.
@@ -76,43 +79,125 @@ _D31, _D32, _D33, _D34, _D35 = (
 )
 
 
+@nb.njit(**LEAF)
+def _stages(t, h, y, loop, atol, rtol, ws):
+    """RODAS's six stages of the step [t, t + h] from y, on the Jacobian J and df/dt ``ft``
+    in ``ws``; the new state into ``ynew``, the stages into k1 .. k6.
+
+    Returns (err, RHS evaluations): err is the error estimate [1], inf where the iteration
+    matrix is singular."""
+    (f0, ft, fp, yt, ynew, k1, k2, k3, k4, k5, k6), (J, E), piv = ws
+    pp, rp, cp, dp = loop
+    n = y.shape[0]
+    fac = 1.0 / (_GAM * h)
+    for i in range(n):
+        for c in range(n):
+            E[i, c] = -J[i, c]
+        E[i, i] += fac
+    if not _lu(E, piv):
+        return math.inf, 0
+    for i in range(n):
+        k1[i] = f0[i] + h * _D1 * ft[i]
+    _solve(E, piv, k1)
+    for i in range(n):
+        yt[i] = y[i] + _A21 * k1[i]
+    closed_loop(t + _C2 * h, yt, pp, rp, cp, dp, fp)
+    for i in range(n):
+        k2[i] = fp[i] + h * _D2 * ft[i] + _C21 * k1[i] / h
+    _solve(E, piv, k2)
+    for i in range(n):
+        yt[i] = y[i] + _A31 * k1[i] + _A32 * k2[i]
+    closed_loop(t + _C3 * h, yt, pp, rp, cp, dp, fp)
+    for i in range(n):
+        k3[i] = fp[i] + h * _D3 * ft[i] + (_C31 * k1[i] + _C32 * k2[i]) / h
+    _solve(E, piv, k3)
+    for i in range(n):
+        yt[i] = y[i] + _A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i]
+    closed_loop(t + _C4 * h, yt, pp, rp, cp, dp, fp)
+    for i in range(n):
+        k4[i] = fp[i] + h * _D4 * ft[i] + (_C41 * k1[i] + _C42 * k2[i] + _C43 * k3[i]) / h
+    _solve(E, piv, k4)
+    for i in range(n):
+        yt[i] = y[i] + _A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i]
+    closed_loop(t + h, yt, pp, rp, cp, dp, fp)
+    for i in range(n):
+        k5[i] = fp[i] + (_C51 * k1[i] + _C52 * k2[i] + _C53 * k3[i] + _C54 * k4[i]) / h
+    _solve(E, piv, k5)
+    for i in range(n):
+        yt[i] += k5[i]
+    closed_loop(t + h, yt, pp, rp, cp, dp, fp)
+    for i in range(n):
+        k6[i] = (
+            fp[i]
+            + (_C61 * k1[i] + _C62 * k2[i] + _C63 * k3[i] + _C64 * k4[i] + _C65 * k5[i])
+            / h
+        )
+    _solve(E, piv, k6)
+    err = 0.0
+    for i in range(n):
+        ynew[i] = yt[i] + k6[i]
+        sk = atol[i] + rtol * max(abs(y[i]), abs(ynew[i]))
+        err += (k6[i] / sk) ** 2
+    return math.sqrt(err / n), 5
+
+
+@nb.njit(**LEAF)
+def _dense_to_grid(j_next, t, h, y, loop, s, rec, ws):
+    """Record the grid points in (t, t + h] of the accepted step from its third-order
+    dense output, u from the law there. Returns (the next grid index, RHS evaluations)."""
+    (f0, ft, fp, yt, ynew, k1, k2, k3, k4, k5, k6), mats, piv = ws
+    pp, rp, cp, dp = loop
+    n = y.shape[0]
+    n_out, dt_store = grid_size(s)
+    nrhs = 0
+    t_new = t + h
+    while j_next <= n_out and j_next * dt_store <= t_new * (1.0 + 1e-13):
+        tj = j_next * dt_store
+        sj = (tj - t) / h
+        s1 = 1.0 - sj
+        for i in range(n):
+            c3 = _D21 * k1[i] + _D22 * k2[i] + _D23 * k3[i] + _D24 * k4[i] + _D25 * k5[i]
+            c4 = _D31 * k1[i] + _D32 * k2[i] + _D33 * k3[i] + _D34 * k4[i] + _D35 * k5[i]
+            yt[i] = y[i] * s1 + sj * (ynew[i] + s1 * (c3 + sj * c4))
+        uj = control_only(tj, yt, pp, rp, cp, dp, fp)
+        nrhs += 1
+        _record(j_next, tj, yt, uj, rp, s, rec)
+        j_next += 1
+    return j_next, nrhs
+
+
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
-def rodas_run(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
-    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m,
-):  # fmt: skip
+def rodas_run(x0, pp, rp, cp, dp, atol, s, X, U, m):
     """Integrate the closed loop with RODAS on [0, t_final]; metrics into ``m``.
 
-    The arguments are :func:`ehss.kernels.sdirk.sdirk_run`'s; ``startup`` (SDIRK's BDF
-    start-up) is not used: RODAS runs from t = 0."""
+    The arguments are :func:`ehss.kernels.sdirk.sdirk_run`'s (no ``dim``: RODAS, off the
+    tuning path, has one generic version); ``s[S_STARTUP]`` (SDIRK's BDF start-up) is not
+    used: RODAS runs from t = 0."""
     n = x0.shape[0]
     pd = pp[P_PD]
+    loop = (pp, rp, cp, dp)
+    rec = (X, U, m)
+    rtol = s[S_RTOL]
+    max_steps = int(s[S_MAX_STEPS])
     f0 = np.empty(n)
     ft = np.empty(n)
     fp = np.empty(n)
     yt = np.empty(n)
     ynew = np.empty(n)
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    k5 = np.empty(n)
-    k6 = np.empty(n)
+    vec = (f0, ft, fp, yt, ynew, np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+           np.empty(n), np.empty(n))  # fmt: skip
     J = np.empty((n, n))
-    E = np.empty((n, n))
-    piv = np.empty(n, dtype=np.int64)
+    ws = (vec, (J, np.empty((n, n))), np.empty(n, dtype=np.int64))
     sq = math.sqrt(2.220446049250313e-16)
 
-    y, u, n_out, dt_store, ok = start_run(
-        x0, t_final, pp, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
-    )
+    y, u, n_out, dt_store, ok = start_run(x0, loop, s, rec, f0)
     if not ok:
         return
     win = np.array([-1.0, 0.0])
     t = 0.0
     nrhs = 1
     j_next = 1
-    h = h_init
+    h = s[S_H_INIT]
     h_old = h
     err_old = 1.0
     first = True
@@ -125,7 +210,7 @@ def rodas_run(
             m[M_TFAIL] = t
             break
         # Jacobian by forward differences, and df/dt for the non-autonomous reference.
-        fd_jacobian(t, y, f0, pp, rp, cp, dp, atol, rtol, J, yt, fp)
+        fd_jacobian(t, y, f0, loop, atol, rtol, J, yt, fp)
         dtt = sq * max(t, 1.0)
         closed_loop(t + dtt, y, pp, rp, cp, dp, fp)
         for i in range(n):
@@ -133,66 +218,14 @@ def rodas_run(
         nrhs += n + 1
         t_end = n_out * dt_store
         while True:
-            h = min(h, h_max, t_end - t)
+            h = min(h, s[S_H_MAX], t_end - t)
             if h < 1e-14 * max(1.0, t):
                 m[M_STATUS] = ST_UNDERFLOW
                 m[M_TFAIL] = t
                 m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
                 return
-            fac = 1.0 / (_GAM * h)
-            for i in range(n):
-                for c in range(n):
-                    E[i, c] = -J[i, c]
-                E[i, i] += fac
-            ok = _lu(E, piv)
-            err = np.inf
-            if ok:
-                for i in range(n):
-                    k1[i] = f0[i] + h * _D1 * ft[i]
-                _solve(E, piv, k1)
-                for i in range(n):
-                    yt[i] = y[i] + _A21 * k1[i]
-                closed_loop(t + _C2 * h, yt, pp, rp, cp, dp, fp)
-                for i in range(n):
-                    k2[i] = fp[i] + h * _D2 * ft[i] + _C21 * k1[i] / h
-                _solve(E, piv, k2)
-                for i in range(n):
-                    yt[i] = y[i] + _A31 * k1[i] + _A32 * k2[i]
-                closed_loop(t + _C3 * h, yt, pp, rp, cp, dp, fp)
-                for i in range(n):
-                    k3[i] = fp[i] + h * _D3 * ft[i] + (_C31 * k1[i] + _C32 * k2[i]) / h
-                _solve(E, piv, k3)
-                for i in range(n):
-                    yt[i] = y[i] + _A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i]
-                closed_loop(t + _C4 * h, yt, pp, rp, cp, dp, fp)
-                for i in range(n):
-                    k4[i] = (
-                        fp[i] + h * _D4 * ft[i] + (_C41 * k1[i] + _C42 * k2[i] + _C43 * k3[i]) / h
-                    )
-                _solve(E, piv, k4)
-                for i in range(n):
-                    yt[i] = y[i] + _A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i]
-                closed_loop(t + h, yt, pp, rp, cp, dp, fp)
-                for i in range(n):
-                    k5[i] = fp[i] + (_C51 * k1[i] + _C52 * k2[i] + _C53 * k3[i] + _C54 * k4[i]) / h
-                _solve(E, piv, k5)
-                for i in range(n):
-                    yt[i] += k5[i]
-                closed_loop(t + h, yt, pp, rp, cp, dp, fp)
-                for i in range(n):
-                    k6[i] = (
-                        fp[i]
-                        + (_C61 * k1[i] + _C62 * k2[i] + _C63 * k3[i] + _C64 * k4[i] + _C65 * k5[i])
-                        / h
-                    )
-                _solve(E, piv, k6)
-                nrhs += 5
-                err = 0.0
-                for i in range(n):
-                    ynew[i] = yt[i] + k6[i]
-                    sk = atol[i] + rtol * max(abs(y[i]), abs(ynew[i]))
-                    err += (k6[i] / sk) ** 2
-                err = math.sqrt(err / n)
+            err, used = _stages(t, h, y, loop, atol, rtol, ws)
+            nrhs += used
             if not math.isfinite(err):
                 h *= 0.2
                 reject = True
@@ -218,26 +251,16 @@ def rodas_run(
             reject = True
             nrej += 1
         # Accepted: dense output onto the grid points in (t, t + h].
-        t_new = t + h
-        while j_next <= n_out and j_next * dt_store <= t_new * (1.0 + 1e-13):
-            tj = j_next * dt_store
-            s = (tj - t) / h
-            s1 = 1.0 - s
-            for i in range(n):
-                c3 = _D21 * k1[i] + _D22 * k2[i] + _D23 * k3[i] + _D24 * k4[i] + _D25 * k5[i]
-                c4 = _D31 * k1[i] + _D32 * k2[i] + _D33 * k3[i] + _D34 * k4[i] + _D35 * k5[i]
-                yt[i] = y[i] * s1 + s * (ynew[i] + s1 * (c3 + s * c4))
-            uj = control_only(tj, yt, pp, rp, cp, dp, fp)
-            nrhs += 1
-            _record(j_next, tj, yt, uj, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m)
-            j_next += 1
-        t = t_new
+        j_next, used = _dense_to_grid(j_next, t, h, y, loop, s, rec, ws)
+        nrhs += used
+        t = t + h
         y[:] = ynew
         nstep += 1
         u = closed_loop(t, y, pp, rp, cp, dp, f0)
         nrhs += 1
         _track_u(u, y, pd, m)
-        if not (_check_state(t, y, u, pd, cap, m) and _rate_ok(t, nstep, win, max_rate, m)):
+        if not (_check_state(t, y, u, pd, s[S_CAP], m)
+                and _rate_ok(t, nstep, win, s[S_MAX_RATE], m)):  # fmt: skip
             break
         h = h_new
     m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs

@@ -41,9 +41,23 @@ from .common import (
     _zero_held,
     closed_loop,
     fd_jacobian,
+    grid_size,
     start_run,
 )
 from .linalg import _apply, _inverse, _lu, _norm, _size, _solve
+from .settings import (
+    S_CAP,
+    S_DT_OBJ,
+    S_H_INIT,
+    S_H_MAX,
+    S_MAX_RATE,
+    S_MAX_STEPS,
+    S_REFINE,
+    S_RTOL,
+    S_STARTUP,
+    S_STORE,
+    S_T_FINAL,
+)
 from .status import ST_ABANDONED, ST_MAXSTEPS, ST_OK, ST_UNDERFLOW
 
 # SDIRK4 (Hairer & Wanner, Solving ODEs II, Table IV.6.5): L-stable, stiffly accurate,
@@ -82,19 +96,22 @@ LAND_AFTER_MISS = 8
 
 
 @nb.njit(**LEAF)
-def _hermite_x1(tj, t, h, y, f0, Y, f1):
+def _hermite_x1(tj, step):
     """xi1 [m] of :func:`ehss.kernels.common._hermite` at tj (its component 0, the same
-    operations): all a grid point needs when the states are not stored."""
+    operations): all a grid point needs when the states are not stored. ``step`` = (t, h,
+    y, f0, Y, f1)."""
+    t, h, y, f0, Y, f1 = step
     h00, h10, h01, h11 = _hermite_weights((tj - t) / h)
     return h00 * y[0] + h10 * h * f0[0] + h01 * Y[0] + h11 * h * f1[0]
 
 
 @nb.njit(**LEAF)
-def _x1_coeffs(b, xb, t, h, y, f0, Y, f1):
-    """What :func:`_x1_ok` needs of a step [t, t + h] and the endpoint (b, xb) before it
-    (xi1 [m] at b), computed once per step for every grid point it crosses (bit for bit
-    the same test as computing them per point)."""
-    hb = _hermite_x1(b, t, h, y, f0, Y, f1)
+def _x1_coeffs(b, xb, step):
+    """What :func:`_x1_ok` needs of a step [t, t + h] (``step`` = (t, h, y, f0, Y, f1)) and
+    the endpoint (b, xb) before it (xi1 [m] at b), computed once per step for every grid
+    point it crosses (bit for bit the same test as computing them per point)."""
+    hb = _hermite_x1(b, step)
+    t, h = step[0], step[1]
     return t, h, xb - hb, ((b - t) * (b - t - h)) ** 2
 
 
@@ -127,37 +144,245 @@ def _crossed_u(j0, j1, dt_store, ku, kx, rtol, tol, u_cross):
 
 
 @nb.njit(**LEAF)
-def _record_crossed(j0, j1, dt_store, t, h, y, f0, Y, f1, yt, u_cross, rp, dt_obj, refine,
-                    t_late, g1, g2, store, X, U, m, dim=None):  # fmt: skip
-    """Record the grid points j0 .. j1 - 1 inside the step [t, t + h]: the cubic Hermite
-    state (only xi1 when the states are not stored: all ``_record`` reads then) and the u
-    of :func:`_crossed_u`."""
+def _record_crossed(j0, j1, dt_store, step, yt, u_cross, rp, s, rec, dim=None):
+    """Record the grid points j0 .. j1 - 1 inside the step [t, t + h] (``step`` = (t, h, y,
+    f0, Y, f1)): the cubic Hermite state (only xi1 when the states are not stored: all
+    ``_record`` reads then) and the u of :func:`_crossed_u`."""
+    store = s[S_STORE] != 0.0
     for j in range(j0, j1):
         tj = j * dt_store
         if store:
-            _hermite(tj, t, h, y, f0, Y, f1, yt, dim)
+            _hermite(tj, step, yt, dim)
         else:
-            yt[0] = _hermite_x1(tj, t, h, y, f0, Y, f1)
-        _record(j, tj, yt, u_cross[j - j0], rp, dt_obj, refine, t_late, g1, g2, store, X, U, m,
-                dim)  # fmt: skip
+            yt[0] = _hermite_x1(tj, step)
+        _record(j, tj, yt, u_cross[j - j0], rp, s, rec, dim)
+
+
+@nb.njit(**LEAF)
+def _stages(t, h, loop, atol, rtol, ws, theta_max, dim=None):
+    """Solve the five stages of the step [t, t + h] by simplified Newton on the iteration
+    matrix E = I - h gamma J, factored in ``ws`` (and inverted where rtol >= INVERSE_RTOL).
+
+    ``ws``: :func:`_workspace`'s arrays; the stage slopes go into K, the new solution into Y
+    (stiffly accurate). Estimates the box puts on a bound are held there (``held``; every
+    component held in some stage is marked in ``step_held``). Returns (converged,
+    theta_max, RHS evaluations): ``theta_max`` is the largest Newton contraction seen
+    (updated from the value passed)."""
+    (y, f0, f1, fp, yt, Y, base, dY, tmp), (K, J, E, Ei), piv, (held, step_held) = ws
+    pp, rp, cp, dp = loop
+    n = _size(dim, y)
+    use_inverse = rtol >= INVERSE_RTOL
+    nrhs = 0
+    s = 0
+    while s < 5:
+        for i in range(n):
+            acc = y[i]
+            for j in range(s):
+                acc += _SA[s][j] * K[j, i]
+            base[i] = acc
+        # Predictor: the explicit part plus gamma times the previous stage's slope.
+        if s == 0:
+            for i in range(n):
+                Y[i] = base[i] + _SG * h * f0[i]
+        else:
+            for i in range(n):
+                Y[i] = base[i] + _SG * K[s - 1, i]
+        ts = t + _SC[s] * h
+        dn_old = 0.0
+        ok = False
+        for i in range(n):
+            held[i] = False
+        for it in range(10):
+            closed_loop(ts, Y, pp, rp, cp, dp, fp)
+            nrhs += 1
+            for i in range(n):
+                dY[i] = base[i] + h * _SG * fp[i] - Y[i]
+            _hold_residual(held, fp, dY, dim)
+            if use_inverse:
+                _apply(Ei, dY, tmp, dim)
+            else:
+                _solve(E, piv, dY, dim)
+            _zero_held(held, dY, dim)
+            _box_correction(Y, dY, cp, yt, held, dim)
+            for c in range(NP, n):
+                if held[c]:
+                    step_held[c] = True
+            for i in range(n):
+                Y[i] += dY[i]
+            dn = _norm(dY, Y, atol, rtol, dim)
+            if not math.isfinite(dn):
+                break
+            if it > 0:
+                theta = dn / dn_old if dn_old > 0.0 else 0.0
+                if theta > theta_max:
+                    theta_max = theta
+                if theta >= 0.99:
+                    break
+                if theta / (1.0 - theta) * dn <= NEWTON_KAPPA:
+                    ok = True
+                    break
+            elif dn <= 1e-3:
+                ok = True
+                break
+            dn_old = dn
+        if not ok:
+            return False, theta_max, nrhs
+        for i in range(n):
+            K[s, i] = (Y[i] - base[i]) / _SG
+        s += 1
+    return True, theta_max, nrhs
+
+
+@nb.njit(**LEAF)
+def _step_error(rtol, atol, use_inverse, ws, dim=None):
+    """The filtered error estimate of the step just solved: E^-1 (the embedded difference
+    of the stages), components held on a bound left out; its weighted RMS norm [1]."""
+    (y, f0, f1, fp, yt, Y, base, dY, tmp), (K, J, E, Ei), piv, (held, step_held) = ws
+    n = _size(dim, y)
+    for i in range(n):
+        acc = 0.0
+        for j in range(5):
+            acc += _SE[j] * K[j, i]
+        dY[i] = 0.0 if step_held[i] else acc
+    if use_inverse:
+        _apply(Ei, dY, tmp, dim)
+    else:
+        _solve(E, piv, dY, dim)
+    _zero_held(step_held, dY, dim)
+    return _norm(dY, Y, atol, rtol, dim)
+
+
+@nb.njit(**LEAF)
+def _attempt(t, h, t_stop, loop, atol, s, ws, fresh, dim=None):
+    """Take one step from (t, y) of at most h [s], ending at ``t_stop`` at the latest,
+    retried with shorter steps (and a fresh Jacobian first, where ``fresh`` is False) until
+    Newton converges and the error estimate passes.
+
+    Returns (ok, h, h_new, theta_max, fresh, rejected, RHS evaluations): ``ok`` False is a
+    step size underflow; h is the step taken, h_new the next one proposed."""
+    (y, f0, f1, fp, yt, Y, base, dY, tmp), (K, J, E, Ei), piv, (held, step_held) = ws
+    n = _size(dim, y)
+    rtol = s[S_RTOL]
+    h_max = s[S_H_MAX]
+    use_inverse = rtol >= INVERSE_RTOL
+    theta_max = 0.0
+    cut = False
+    nrej = 0
+    nrhs = 0
+    while True:
+        h_free = min(h, h_max)
+        h = min(h_free, t_stop - t)
+        if h < 1e-14 * max(1.0, t):
+            return False, h, h, theta_max, fresh, nrej, nrhs
+        for i in range(n):
+            for c in range(n):
+                E[i, c] = -h * _SG * J[i, c]
+            E[i, i] += 1.0
+        converged = _lu(E, piv, dim)
+        if converged and use_inverse:
+            _inverse(E, piv, Ei, dim)
+        for i in range(n):
+            step_held[i] = False
+        if converged:
+            converged, theta_max, used = _stages(t, h, loop, atol, rtol, ws, theta_max, dim)
+            nrhs += used
+        if not converged:
+            nrej += 1
+            if not fresh:
+                # A stale Jacobian may be to blame: refresh it before shortening h.
+                fd_jacobian(t, y, f0, loop, atol, rtol, J, yt, fp, dim)
+                nrhs += n
+                fresh = True
+            else:
+                h *= 0.25
+                cut = True
+            continue
+        # Y is the new solution (stiffly accurate); filtered error estimate.
+        err = _step_error(rtol, atol, use_inverse, ws, dim)
+        if not math.isfinite(err):
+            h *= 0.25
+            nrej += 1
+            continue
+        fac = min(4.0, max(0.2, 0.9 * err ** (-0.25))) if err > 0.0 else 4.0
+        if err <= 1.0:
+            h_new = max(h * fac, h_free) if h < h_free else h * fac
+            if cut:  # no growth right after Newton failed (Hairer & Wanner's rule)
+                h_new = min(h_new, h)
+            return True, h, h_new, theta_max, fresh, nrej, nrhs
+        h *= max(0.2, fac)
+        nrej += 1
+
+
+@nb.njit(cache=True)
+def _start(x0, loop, wloop, atol, s, rec, f0, dim=None):
+    """The start of an SDIRK run: the BDF start-up of ``s[S_STARTUP]`` seconds (rounded to
+    the objective grid) or none; ``loop``: (pp, rp, cp, dp), ``wloop``: the same with the
+    plant vector whose valve branch SDIRK freezes (``P_UMODE``).
+
+    Returns (ok, t, y, u, j_next, h, nstep, nrej, nrhs): ``ok`` False where the run has
+    already ended (its metrics written); else the state y reached at t [s] with its u [A]
+    and x' in ``f0``, the next grid index, the first step [s] and the counts so far."""
+    X, U, m = rec
+    pw, rp, cp, dp = wloop
+    n = _size(dim, x0)
+    dt_obj = s[S_DT_OBJ]
+    n_start = int(round(s[S_STARTUP] / dt_obj))
+    wasted = 0  # RHS evaluations of a BDF start-up that failed (SDIRK then starts over)
+    if 0 < n_start < int(round(s[S_T_FINAL] / dt_obj)):
+        y_end = np.empty(n + 1)
+        s0 = s.copy()
+        s0[S_T_FINAL] = n_start * dt_obj
+        bdf_core(x0, loop, atol, s0, rec, y_end, dim)
+        if m[M_STATUS] == ST_ABANDONED:
+            # the partial Obj reached the cap: the run is lost whoever integrates it
+            return False, 0.0, x0, 0.0, 0, 0.0, 0, 0, 0
+        if m[M_STATUS] == ST_OK:
+            refine = int(s[S_REFINE])
+            dt_store = grid_size(s)[1]
+            t = n_start * refine * dt_store
+            y = y_end[:n].copy()
+            u = closed_loop(t, y, pw, rp, cp, dp, f0)
+            h = min(y_end[n], s[S_H_MAX])
+            return (True, t, y, u, n_start * refine + 1, h, int(m[M_NSTEP]), int(m[M_NREJ]),
+                    int(m[M_NRHS]) + 1)  # fmt: skip
+        # a numerical failure of BDF (step size underflow where the load pressure leaves
+        # P_d, measured under perturbed plants) is not a verdict: SDIRK from t = 0
+        wasted = int(m[M_NRHS])
+    y, u, n_out, dt_store, ok = start_run(x0, wloop, s, rec, f0)
+    m[M_NRHS] += wasted
+    return ok, 0.0, y, u, 1, s[S_H_INIT], 0, 0, 1 + wasted
+
+
+@nb.njit(cache=True)
+def _workspace(y, f0, n):
+    """SDIRK's work arrays around the state ``y`` and its slope ``f0``: vectors (y, f0, f1,
+    fp, yt, Y, base, dY, tmp), matrices (K: the stage slopes, J, E = I - h gamma J and E^-1
+    where used), the pivots, and the masks (held, step_held) of estimates on a bound."""
+    vec = (y, f0, np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+           np.empty(n), np.empty(n))  # fmt: skip
+    mats = (np.empty((5, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n)))
+    flags = (np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_))
+    return vec, mats, np.empty(n, dtype=np.int64), flags
 
 
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
-def sdirk_run(
-    x0, t_final, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps, max_rate, startup,
-    dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, dim=None,
-):  # fmt: skip
+def sdirk_run(x0, pp, rp, cp, dp, atol, s, X, U, m, dim=None):
     """Integrate the closed loop with SDIRK4 + simplified Newton; metrics into ``m``.
 
-    The first ``startup`` seconds (rounded to the objective grid; 0: none) are integrated by
-    BDF (:func:`ehss.kernels.bdf.bdf_core`), and SDIRK continues from the state reached:
-    the start-up, where the load pressure sits at supply and the estimates run into their
-    bounds, costs SDIRK's five Newton-solved stages most of a run's RHS evaluations, while
-    the Hopf chattering that BDF would damp (docs/numerics.md) only sets in later. Steps,
-    rejections and RHS evaluations of both phases add up; the step budget is shared. A
-    start-up that fails for a numerical reason (any status but abandoned) is discarded and
-    SDIRK runs from t = 0 (its RHS evaluations are still counted): only SDIRK's verdict
-    makes a run fail.
+    ``pp``, ``rp``, ``cp``, ``dp``: the plant, reference, controller and design vectors;
+    ``atol``: absolute tolerance per state; ``s``: the settings (kernels/settings.py);
+    X, U: the states and u [A] on the storage grid (when ``s[S_STORE]``); ``dim``: the
+    state size as a compile-time constant (:func:`ehss.kernels.linalg.size_tag`) or None.
+
+    The first ``s[S_STARTUP]`` seconds (rounded to the objective grid; 0: none) are
+    integrated by BDF (:func:`ehss.kernels.bdf.bdf_core`), and SDIRK continues from the
+    state reached: the start-up, where the load pressure sits at supply and the estimates
+    run into their bounds, costs SDIRK's five Newton-solved stages most of a run's RHS
+    evaluations, while the Hopf chattering that BDF would damp (docs/numerics.md) only
+    sets in later. Steps, rejections and RHS evaluations of both phases add up; the step
+    budget is shared. A start-up that fails for a numerical reason (any status but
+    abandoned) is discarded and SDIRK runs from t = 0 (its RHS evaluations are still
+    counted): only SDIRK's verdict makes a run fail.
 
     Output on the grid: a step may cross grid points when u, interpolated directly, is
     accurate there (``_u_at``); otherwise the step is redone to land on the next
@@ -178,68 +403,32 @@ def sdirk_run(
     if dim is not None and len(dim) != x0.shape[0]:
         raise ValueError("dim must be size_tag(x0.size): the kernel indexes by its length")
     n = _size(dim, x0)
-    pd = pp[P_PD]
     # The plant vector with the valve's flow branch frozen between switches (P_UMODE).
     pw = pp.copy()
     pw[P_UMODE] = 0.0
+    wloop = (pw, rp, cp, dp)
+    rec = (X, U, m)
     f0 = np.empty(n)
-    f1 = np.empty(n)
-    fp = np.empty(n)
-    yt = np.empty(n)
-    Y = np.empty(n)
-    base = np.empty(n)
-    dY = np.empty(n)
-    K = np.empty((5, n))
-    J = np.empty((n, n))
-    E = np.empty((n, n))
-    Ei = np.empty((n, n))  # E^-1 where use_inverse
-    use_inverse = rtol >= INVERSE_RTOL
-    tmp = np.empty(n)
-    piv = np.empty(n, dtype=np.int64)
-    held = np.zeros(n, dtype=np.bool_)  # stage components held at an estimate's box bound
-    step_held = np.zeros(n, dtype=np.bool_)  # held in some stage of this step
+    start = _start(x0, (pp, rp, cp, dp), wloop, atol, s, rec, f0, dim)
+    if start[0]:
+        _steps(start, wloop, atol, s, rec, _workspace(start[2], f0, n), dim)
 
-    n_start = int(round(startup / dt_obj))
-    resumed = False
-    wasted = 0  # RHS evaluations of a BDF start-up that failed (SDIRK then starts over)
-    if 0 < n_start < int(round(t_final / dt_obj)):
-        y_end = np.empty(n + 1)
-        bdf_core(
-            x0, n_start * dt_obj, pp, rp, cp, dp, rtol, atol, h_init, h_max, max_steps,
-            max_rate, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, y_end, dim,
-        )  # fmt: skip
-        if m[M_STATUS] == ST_ABANDONED:
-            return  # the partial Obj reached the cap: the run is lost whoever integrates it
-        if m[M_STATUS] == ST_OK:
-            resumed = True
-        else:
-            # a numerical failure of BDF (step size underflow where the load pressure
-            # leaves P_d, measured under perturbed plants) is not a verdict: SDIRK from t = 0
-            wasted = int(m[M_NRHS])
-    if resumed:
-        n_out = int(round(t_final / dt_obj)) * refine
-        dt_store = dt_obj / refine
-        j_next = n_start * refine + 1
-        t = n_start * refine * dt_store
-        y = y_end[:n].copy()
-        u = closed_loop(t, y, pw, rp, cp, dp, f0)
-        nrhs = int(m[M_NRHS]) + 1
-        nstep = int(m[M_NSTEP])
-        nrej = int(m[M_NREJ])
-        h = min(y_end[n], h_max)
-    else:
-        y, u, n_out, dt_store, ok = start_run(
-            x0, t_final, pw, rp, cp, dp, dt_obj, refine, t_late, g1, g2, cap, store, X, U, m, f0
-        )
-        m[M_NRHS] += wasted
-        if not ok:
-            return
-        t = 0.0
-        nrhs = 1 + wasted
-        j_next = 1
-        h = h_init
-        nstep = 0
-        nrej = 0
+
+@nb.njit(cache=True)
+def _steps(start, loop, atol, s, rec, ws, dim=None):
+    """SDIRK's steps from ``start`` (:func:`_start`) to the end of the grid or a failure;
+    the counts into the metrics. ``loop``: (pw, rp, cp, dp), ``pw`` the plant vector whose
+    valve branch is frozen over each step."""
+    (y, f0, f1, fp, yt, Y, base, dY, tmp), (K, J, E, Ei), piv, (held, step_held) = ws
+    pw, rp, cp, dp = loop
+    X, U, m = rec
+    _ok, t, _y, u, j_next, h, nstep, nrej, nrhs = start
+    n = _size(dim, y)
+    pd = pw[P_PD]
+    rtol = s[S_RTOL]
+    max_steps = int(s[S_MAX_STEPS])
+    max_rate = s[S_MAX_RATE]
+    n_out, dt_store = grid_size(s)
     # The valve's flow branch (the sign of u) is frozen over each step; a step whose end
     # has the other sign is redone to end just past the switch, located on the step's
     # interpolant, and the branch changes there: no step straddles the kink of xi3' in u.
@@ -264,135 +453,32 @@ def sdirk_run(
             m[M_TFAIL] = t
             break
         if need_jac:
-            fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
+            fd_jacobian(t, y, f0, loop, atol, rtol, J, yt, fp, dim)
             nrhs += n
             fresh = True
             need_jac = False
-        theta_max = 0.0
-        cut = False
-        while True:
-            # Cross grid points only with two endpoints of history for u; else land.
-            h_free = min(h, h_max)
-            if n_hist == 2 and land == 0:
-                h = min(h_free, t_end - t)
-            else:
-                h = min(h_free, j_next * dt_store - t)
-            if h < 1e-14 * max(1.0, t):
-                m[M_STATUS] = ST_UNDERFLOW
-                m[M_TFAIL] = t
-                m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
-                return
-            for i in range(n):
-                for c in range(n):
-                    E[i, c] = -h * _SG * J[i, c]
-                E[i, i] += 1.0
-            converged = _lu(E, piv, dim)
-            if converged and use_inverse:
-                _inverse(E, piv, Ei, dim)
-            for i in range(n):
-                step_held[i] = False
-            s = 0
-            while converged and s < 5:
-                for i in range(n):
-                    acc = y[i]
-                    for j in range(s):
-                        acc += _SA[s][j] * K[j, i]
-                    base[i] = acc
-                # Predictor: the explicit part plus gamma times the previous stage's slope.
-                if s == 0:
-                    for i in range(n):
-                        Y[i] = base[i] + _SG * h * f0[i]
-                else:
-                    for i in range(n):
-                        Y[i] = base[i] + _SG * K[s - 1, i]
-                ts = t + _SC[s] * h
-                dn_old = 0.0
-                ok = False
-                for i in range(n):
-                    held[i] = False
-                for it in range(10):
-                    closed_loop(ts, Y, pw, rp, cp, dp, fp)
-                    nrhs += 1
-                    for i in range(n):
-                        dY[i] = base[i] + h * _SG * fp[i] - Y[i]
-                    _hold_residual(held, fp, dY, dim)
-                    if use_inverse:
-                        _apply(Ei, dY, tmp, dim)
-                    else:
-                        _solve(E, piv, dY, dim)
-                    _zero_held(held, dY, dim)
-                    _box_correction(Y, dY, cp, yt, held, dim)
-                    for c in range(NP, n):
-                        if held[c]:
-                            step_held[c] = True
-                    for i in range(n):
-                        Y[i] += dY[i]
-                    dn = _norm(dY, Y, atol, rtol, dim)
-                    if not math.isfinite(dn):
-                        break
-                    if it > 0:
-                        theta = dn / dn_old if dn_old > 0.0 else 0.0
-                        if theta > theta_max:
-                            theta_max = theta
-                        if theta >= 0.99:
-                            break
-                        if theta / (1.0 - theta) * dn <= NEWTON_KAPPA:
-                            ok = True
-                            break
-                    elif dn <= 1e-3:
-                        ok = True
-                        break
-                    dn_old = dn
-                if not ok:
-                    converged = False
-                    break
-                for i in range(n):
-                    K[s, i] = (Y[i] - base[i]) / _SG
-                s += 1
-            if not converged:
-                nrej += 1
-                if not fresh:
-                    # A stale Jacobian may be to blame: refresh it before shortening h.
-                    fd_jacobian(t, y, f0, pw, rp, cp, dp, atol, rtol, J, yt, fp, dim)
-                    nrhs += n
-                    fresh = True
-                else:
-                    h *= 0.25
-                    cut = True
-                continue
-            # Y is the new solution (stiffly accurate); filtered error estimate.
-            for i in range(n):
-                acc = 0.0
-                for j in range(5):
-                    acc += _SE[j] * K[j, i]
-                dY[i] = 0.0 if step_held[i] else acc
-            if use_inverse:
-                _apply(Ei, dY, tmp, dim)
-            else:
-                _solve(E, piv, dY, dim)
-            _zero_held(step_held, dY, dim)
-            err = _norm(dY, Y, atol, rtol, dim)
-            if not math.isfinite(err):
-                h *= 0.25
-                nrej += 1
-                continue
-            fac = min(4.0, max(0.2, 0.9 * err ** (-0.25))) if err > 0.0 else 4.0
-            if err <= 1.0:
-                h_new = max(h * fac, h_free) if h < h_free else h * fac
-                if cut:  # no growth right after Newton failed (Hairer & Wanner's rule)
-                    h_new = min(h_new, h)
-                break
-            h *= max(0.2, fac)
-            nrej += 1
+        # Cross grid points only with two endpoints of history for u; else land.
+        t_stop = t_end if n_hist == 2 and land == 0 else j_next * dt_store
+        ok, h, h_new, theta_max, fresh, rej, used = _attempt(
+            t, h, t_stop, loop, atol, s, ws, fresh, dim
+        )
+        nrej += rej
+        nrhs += used
+        if not ok:
+            m[M_STATUS] = ST_UNDERFLOW
+            m[M_TFAIL] = t
+            m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
+            return
         # Simplified Newton keeps the Jacobian while it converges fast (Hairer & Wanner IV.8).
         need_jac = theta_max > JAC_THETA
         fresh = False
         t_new = t + h
         u = closed_loop(t_new, Y, pw, rp, cp, dp, f1)
         nrhs += 1
+        step = (t, h, y, f0, Y, f1)
         switch = u * pw[P_UMODE] < 0.0  # never on a step under the model's switching (0)
         if switch and not located:
-            ts = _switch_time(t, h, u0, u, pw, rp, cp, dp, yt, fp, y, f0, Y, f1, K, -1, dim)
+            ts = _switch_time(step, u0, u, K, -1, loop, yt, fp, dim)
             if ts - t > SWITCH_RTOL * h:
                 # redo the step to end at the switch (its Jacobian kept unless Newton's
                 # contraction asked for a new one)
@@ -416,7 +502,7 @@ def sdirk_run(
             j_last += 1
         if j_last > j_next:
             ku = _u_coeffs(th, uh, t, u0, t_new, u)
-            kx = _x1_coeffs(th[1], x1_prev, t, h, y, f0, Y, f1)
+            kx = _x1_coeffs(th[1], x1_prev, step)
             if not _crossed_u(j_next, j_last, dt_store, ku, kx, rtol, atol[0], u_cross):
                 # u or xi1 not smooth enough over this step: redo it landing on the grid.
                 land = LAND_AFTER_MISS
@@ -424,22 +510,18 @@ def sdirk_run(
                 nrej += 1
                 located = False  # a switch inside the shorter step is located again
                 continue
-            _record_crossed(
-                j_next, j_last, dt_store, t, h, y, f0, Y, f1, yt, u_cross, rp, dt_obj, refine,
-                t_late, g1, g2, store, X, U, m, dim,
-            )  # fmt: skip
+            _record_crossed(j_next, j_last, dt_store, step, yt, u_cross, rp, s, rec, dim)
             j_next = j_last
         if j_next <= n_out and abs(t_new - j_next * dt_store) <= 1e-12 * max(1.0, t_new):
             t_new = j_next * dt_store
-            _record(j_next, t_new, Y, u, rp, dt_obj, refine, t_late, g1, g2, store, X, U, m, dim)
+            _record(j_next, t_new, Y, u, rp, s, rec, dim)
             j_next += 1
-        changed = _branch_after_step(pw, located, switch, u, u0)
-        located = False
-        flips = 0
-        if changed:
+        if _branch_after_step(pw, located, switch, u, u0):
             u = closed_loop(t_new, Y, pw, rp, cp, dp, f1)
             nrhs += 1
             need_jac = True
+        located = False
+        flips = 0
         th[0], th[1] = th[1], t
         uh[0], uh[1] = uh[1], u0
         x1_prev = y[0]
@@ -453,7 +535,8 @@ def sdirk_run(
             f0[i] = f1[i]
         nstep += 1
         _track_u(u, y, pd, m)
-        if not (_check_state(t, y, u, pd, cap, m, dim) and _rate_ok(t, nstep, win, max_rate, m)):
+        if not (_check_state(t, y, u, pd, s[S_CAP], m, dim)
+                and _rate_ok(t, nstep, win, max_rate, m)):  # fmt: skip
             break
         h = h_new
     m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
