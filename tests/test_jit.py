@@ -24,7 +24,7 @@ HOT = (
     sdirk._x1_coeffs, sdirk._x1_ok, sdirk._hermite_x1, sdirk._crossed_u,
     sdirk._record_crossed, sdirk._stages, sdirk._step_error, sdirk._attempt, bdf._predict,
     bdf._newton, bdf._step_error, bdf._locate, bdf._flip_branch, bdf._record_step,
-    bdf._next_order, rodas._stages, rodas._dense_to_grid,
+    bdf._next_order, bdf._steps, sdirk._steps, rodas._stages, rodas._dense_to_grid,
 )  # fmt: skip
 
 

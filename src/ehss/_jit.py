@@ -22,3 +22,12 @@ numba this package supports).
 from __future__ import annotations
 
 LEAF = {"cache": True, "_nrt": False}
+
+# A part of a run kernel split off for readability (a step's Newton iteration, its error
+# estimate, its output on the grid): inlined by numba (IR inlining: the same operations in
+# the same order) into the kernel's step loop, itself ``LEAF`` (``_steps`` in
+# kernels/sdirk.py and kernels/bdf.py; the work arrays come from the caller). The parts take
+# their arrays in tuples: a call passes each array as seven or more words, and a loop with
+# the runtime updates the reference count of every array it unpacks. Called from a loop
+# with the runtime, a Table 2 run by BDF took 0.77 ms against 0.53 ms so (this machine).
+PART = {**LEAF, "inline": "always"}

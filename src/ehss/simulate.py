@@ -627,9 +627,10 @@ def simulate_batch(
             f"gains must have shape (n, {len(names)}) with columns {names}, got {gains.shape}"
         )
     slots = list(controller.slots_of(names))
-    if integrator.method == "radau":
+    if integrator.method != "auto" and _k.METHOD_CODES[integrator.method] is None:
+        compiled = ", ".join(repr(k) for k, c in _k.METHOD_CODES.items() if c is not None)
         raise ValueError(
-            "simulate_batch supports methods 'sdirk', 'bdf', 'rodas', 'rk4', not 'radau'"
+            f"simulate_batch supports methods {compiled}, not {integrator.method!r}"
         )
     plants = [plant] if plants is None else list(plants)
     if not plants:

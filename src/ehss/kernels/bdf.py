@@ -40,7 +40,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .._jit import LEAF
+from .._jit import LEAF, PART
 from ..controllers.registry import project_states
 from ..plant import P_PD, P_UMODE
 from .common import (
@@ -199,7 +199,7 @@ def _workspace(y, f0, n):
     return vec, mats, np.empty(n, dtype=np.int64), np.zeros(n, dtype=np.bool_), hist
 
 
-@nb.njit(**LEAF)
+@nb.njit(**PART)
 def _predict(D, order, y_pred, psi, dim=None):
     """The predictor y_pred (the history's polynomial at the new step's end) and psi =
     sum gamma_i D[i] / alpha of the order, the known part of the implicit equation."""
@@ -214,7 +214,7 @@ def _predict(D, order, y_pred, psi, dim=None):
         psi[c] = s / _ALPHA[order]
 
 
-@nb.njit(**LEAF)
+@nb.njit(**PART)
 def _newton(t_new, cc, loop, atol, rtol, ws, need_lu, current_jac, dim=None):
     """Simplified Newton for the step's state y_new at t_new [s] (from the predictor, the
     total correction into ``d``), on E = I - cc J (factored again where ``need_lu``); a
@@ -288,7 +288,7 @@ def _newton(t_new, cc, loop, atol, rtol, ws, need_lu, current_jac, dim=None):
     return converged, n_iter, u_it, need_lu, current_jac, nrhs
 
 
-@nb.njit(**LEAF)
+@nb.njit(**PART)
 def _step_error(order, atol, rtol, ws, dim=None):
     """The error estimate [1] of the step just solved (a component held at its bound by
     the box is exact there)."""
@@ -325,7 +325,7 @@ def _flip_branch(t, h_abs, flips, loop, atol, rtol, ws, dim=None):
     return order
 
 
-@nb.njit(**LEAF)
+@nb.njit(**PART)
 def _record_step(j_next, step, uhist, loop, s, rec, ws, dim=None):
     """Record the grid points inside (t, t_new] of the accepted step ``step`` = (t, t_new,
     h_abs, order, u0, u_it): the state of the step's polynomial; u interpolated between the
@@ -370,7 +370,7 @@ def _record_step(j_next, step, uhist, loop, s, rec, ws, dim=None):
     return j_next
 
 
-@nb.njit(**LEAF)
+@nb.njit(**PART)
 def _next_order(order, err, safety, atol, rtol, ws, dim=None):
     """Order and step factor for the next steps: the one of orders k-1, k, k+1 whose error
     estimate allows the largest step. Returns (order, factor)."""
@@ -441,30 +441,42 @@ def bdf_core(x0, loop, atol, s, rec, y_end, dim=None):
     method that continues from there (SDIRK's start-up)."""
     if dim is not None and len(dim) != x0.shape[0]:
         raise ValueError("dim must be size_tag(x0.size): the kernel indexes by its length")
+    ok, wloop, ws, u, h_abs, order, nrhs = _start(x0, loop, atol, s, rec, dim)
+    if ok:
+        aux = (np.zeros(2), np.zeros(2), np.array([-1.0, 0.0]))
+        _steps((u, h_abs, order, nrhs), wloop, atol, s, rec, ws, aux, y_end, dim)
+
+
+@nb.njit(**LEAF)
+def _steps(start, wloop, atol, s, rec, ws, aux, y_end, dim=None):
+    """BDF's steps from ``start`` = (u [A] at t = 0, the first step [s], the order, the RHS
+    evaluations so far) to the end of the grid or a failure; the counts into the metrics,
+    the state reached and the next step into ``y_end``. ``wloop``: (pw, rp, cp, dp), ``pw``
+    the plant vector whose valve branch is frozen over each step; ``ws``: the work arrays
+    (:func:`_workspace`); ``aux`` = (th, uh, win): the two step endpoints (time [s], u [A])
+    before t, and the step-rate window (:func:`ehss.kernels.common._rate_ok`).
+
+    Compiled without numba's runtime (``LEAF``, the arrays allocated by the caller), with
+    the parts of a step inlined (``PART``: see ehss._jit)."""
+    (y, f0, fp, yt, y_new, y_pred, psi, d, dy), (J, E), piv, held, hist = ws
+    D, R, RU, tmp = hist[0], hist[2], hist[3], hist[4]
+    th, uh, win = aux
+    pw, rp, cp, dp = wloop
     m = rec[2]
-    n = _size(dim, x0)
+    u, h_abs, order, nrhs = start
+    n = _size(dim, y)
+    pd = pw[P_PD]
     rtol = s[S_RTOL]
     h_max = s[S_H_MAX]
     max_steps = int(s[S_MAX_STEPS])
-    ok, wloop, ws, u, h_abs, order, nrhs = _start(x0, loop, atol, s, rec, dim)
-    if not ok:
-        return
-    (y, f0, fp, yt, y_new, y_pred, psi, d, dy), (J, E), piv, held, hist = ws
-    D, R, RU, tmp = hist[0], hist[2], hist[3], hist[4]
-    pw, rp, cp, dp = wloop
-    pd = pw[P_PD]
     n_out, dt_store = grid_size(s)
     located = False  # the step being taken was shortened to end at a located switch
     flips = 0  # branch changes at the current t without a step taken (a guard against Zeno)
     restart = False  # the accepted step ended on the switch: restart at order 1
-    win = np.array([-1.0, 0.0])
     t = 0.0
     t_end = n_out * dt_store
     j_next, n_equal, need_lu = 1, 0, True
     nstep, nrej = 0, 0
-    # The two step endpoints (time, u) before t, for interpolating u; u0 = u at t.
-    th = np.zeros(2)
-    uh = np.zeros(2)
     n_hist = 0
     u0 = u
     while j_next <= n_out:
@@ -581,5 +593,6 @@ def bdf_core(x0, loop, atol, s, rec, y_end, dim=None):
         n_equal = 0
         need_lu = True
     m[M_NSTEP], m[M_NREJ], m[M_NRHS] = nstep, nrej, nrhs
-    y_end[:n] = y
+    for c in range(n):
+        y_end[c] = y[c]
     y_end[n] = h_abs

@@ -130,7 +130,8 @@ def fd_jacobian(t, y, f0, loop, atol, rtol, J, yt, fp, dim=None):
     the adaptive laws' ``M^2 / (M |h| + eps)`` varies on the scale of |h| itself as h
     approaches its boundary layer: at the second transit of the Table 2 optimum (0.215 s)
     a step of 1.5e-8 of the position (3e-9 m) gives d(xi3')/d(xi1) 23-32 % off, a step of
-    1e-10 of it or less within 2e-4 of each other (docs/numerics.md). At 1e-11 the difference's round-off is about 1e-5 of the column.
+    1e-10 of it or less within 2e-4 of each other (docs/numerics.md). At 1e-11 the
+    difference's round-off is about 1e-5 of the column.
 
     The pressure column steps away from the orifice law's kink at |xi3| = P_d, where the
     valve flow stops. A loop that pins the pressure at supply (the adaptive robust law's

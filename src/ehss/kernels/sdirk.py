@@ -14,7 +14,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .._jit import LEAF
+from .._jit import LEAF, PART
 from ..plant import P_PD, P_UMODE
 from .bdf import bdf_core
 from .common import (
@@ -158,7 +158,7 @@ def _record_crossed(j0, j1, dt_store, step, yt, u_cross, rp, s, rec, dim=None):
         _record(j, tj, yt, u_cross[j - j0], rp, s, rec, dim)
 
 
-@nb.njit(**LEAF)
+@nb.njit(**PART)
 def _stages(t, h, loop, atol, rtol, ws, theta_max, dim=None):
     """Solve the five stages of the step [t, t + h] by simplified Newton on the iteration
     matrix E = I - h gamma J, factored in ``ws`` (and inverted where rtol >= INVERSE_RTOL).
@@ -233,7 +233,7 @@ def _stages(t, h, loop, atol, rtol, ws, theta_max, dim=None):
     return True, theta_max, nrhs
 
 
-@nb.njit(**LEAF)
+@nb.njit(**PART)
 def _step_error(rtol, atol, use_inverse, ws, dim=None):
     """The filtered error estimate of the step just solved: E^-1 (the embedded difference
     of the stages), components held on a bound left out; its weighted RMS norm [1]."""
@@ -252,7 +252,7 @@ def _step_error(rtol, atol, use_inverse, ws, dim=None):
     return _norm(dY, Y, atol, rtol, dim)
 
 
-@nb.njit(**LEAF)
+@nb.njit(**PART)
 def _attempt(t, h, t_stop, loop, atol, s, ws, fresh, dim=None):
     """Take one step from (t, y) of at most h [s], ending at ``t_stop`` at the latest,
     retried with shorter steps (and a fresh Jacobian first, where ``fresh`` is False) until
@@ -411,17 +411,27 @@ def sdirk_run(x0, pp, rp, cp, dp, atol, s, X, U, m, dim=None):
     f0 = np.empty(n)
     start = _start(x0, (pp, rp, cp, dp), wloop, atol, s, rec, f0, dim)
     if start[0]:
-        _steps(start, wloop, atol, s, rec, _workspace(start[2], f0, n), dim)
+        # the two step endpoints (time [s], u [A]) before t, the step-rate window, u at the
+        # grid points a step crosses
+        aux = (np.zeros(2), np.zeros(2), np.array([-1.0, 0.0]), np.empty(grid_size(s)[0] + 1))
+        _steps(start, wloop, atol, s, rec, _workspace(start[2], f0, n), aux, dim)
 
 
-@nb.njit(cache=True)
-def _steps(start, loop, atol, s, rec, ws, dim=None):
+@nb.njit(**LEAF)
+def _steps(start, loop, atol, s, rec, ws, aux, dim=None):
     """SDIRK's steps from ``start`` (:func:`_start`) to the end of the grid or a failure;
     the counts into the metrics. ``loop``: (pw, rp, cp, dp), ``pw`` the plant vector whose
-    valve branch is frozen over each step."""
+    valve branch is frozen over each step; ``ws``: the work arrays (:func:`_workspace`);
+    ``aux`` = (th, uh, win, u_cross): the two step endpoints (time, u) before t, the
+    step-rate window (:func:`ehss.kernels.common._rate_ok`), u at the grid points a step
+    crosses, as checked.
+
+    Compiled without numba's runtime (``LEAF``, the arrays allocated by the caller), with
+    the parts of a step inlined (``PART``: see ehss._jit)."""
     (y, f0, f1, fp, yt, Y, base, dY, tmp), (K, J, E, Ei), piv, (held, step_held) = ws
+    th, uh, win, u_cross = aux
     pw, rp, cp, dp = loop
-    X, U, m = rec
+    m = rec[2]
     _ok, t, _y, u, j_next, h, nstep, nrej, nrhs = start
     n = _size(dim, y)
     pd = pw[P_PD]
@@ -435,14 +445,9 @@ def _steps(start, loop, atol, s, rec, ws, dim=None):
     pw[P_UMODE] = 1.0 if u >= 0.0 else -1.0
     located = False  # the step being taken was shortened to end at a located switch
     flips = 0  # branch changes at the current t without a step taken (a guard against Zeno)
-    win = np.array([-1.0, 0.0])
     t_end = n_out * dt_store
-    u_cross = np.empty(n_out + 1)  # u at the grid points a step crosses, as checked
     need_jac = True
     fresh = False
-    # The two step endpoints (time, u) before t, for interpolating u; u0 = u(t).
-    th = np.zeros(2)
-    uh = np.zeros(2)
     x1_prev = 0.0  # xi1 [m] at th[1]
     n_hist = 0
     u0 = u
