@@ -1,5 +1,5 @@
-"""Simulation engine: the numbers of docs/interpretations.md section 8, integrator accuracy and order, chattering,
-tracking, failures as results, batch path, persistence.
+"""Simulation engine: the numbers of docs/interpretations.md section 8, integrator accuracy
+and order, chattering, tracking, failures as results, batch path, persistence.
 
 Cost is kept small: SDIRK runs take milliseconds; the few scipy Radau references take
 0.2-1 s each; sliding-mode runs use a zero-order hold, a boundary layer or a short horizon.
@@ -97,7 +97,8 @@ def test_spec_certainty_equivalence_values(lam, obj):
 
 
 def test_objective_falls_with_lambda_and_is_flat_in_gamma():
-    """docs/interpretations.md, section 8: Obj falls with lambda over [9, 16] and barely depends on gamma_a."""
+    """docs/interpretations.md, section 8: Obj falls with lambda over [9, 16] and barely
+    depends on gamma_a."""
     g = np.array([[9.0, 1e-10], [11.0, 1e-10], [13.5585, 1e-10], [16.0, 1e-10], [16.0, 1e-7]])
     res = simulate_batch(PLANT, paper(9.0), STEP, g)
     assert res.success.all()
@@ -277,8 +278,9 @@ def test_sdirk_error_falls_with_rtol():
 
 
 def test_paper_variant_chatters_on_sinusoid_at_large_lambda():
-    """docs/interpretations.md, section 8: at lambda = 13.5585 on 0.05 sin t the paper variant chatters (TV ~125
-    over 20 s); at lambda = 9 it does not. Two seconds suffice (measured TV 14.3 vs 0.097)."""
+    """docs/interpretations.md, section 8: at lambda = 13.5585 on 0.05 sin t the paper
+    variant chatters (TV ~125 over 20 s); at lambda = 9 it does not. Two seconds suffice
+    (measured TV 14.3 vs 0.097)."""
     ob = Objective(t_final=2.0)
     hi = simulate(PLANT, paper(13.5585), R.sine(), objective=ob)
     lo = simulate(PLANT, paper(9.0), R.sine(), objective=ob)
@@ -404,7 +406,8 @@ def test_every_controller_tracks_every_reference(ctrl_name, ref_name):
     [
         (PLANT, paper(13.5585, k_o=1e9), 3),  # step size underflow at t ~ 6e-12 s
         (plant_from_name("vibrator-ground", params=EHSSParams(supply_pressure=2e5)), ce(9.0), 1),
-        (PLANT, paper(13.5585, sample_period=1e-5), 1),  # docs/interpretations.md, section 4: diverges under ZOH
+        # docs/interpretations.md, section 4: diverges under ZOH
+        (PLANT, paper(13.5585, sample_period=1e-5), 1),
     ],
 )
 def test_failed_run_is_a_result(plant, ctrl, status):

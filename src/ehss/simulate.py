@@ -109,10 +109,10 @@ class Integrator:
         60 000 steps per second; a smooth one after its start-up, tens to hundreds.
         Inside the start-up window, a run whose mean step is below 1 ns after 2 000 or
         more steps has stalled and fails with status UNDERFLOW (the hard start of the paper
-        variant averages 1 us; stalled candidates of the adaptive robust law spent the
-        whole budget in 3 us until the Jacobian's pressure column stepped away from the
-        orifice kink, docs/numerics.md). Default inf (off); the experiments' tuning runs use
-        ``ExperimentSpec.tuning_max_step_rate``.
+        variant averages 1 us; a Jacobian whose pressure column steps onto the flat side of
+        the orifice kink stalls candidates of the adaptive robust law in 3 us, which is why
+        that column steps toward zero pressure, docs/numerics.md). Default inf (off); the
+        experiments' tuning runs use ``ExperimentSpec.tuning_max_step_rate``.
     """
 
     method: str = "auto"

@@ -210,9 +210,9 @@ def _record(j, t, y, u, rp, s, rec, dim=None):
 
     Compiled without numba's runtime (``LEAF``; the row is copied by a loop, a slice
     assignment would need the runtime): called at each of a run's 2 000 grid points, it
-    took five reference-count updates on entry and five on exit, 13 % of a
-    certainty-equivalence run's samples with the other entries of the runtime
-    (docs/numerics.md)."""
+    would take five reference-count updates on entry and five on exit with it (13 % of a
+    certainty-equivalence run's samples with the other entries of the runtime,
+    docs/numerics.md)."""
     X, U, m = rec
     refine = int(s[S_REFINE])
     if s[S_STORE] != 0.0:

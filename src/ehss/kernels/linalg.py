@@ -20,9 +20,9 @@ from .._jit import LEAF
 # State sizes the integrators are compiled for with the size a constant (``size_tag``): 3
 # plant states + 4 estimates (the adaptive and the fixed-gain backstepping laws: Table 2's
 # and every adaptive tuning run). Each size costs a compilation of the SDIRK, BDF and batch
-# kernels, 42-45 s on a 2-core machine, at install and in every fresh CI run; adding ARC's 6
-# and the PID's 5 runs their rows in 0.70x the time but made the test suite 267 -> 381 s
-# (docs/numerics.md). Other sizes run the generic code.
+# kernels, 42-45 s on a 2-core machine, at install and in every fresh CI run; ARC's 6 and
+# the PID's 5 as well would run their rows in 0.70x the time and take the test suite from
+# 267 to 381 s (docs/numerics.md). Other sizes run the generic code.
 SPECIALISED_SIZES = (7,)
 
 # ``inline="always"`` (numba's IR inlining into every caller) on the helpers that run once
