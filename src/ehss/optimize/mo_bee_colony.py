@@ -208,8 +208,10 @@ class MOBeeColonySolver:
         if not (_is_int(workers) or isinstance(workers, str) or callable(workers)
                 or _is_dask_client(workers)) or (_is_int(workers) and workers not in (-1,)
                                                  and workers < 1):  # fmt: skip
-            raise ValueError("workers must be an int >= 1, -1, a map-like callable, a "
-                             f"distributed.Client or a scheduler address, got {workers!r}")
+            raise ValueError(
+                "workers must be an int >= 1, -1, a map-like callable, a "
+                f"distributed.Client or a scheduler address, got {workers!r}"
+            )
         if _is_int(workers) and workers != 1:
             try:
                 pickle.dumps(SafeVectorObjective(func, self._args, self._M))
@@ -299,9 +301,10 @@ class MOBeeColonySolver:
             if theirs.get(key) != value:
                 raise ValueError(f"state was written for {key}={theirs.get(key)!r}, but this "
                                  f"solver has {key}={value!r}")  # fmt: skip
-        if theirs.get("max_cycles") != mine["max_cycles"] or theirs.get("max_evals") != mine[
-            "max_evals"
-        ]:
+        if (
+            theirs.get("max_cycles") != mine["max_cycles"]
+            or theirs.get("max_evals") != mine["max_evals"]
+        ):
             # the MR schedule runs over the budget: another budget is another run
             raise ValueError(
                 f"state was written for the budget max_cycles={theirs.get('max_cycles')!r}, "
