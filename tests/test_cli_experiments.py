@@ -77,6 +77,10 @@ def test_every_registry_key_runs_and_its_outputs_parse(key, tmp_path):
             best = json.loads((tmp_path / "robust_tuning" / name / "best.json").read_text())
             assert 9 <= best["gains"]["lam"] <= 16 and "out_of_sample" in best
         assert "Robust tuning" in html.read_text()
+    elif spec.kind == "pareto":
+        s = json.loads((tmp_path / "pareto" / "summary.json").read_text())
+        assert len(s) == 4 * 3 and all(v["points"] >= 1 for v in s.values())
+        assert "tracking against effort" in html.read_text()
     else:
         assert spec.kind == "landscape"
         grid = np.loadtxt(tmp_path / "landscape" / "paper.csv", delimiter=",", skiprows=1)

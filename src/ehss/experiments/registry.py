@@ -291,6 +291,11 @@ REGISTRY: dict[str, ExperimentSpec] = {
             colony_size=10, max_cycles=10, n_scenarios=8, expected_time_s=150.0,
         ),
         ExperimentSpec(
+            key="pareto", kind="pareto", paper_ref="(beyond the paper)",
+            title="Tracking against effort: Pareto fronts of ABC-BSC, PID and ARC",
+            colony_size=40, max_cycles=30, expected_time_s=120.0,
+        ),
+        ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",
             title="Obj over the (lambda, gamma_a) box", variants=("paper", "certainty-equivalence"),
             expected_time_s=5.0,

@@ -176,8 +176,8 @@ class MOBeeColonySolver:
         self._lo = np.where(self._is_log, np.log10(np.where(self._is_log, lo, 1.0)), lo)
         self._hi = np.where(self._is_log, np.log10(np.where(self._is_log, hi, 1.0)), hi)
         self._D = D
-        if not _is_int(n_sources) or n_sources < 4:
-            raise ValueError(f"n_sources must be an int >= 4, got {n_sources!r}")
+        if not _is_int(n_sources) or n_sources < 2:
+            raise ValueError(f"n_sources must be an int >= 2, got {n_sources!r}")
         self._SN = int(n_sources)
         if not _is_int(archive_size) or archive_size < 2:
             raise ValueError(f"archive_size must be an int >= 2, got {archive_size!r}")
@@ -658,7 +658,7 @@ def mo_bee_colony(func: Callable, bounds, n_objectives: int, **kwargs) -> Optimi
     args : tuple
         Extra positional arguments for ``func``.
     n_sources : int
-        Food sources SN (= employed bees = onlookers), >= 4; default 50. One cycle costs
+        Food sources SN (= employed bees = onlookers), >= 2; default 50. One cycle costs
         2 SN evaluations (plus one per scout).
     archive_size : int
         Size of the external archive (the front returned), default 100.

@@ -9,6 +9,7 @@ from . import (
     beyond,  # noqa: F401
     chattering,  # noqa: F401
     landscape,  # noqa: F401
+    pareto,  # noqa: F401
     response,  # noqa: F401
     robust_tuning,  # noqa: F401
     robustness,  # noqa: F401
