@@ -167,10 +167,13 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="small budgets (a smoke run)")
     parser.add_argument("--json", type=Path, help="also write the numbers as strict JSON")
     parser.add_argument("--skip-servo", action="store_true", help="ZDT only")
+    parser.add_argument("--skip-zdt", action="store_true", help="the servo problem only")
     args = parser.parse_args(argv)
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
     seeds = 2 if args.quick else 5
-    result = {"zdt": zdt(5000 if args.quick else 25000, seeds)}
+    result = {}
+    if not args.skip_zdt:
+        result["zdt"] = zdt(5000 if args.quick else 25000, seeds)
     if not args.skip_servo:
         colony, cycles = (8, 2) if args.quick else (50, 40)
         result["servo"] = [servo(e, colony, cycles, seeds)

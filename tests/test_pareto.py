@@ -317,3 +317,12 @@ def test_a_reference_point_no_point_dominates_is_an_error_after_the_front(tmp_pa
     front = json.loads((tmp_path / "front.json").read_text())
     assert front["hypervolume"] is None and front["points"]
     assert issubclass(ReferencePointError, ValueError)
+
+
+def test_the_example_is_a_pareto_problem_and_table2_is_not():
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    p = load_pareto_problem(examples / "pareto.toml")
+    assert p.labels == ["obj_tracking", "total_variation_u"] and p.budget() == 25 * 81
+    assert not is_pareto_file(examples / "table2.toml")

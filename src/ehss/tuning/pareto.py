@@ -443,8 +443,9 @@ def solve_pareto(problem: ParetoProblem, *, plants=None, workers=1, scheduler=No
     """The front of ``problem``: an ``OptimizeResult`` with ``x`` (n, D) gains and ``fun``
     (n, M) objectives of the non-dominated points, ``nfev``, ``nit``, ``wall_time``.
 
-    ``method`` overrides the problem's (``"moabc"`` or ``"nsga2"``); both spend
-    :meth:`ParetoProblem.budget` evaluations. ``workers``, ``scheduler``, ``checkpoint``
+    ``method`` overrides the problem's (``"moabc"`` or ``"nsga2"``); both spend exactly
+    :meth:`ParetoProblem.budget` evaluations (the MOABC's scouts count in it: its last cycle
+    may be cut short). ``workers``, ``scheduler``, ``checkpoint``
     and ``resume`` are those of :func:`ehss.tuning.solve` (checkpoints: MOABC only).
     """
     from ..optimize.mo_bee_colony import mo_bee_colony
@@ -465,7 +466,7 @@ def solve_pareto(problem: ParetoProblem, *, plants=None, workers=1, scheduler=No
         res = mo_bee_colony(
             func, problem.base.bounds, len(problem.objectives), n_sources=o.n_sources,
             archive_size=problem.archive, limit=o.limit, max_cycles=o.max_cycles,
-            max_evals=o.max_evals, rng=_rng(problem), scale=problem.base.scales,
+            max_evals=problem.budget(), rng=_rng(problem), scale=problem.base.scales,
             checkpoint=checkpoint, resume=bool(resume and checkpoint and Path(checkpoint).exists()),
             progress=progress, **kw,
         )  # fmt: skip

@@ -8,9 +8,9 @@ for ABC-BSC in both readings (``variants``) and for PID and ARC (``tune_controll
 Table 2 plant, reference, disturbance and horizon, inside each controller's documented gain
 box. Effort is read three ways (:data:`EFFORTS`): the sampled sum of Obj, the total variation
 of u and the peak current, the last two over every accepted integrator step. The sampled sum
-does not see the current spike of the first milliseconds (docs/interpretations.md, section 5):
-every front is re-simulated on all three readings, so the table shows how far the peak
-current moves along a front that the sampled effort calls almost flat.
+does not see the current spike of the first milliseconds (docs/pareto.md, section "The
+pareto experiment"): every front is re-simulated on all three readings, so the table shows
+how far the peak current moves along a front that the sampled effort calls almost flat.
 """
 
 from __future__ import annotations
