@@ -34,6 +34,7 @@ from ehss.tuning.pareto import (
     run_pareto_tuning,
     simulate_front_point,
     solve_pareto,
+    tune_command,
 )
 
 
@@ -326,3 +327,28 @@ def test_the_example_is_a_pareto_problem_and_table2_is_not():
     p = load_pareto_problem(examples / "pareto.toml")
     assert p.labels == ["obj_tracking", "total_variation_u"] and p.budget() == 25 * 81
     assert not is_pareto_file(examples / "table2.toml")
+
+
+def test_tune_command_and_simulate_from_best_json(tmp_path):
+    toml = tmp_path / "p.toml"
+    toml.write_text(
+        '[controller]\nname = "adaptive-backstepping"\n[controller.settings]\n'
+        'variant = "certainty-equivalence"\n[controller.tune.lam]\n[controller.tune.gamma_a]\n'
+        '[objective]\nkind = "pareto"\nt_final = 1.0\n[[objective.objectives]]\n'
+        'metric = "obj_tracking"\n[[objective.objectives]]\nmetric = "total_variation_u"\n'
+        "[optimizer]\ncolony = 8\nmax_cycles = 2\n"
+    )
+    lines = []
+    out = tmp_path / "out"
+    code = tune_command(toml, out, colony=6, seed=4, log=lambda m: None, echo=lines.append)
+    assert code == 0 and "knee point" in lines[0]
+    front = json.loads((out / "front.json").read_text())
+    assert front["nfev"] == 3 * (1 + 2 * 2) and front["seed"] == 4
+    with pytest.raises(ValueError, match="--colony"):
+        tune_command(toml, out, colony=5)
+    # best.json leads to its front and its point (the knee)
+    assert simulate_front_point(toml, out / "best.json", None, tmp_path / "s",
+                                log=lambda m: None) == 0  # fmt: skip
+    summary = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert summary["point"] == front["knee"]
+    assert summary["objectives"] == summary["objectives_stored"]

@@ -63,6 +63,7 @@ __all__ = [
     "gains_from_front",
     "check_front",
     "simulate_front_point",
+    "tune_command",
     "plot_front",
     "ReferencePointError",
 ]
@@ -713,16 +714,36 @@ def check_front(problem: ParetoProblem, path) -> np.ndarray:
     return F - ParetoObjective(problem)(X)
 
 
-def simulate_front_point(problem_path, front_path, point: int, out, *, refine: int = 5,
+def _front_and_point(gains_path, point):
+    """(front.json path, point) of ``--gains`` (a front.json, or a pareto best.json that
+    names its front) and ``--point`` (None: the knee, or the point best.json holds)."""
+    gains_path = Path(gains_path)
+    try:
+        data = json.loads(gains_path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"{gains_path}: cannot read the gains file: {exc.strerror}") from None
+    except ValueError as exc:
+        raise ValueError(f"{gains_path}: not valid JSON: {exc}") from None
+    if isinstance(data, dict) and data.get("kind") != "pareto" and "front" in data:
+        front = gains_path.parent / str(data["front"])
+        return front, data.get("point") if point is None else point
+    if point is None:
+        point = read_front(gains_path)["knee"]
+    return gains_path, point
+
+
+def simulate_front_point(problem_path, front_path, point: int | None, out, *, refine: int = 5,
                          log=print) -> int:  # fmt: skip
     """``ehss simulate --problem P --gains front.json --point K``: point K's controller on
     every reference of P (nominal plant), its objectives recomputed beside the stored ones;
-    writes ``response_K.png`` per reference and ``summary.json``. Returns the exit code
-    (0: every reference ran)."""
+    writes ``response_K.png`` per reference and ``summary.json``. ``front_path`` may also be
+    the ``best.json`` of a pareto run; ``point`` None is the knee (or best.json's point).
+    Returns the exit code (0: every reference ran)."""
     from ..io import OutputSet
     from ..report import plot_response
     from ..simulate import simulate
 
+    front_path, point = _front_and_point(front_path, point)
     problem = load_pareto_problem(problem_path)
     base = problem.base
     ctrl = gains_from_front(problem, front_path, point)
@@ -758,3 +779,34 @@ def simulate_front_point(problem_path, front_path, point: int, out, *, refine: i
     log(f"{base.controller_name}, point {point} of {front_path}: {text} -> {out}")
     ok = all(s.success for s in sims) and bool(np.isfinite(again).all())
     return 0 if ok else 1
+
+
+def tune_command(problem_path, out, *, colony=None, cycles=None, seed=None, resume=False,
+                 workers=None, scheduler=None, progress=False, log=print,
+                 echo=print) -> int:  # fmt: skip
+    """``ehss tune P --out DIR`` for a pareto problem (``is_pareto_file(P)``): the command
+    line's ``--colony``, ``--cycles``, ``--seed``, ``--resume``, ``--workers``,
+    ``--scheduler``; ``log`` gets the progress lines, ``echo`` the one-line result.
+    Returns the exit code (0: a front was found)."""
+    problem = load_pareto_problem(problem_path)
+    changes = {k: v for k, v in (("colony", colony), ("max_cycles", cycles), ("seed", seed))
+               if v is not None}  # fmt: skip
+    for k, v in changes.items():
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, int)
+            or v < (4 if k == "colony" else 0)
+            or (k == "colony" and v % 2)
+        ):
+            what = "an even integer >= 4" if k == "colony" else "an integer >= 0"
+            raise ValueError(f"--{k.replace('max_', '')}: expected {what}, got {v!r}")
+    if changes:
+        problem = problem.with_optimizer(**changes)
+    rec = run_pareto_tuning(problem, out, resume=resume, workers=workers, scheduler=scheduler,
+                            progress=progress, log=log)  # fmt: skip
+    knee = rec["points"][rec["knee"]]
+    objs = ", ".join(f"{k} = {v:.6g}" for k, v in knee["objectives"].items())
+    echo(f"{len(rec['points'])} points, hypervolume {rec['hypervolume']:.6g}; knee point "
+         f"{rec['knee']}: {objs} ({rec['nfev']} evaluations, {rec['wall_time_s']:.1f} s) "
+         f"-> {out}")  # fmt: skip
+    return 0
