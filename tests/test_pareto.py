@@ -55,6 +55,13 @@ def zdt2(X):
     return np.column_stack([f1, g * (1.0 - (f1 / g) ** 2)])
 
 
+def dtlz2(X):
+    g = ((X[:, 2:] - 0.5) ** 2).sum(axis=1)
+    a, b = X[:, 0] * np.pi / 2, X[:, 1] * np.pi / 2
+    return np.column_stack([(1 + g) * np.cos(a) * np.cos(b), (1 + g) * np.cos(a) * np.sin(b),
+                            (1 + g) * np.sin(a)])  # fmt: skip
+
+
 def zdt1_row(x):
     return zdt1(x[None, :])[0]
 
@@ -130,6 +137,26 @@ def test_moabc_matches_nsga2_on_zdt_at_a_small_budget():
         ours = hypervolume(res.fun, ZDT_REF)
         theirs = nsga2_hv(f, 30, 6000, 1)
         assert ours >= 0.98 * theirs, (f.__name__, ours, theirs)
+
+
+def test_moabc_on_three_objectives_against_nsga2():
+    # DTLZ2, 12 variables, 4 000 evaluations, one seed, ref (1.1, 1.1, 1.1): at least 98 %
+    # of NSGA-II's hypervolume (measured above it at 10 000 evaluations on seeds 0 and 1)
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.core.problem import Problem
+    from pymoo.optimize import minimize
+
+    class P(Problem):
+        def __init__(self):
+            super().__init__(n_var=12, n_obj=3, xl=0.0, xu=1.0)
+
+        def _evaluate(self, x, out, *args, **kwargs):
+            out["F"] = dtlz2(x)
+
+    res = mo_bee_colony(dtlz2, [(0.0, 1.0)] * 12, 3, max_evals=4000, rng=0, vectorized=True)
+    theirs = minimize(P(), NSGA2(pop_size=100), ("n_eval", 4000), seed=0, verbose=False).F
+    ref = [1.1] * 3
+    assert hypervolume(res.fun, ref) >= 0.98 * hypervolume(theirs, ref)
 
 
 @pytest.mark.slow
