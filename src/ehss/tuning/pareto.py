@@ -536,7 +536,8 @@ def plot_front(fronts: Mapping, labels, path, *, knee=None, title: str = "") -> 
     """The front(s) as a scatter: one panel for 2 objectives, the three pairs for 3.
 
     ``fronts`` maps a name to an (n, M) array; ``knee`` is ``(name, index)`` of the point
-    marked as the knee. ``labels`` name the M axes (with units).
+    marked as the knee. ``labels`` name the M axes (with units). An axis whose values are
+    all positive and span more than a factor of 100 is logarithmic.
     """
     from ..report import _COLORS, _figure, _save, _style
 
@@ -554,6 +555,13 @@ def plot_front(fronts: Mapping, labels, path, *, knee=None, title: str = "") -> 
                            zorder=5, label="knee")  # fmt: skip
             ax.set_xlabel(labels[a])
             ax.set_ylabel(labels[b])
+            # a log axis where the values are positive and span more than two decades
+            for k, set_scale in ((a, ax.set_xscale), (b, ax.set_yscale)):
+                v = np.concatenate([np.atleast_2d(np.asarray(F, float))[:, k]
+                                    for F in fronts.values()])  # fmt: skip
+                v = v[np.isfinite(v)]
+                if v.size and v.min() > 0 and v.max() > 100 * v.min():
+                    set_scale("log")
             ax.grid(True)
         axes[0, 0].legend(loc="best", fontsize="small")
         if title:

@@ -44,6 +44,11 @@ def _cases(spec) -> dict:
     return cases
 
 
+def _slug(label: str) -> str:
+    """A folder name for a label: ``ABC-BSC (paper)`` -> ``ABC-BSC_paper``."""
+    return label.replace(" ", "_").replace("(", "").replace(")", "")
+
+
 def _problem(spec, name: str, settings: dict, effort: str):
     gt = CONTROLLERS[name].gains_type
     tune = {g: {} for g in gt.NAMES}
@@ -82,8 +87,7 @@ def _cross(problem, front: dict) -> dict:
 
 
 def _one(rep, spec, label: str, name: str, settings: dict, effort: str) -> dict:
-    folder = rep.out / "pareto" / label.replace(" ", "_").replace("(", "").replace(")", "")
-    folder = folder / effort
+    folder = rep.out / "pareto" / _slug(label) / effort
     fp = fingerprint(spec, _TUNING_FIELDS, controller=name, settings=settings, effort=effort)
     saved, why = _read_json(folder / "case.json")
     if rep.resume and why is None and isinstance(saved, dict) and saved.get("fingerprint") == fp:
@@ -133,17 +137,16 @@ def section(rep, produced):
         plot_front(fronts, ["obj_tracking [1]", f"{effort} [{unit}]"], png,
                    title=f"Tracking against {effort}")  # fmt: skip
         figures.append((png, f"Fronts, tracking against {effort}"))
-    # the spike: fronts tuned on the sampled effort, re-read as peak current
-    spike = {f"{lab}, tuned on obj_effort": np.column_stack(
-        [cases[lab, "obj_effort"]["cross"]["obj_tracking"],
-         cases[lab, "obj_effort"]["cross"]["max_abs_u"]]) for lab in labels}  # fmt: skip
-    spike.update({f"{lab}, tuned on max_abs_u": np.column_stack(
-        [cases[lab, "max_abs_u"]["cross"]["obj_tracking"],
-         cases[lab, "max_abs_u"]["cross"]["max_abs_u"]]) for lab in labels})  # fmt: skip
-    png = rep.out / "pareto" / "spike.png"
-    plot_front(spike, ["obj_tracking [1]", "max_abs_u [A]"], png,
-               title="Peak current along the fronts")  # fmt: skip
-    figures.append((png, "Peak current of the points of each front (re-simulated)"))
+    # the spike: the fronts tuned on the sampled effort and on the peak current, both read
+    # as peak current (re-simulated), one figure per controller
+    for lab in labels:
+        spike = {f"tuned on {e}": np.column_stack([cases[lab, e]["cross"]["obj_tracking"],
+                                                   cases[lab, e]["cross"]["max_abs_u"]])
+                 for e in ("obj_effort", "max_abs_u")}  # fmt: skip
+        png = rep.out / "pareto" / f"spike_{_slug(lab)}.png"
+        plot_front(spike, ["obj_tracking [1]", "max_abs_u [A]"], png,
+                   title=f"{lab}: peak current along the fronts")  # fmt: skip
+        figures.append((png, f"{lab}: peak current of the points of two fronts (re-simulated)"))
     for (lab, effort), c in cases.items():
         f = c["front"]
         knee = f["points"][f["knee"]]
