@@ -379,3 +379,12 @@ def test_tune_command_and_simulate_from_best_json(tmp_path):
     summary = json.loads((tmp_path / "s" / "summary.json").read_text())
     assert summary["point"] == front["knee"]
     assert summary["objectives"] == summary["objectives_stored"]
+
+
+def test_servo_front_is_the_same_on_every_back_end():
+    problem = pareto_problem_from_dict(_problem())
+    batch = solve_pareto(problem)  # one vectorized simulate_batch call per phase
+    procs = solve_pareto(problem, workers=2)  # row by row in a process pool
+    np.testing.assert_array_equal(batch.x, procs.x)
+    np.testing.assert_array_equal(batch.fun, procs.fun)
+    assert batch.nfev == procs.nfev == problem.budget()

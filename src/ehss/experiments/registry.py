@@ -293,7 +293,7 @@ REGISTRY: dict[str, ExperimentSpec] = {
         ExperimentSpec(
             key="pareto", kind="pareto", paper_ref="(beyond the paper)",
             title="Tracking against effort: Pareto fronts of ABC-BSC, PID and ARC",
-            colony_size=40, max_cycles=30, expected_time_s=120.0,
+            colony_size=40, max_cycles=30, expected_time_s=150.0,
         ),
         ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",
