@@ -388,3 +388,25 @@ def test_servo_front_is_the_same_on_every_back_end():
     np.testing.assert_array_equal(batch.x, procs.x)
     np.testing.assert_array_equal(batch.fun, procs.fun)
     assert batch.nfev == procs.nfev == problem.budget()
+
+
+def test_objectives_aggregate_over_the_scenarios_each_its_own_way():
+    from ehss.uncertainty.stats import Aggregate
+
+    d = _problem(objectives=[{"metric": "obj_tracking", "aggregate": "worst"},
+                             {"metric": "max_abs_u", "aggregate": "cvar", "alpha": 0.5},
+                             {"metric": "iae", "aggregate": "nominal"}])  # fmt: skip
+    d["uncertainty"] = {"sampler": "lhs", "n": 4, "seed": 1,
+                        "parameter": [{"name": "params.mass", "relative": 0.2}]}  # fmt: skip
+    problem = pareto_problem_from_dict(d)
+    f = ParetoObjective(problem)
+    assert len(f.plants) == 5  # the nominal plant first (for the nominal objective), then 4
+    X = np.array([[13.0, 1e-9], [10.0, 1e-8]])
+    V = f.run_values(X)
+    F = f(X)
+    np.testing.assert_array_equal(F[:, 0], V[:, 1:, 0].max(axis=1))
+    np.testing.assert_array_equal(F[:, 1], Aggregate("cvar", 0.5)(V[:, 1:, 1], axis=-1))
+    np.testing.assert_array_equal(F[:, 2], V[:, 0, 2])
+    # the default aggregate is the [uncertainty] table's (mean without one there)
+    d["objective"]["objectives"] = [{"metric": "ise"}, {"metric": "iae"}]
+    assert [s.label for s in pareto_problem_from_dict(d).objectives] == ["ise[mean]", "iae[mean]"]

@@ -11,8 +11,8 @@ says ``kind = "pareto"`` and lists 2 or 3 objectives instead of ``[objective.ter
     metric = "obj_tracking"           # one of PARETO_METRICS
     [[objective.objectives]]
     metric = "total_variation_u"
-    aggregate = "cvar"                # nominal | mean | worst | cvar (alpha); default: the
-    alpha = 0.9                       # [uncertainty] aggregate, or nominal without one
+    aggregate = "cvar"                # nominal | mean | worst | cvar (alpha) | mean+kstd (k);
+    alpha = 0.9                       # default: the [uncertainty] aggregate, else nominal
 
 ``[optimizer] method`` is ``"moabc"`` (:func:`ehss.optimize.mo_bee_colony`, the default) or
 ``"nsga2"`` (pymoo's NSGA-II at the same budget, ``pip install 'ehss[pareto]'``), with
@@ -80,7 +80,7 @@ PARETO_METRICS = {
     "max_abs_u": ("A", "max", "peak valve current over accepted steps"),
     "peak_pressure_ratio": ("1", "max", "max |xi3| / P_d over accepted steps"),
 }
-PARETO_AGGREGATES = ("nominal", "mean", "worst", "cvar")
+PARETO_AGGREGATES = ("nominal", "mean", "worst", "cvar", "mean+kstd")
 PARETO_OPTIMIZERS = ("moabc", "nsga2")
 KINDS = ("scalar", "pareto")
 _FAILED = 1e100  # what NSGA-II sees for a failed candidate (pymoo needs finite values)
@@ -111,6 +111,7 @@ class ParetoObjectiveSpec:
             "metric": self.metric,
             "aggregate": self.aggregate.kind,
             **({"alpha": self.aggregate.alpha} if self.aggregate.kind == "cvar" else {}),
+            **({"k": self.aggregate.k} if self.aggregate.kind == "mean+kstd" else {}),
         }
 
 
@@ -197,9 +198,9 @@ def _objective_spec(err, key: str, item, default) -> ParetoObjectiveSpec:
 
     if not isinstance(item, Mapping):
         raise err(key, f"expected a table with a metric, got {item!r}")
-    unknown = sorted(set(item) - {"metric", "aggregate", "alpha"})
+    unknown = sorted(set(item) - {"metric", "aggregate", "alpha", "k"})
     if unknown:
-        raise err(key, f"unknown key(s) {unknown} (valid: metric, aggregate, alpha)")
+        raise err(key, f"unknown key(s) {unknown} (valid: metric, aggregate, alpha, k)")
     metric = item.get("metric")
     if metric not in PARETO_METRICS:
         close = difflib.get_close_matches(str(metric), list(PARETO_METRICS), n=1, cutoff=0.5)
@@ -212,7 +213,10 @@ def _objective_spec(err, key: str, item, default) -> ParetoObjectiveSpec:
     alpha = item.get("alpha", default.alpha if default.kind == "cvar" else 0.9)
     if isinstance(alpha, bool) or not isinstance(alpha, int | float) or not 0 <= alpha < 1:
         raise err(f"{key}.alpha", f"expected a number in [0, 1), got {alpha!r}")
-    return ParetoObjectiveSpec(metric, Aggregate(kind, float(alpha)))
+    k = item.get("k", default.k)
+    if isinstance(k, bool) or not isinstance(k, int | float) or not (math.isfinite(k) and k >= 0):
+        raise err(f"{key}.k", f"expected a finite number >= 0, got {k!r}")
+    return ParetoObjectiveSpec(metric, Aggregate(kind, float(alpha), float(k)))
 
 
 def pareto_problem_from_dict(data: Mapping, source: str = "<dict>") -> ParetoProblem:
@@ -252,8 +256,6 @@ def pareto_problem_from_dict(data: Mapping, source: str = "<dict>") -> ParetoPro
         raise err("objective.objectives", f"kind = 'pareto' needs 2 or 3 objectives "
                   f"([[objective.objectives]] tables), got {n}")  # fmt: skip
     default = base.aggregate
-    if default.kind not in PARETO_AGGREGATES:
-        default = type(default)("mean")
     specs = tuple(_objective_spec(err, f"objective.objectives[{i}]", it, default)
                   for i, it in enumerate(items))  # fmt: skip
     if len({s.label for s in specs}) < len(specs):
