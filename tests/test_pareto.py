@@ -72,6 +72,12 @@ def zdt1_row_failing(x):
     return zdt1_row(x)
 
 
+def zdt1_mostly_failing(x):
+    if x[0] < 0.9:
+        raise RuntimeError("diverged")
+    return zdt1_row(x)
+
+
 ZDT_REF = [1.1, 1.1]
 
 
@@ -231,6 +237,15 @@ def test_moabc_failures_and_bad_arguments():
     with pytest.warns(RuntimeWarning, match="diverged"):
         res = mo_bee_colony(zdt1_row_failing, BOX, 2, **KW)
     assert res.n_failed > 0 and np.isfinite(res.fun).all()
+    # every initial source fails (no archive, no guide yet); the scouts find the feasible strip
+    with (
+        pytest.warns(RuntimeWarning, match="diverged"),
+        MOBeeColonySolver(zdt1_mostly_failing, BOX, 2, **{**KW, "rng": 5, "max_cycles": 40}) as s,
+    ):
+        next(s)
+        assert len(s.result().fun) == 0 and s.result().n_failed == 8
+        res = s.solve()
+    assert len(res.fun) > 0 and (res.x[:, 0] >= 0.9).all() and res.scouts
     for kw, match in (
         (dict(n_objectives=1), "n_objectives"),
         (dict(max_cycles=None), "max_cycles or max_evals"),

@@ -528,15 +528,16 @@ class MOBeeColonySolver:
         ks = rng.integers(0, SN - 1, n)
         ks += ks >= targets
         nA = len(self._AF)
-        pair = rng.integers(0, nA, (n, 2))
-        cd = crowding_distance(self._AF) if nA > 2 else np.full(nA, np.inf)
+        pair = rng.integers(0, max(nA, 1), (n, 2))
+        cd = crowding_distance(self._AF) if nA > 2 else np.full(max(nA, 1), np.inf)
         guide = np.where(cd[pair[:, 1]] > cd[pair[:, 0]], pair[:, 1], pair[:, 0])
         mask = rng.random((n, D)) < self._rate()
         mask[np.arange(n), rng.integers(0, D, n)] = True
         phi = rng.uniform(-1.0, 1.0, (n, D))
         psi = rng.uniform(0.0, 1.0, (n, D)) * self._C
         X = self._U[targets]
-        step = phi * (X - self._U[ks]) + psi * (self._AU[guide] - X)
+        G = self._AU[guide] if nA else X  # no archive yet (every evaluation failed): no guide
+        step = phi * (X - self._U[ks]) + psi * (G - X)
         return np.clip(X + np.where(mask, step, 0.0), self._lo, self._hi)
 
     def _phase(self, targets: np.ndarray) -> bool:
@@ -548,7 +549,7 @@ class MOBeeColonySolver:
         for m in range(n):
             i, fv = int(targets[m]), FV[m]
             fi = self._F[i]
-            if np.all(fv <= fi):  # the trial dominates or equals its source
+            if np.isfinite(fv).all() and np.all(fv <= fi):  # dominates or equals its source
                 self._U[i], self._F[i], self._T[i] = V[m], fv, 0
             elif np.all(fi <= fv) or not np.isfinite(fv).all():
                 self._T[i] += 1
@@ -599,7 +600,7 @@ class MOBeeColonySolver:
             self._stop_reason = "max_evals"
             return
         i = int(np.argmax(self._T))
-        if self._T[i] > self._limit and self._budget() >= 1:
+        if self._T[i] >= self._limit and self._budget() >= 1:
             u = self._lo + (self._hi - self._lo) * self._rng.random(self._D)
             f = self._evaluate(u[None, :])[0]
             self._U[i], self._F[i], self._T[i] = u, f, 0
@@ -663,7 +664,8 @@ def mo_bee_colony(func: Callable, bounds, n_objectives: int, **kwargs) -> Optimi
     archive_size : int
         Size of the external archive (the front returned), default 100.
     limit : int or "auto"
-        Abandonment limit of a source's trial counter; "auto" is ``n_sources * D``.
+        A source whose trial counter reaches it is abandoned (one scout per cycle at most);
+        "auto" is ``n_sources * D``.
     max_cycles, max_evals : int
         Stops (at least one); ``max_evals`` is never exceeded (the last phase is cut short).
         The modification rate falls over this budget.
