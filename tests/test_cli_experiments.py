@@ -77,6 +77,12 @@ def _check_robust_tuning(out, key, spec, html):
     assert "Robust tuning" in html
 
 
+def _check_pareto(out, key, spec, html):
+    s = json.loads((out / "pareto" / "summary.json").read_text())
+    assert len(s) == 4 * 3 and all(v["points"] >= 1 for v in s.values())
+    assert "tracking against effort" in html
+
+
 def _check_landscape(out, key, spec, html):
     grid = np.loadtxt(out / "landscape" / "paper.csv", delimiter=",", skiprows=1)
     assert grid.shape == (4, 4)
@@ -92,6 +98,7 @@ KIND_CHECKS = {
     "beyond": _check_beyond,
     "robustness": _check_robustness,
     "robust-tuning": _check_robust_tuning,
+    "pareto": _check_pareto,
     "landscape": _check_landscape,
 }
 
