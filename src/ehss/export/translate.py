@@ -651,7 +651,9 @@ class _FunctionTranslator:
                 return f"({self.tr.real}){_paren(code)}", REAL
             return f"({self.tr.real}){_paren(code)}", REAL
         py = getattr(target, "py_func", target)
-        if not isinstance(py, types.FunctionType) or not py.__module__.startswith("ehss"):
+        if not isinstance(py, types.FunctionType) or not (
+            py.__module__.startswith("ehss.") or py.__module__ == self.py.__module__
+        ):
             raise self.err(e, f"call of {f.id!r}, which is not a function of the package")
         ptypes = [t for _, t in args]
         cname = self.tr.add(py, ptypes)
