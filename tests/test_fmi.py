@@ -1,0 +1,160 @@
+"""The exported FMUs through FMPy (the ehss[fmi] extra): validation, the plant against
+ehss.simulate, the controller against a recorded run, no libpython (docs/export.md, "FMUs").
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from ehss.controllers import REGISTRY
+from ehss.objective import Objective
+from ehss.plant import LOAD_MODELS, acceleration_at, plant_from_name
+from ehss.references import reference_eval, step
+from ehss.simulate import Integrator, simulate
+
+fmpy = pytest.importorskip("fmpy")
+pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
+                                reason="needs a C compiler")  # fmt: skip
+
+T = 1e-3  # sample period [s]
+REF = step(0.2)
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    from ehss.export.fmu import controller_fmu, plant_fmu
+
+    d = tmp_path_factory.mktemp("fmus")
+    plant = plant_from_name("vibrator-ground", current_limit=0.05)
+    out = {}
+    for name in sorted(REGISTRY):
+        out[name] = controller_fmu(REGISTRY[name](sample_period=T), plant, d / f"{name}.fmu")
+    for ld in LOAD_MODELS:
+        out[f"plant:{ld}"] = plant_fmu(plant_from_name(ld, current_limit=0.05),
+                                       d / f"plant_{ld}.fmu", name=ld)  # fmt: skip
+    return out
+
+
+@pytest.fixture(scope="module")
+def pid_run():
+    """A PID run under a zero-order hold with every sample stored; the plant integrated
+    with 20 RK4 substeps per period (close to the exact solution the FMU's CVode gives)."""
+    plant = plant_from_name("vibrator-ground", current_limit=0.05)
+    c = REGISTRY["pid"](sample_period=T)
+    res = simulate(plant, c, REF, objective=Objective(t_final=1.0, sample_dt=0.01),
+                   integrator=Integrator(zoh_substeps=20), refine=int(round(0.01 / T)))
+    assert res.success, res.message
+    return plant, c, res
+
+
+def test_every_exported_fmu_validates(fmus):
+    from fmpy.validation import validate_fmu
+
+    for name, path in fmus.items():
+        problems = validate_fmu(str(path))
+        print(f"{name}: validate_fmu -> {problems}")
+        assert problems == [], (name, problems)
+
+
+def test_fmu_binaries_do_not_link_libpython(fmus, tmp_path):
+    readelf = shutil.which("readelf")
+    for name, path in fmus.items():
+        with zipfile.ZipFile(path) as z:
+            bins = [n for n in z.namelist() if n.startswith("binaries/linux64/")]
+            assert len(bins) == 1 and bins[0].endswith(".so")
+            assert any(n.startswith("sources/") and n.endswith(".c") for n in z.namelist())
+            so = tmp_path / f"{name.replace(':', '_')}.so"
+            so.write_bytes(z.read(bins[0]))
+        if readelf:
+            dyn = subprocess.run([readelf, "-d", str(so)], capture_output=True, text=True)
+            needed = [ln for ln in dyn.stdout.splitlines() if "(NEEDED)" in ln]
+        else:
+            needed = [n.decode(errors="replace") for n in _needed(so.read_bytes())]
+        assert needed, name
+        assert not any("python" in ln for ln in needed), (name, needed)
+
+
+def _needed(data: bytes):
+    """NEEDED entries by a crude scan of the dynamic string table (no readelf)."""
+    return [s for s in data.split(b"\0") if s.startswith(b"lib") and b".so" in s]
+
+
+def test_plant_fmu_under_recorded_current_matches_simulate(fmus, pid_run):
+    plant, _c, res = pid_run
+    n = len(res.t)
+    # piecewise constant u: the value of sample k on [t_k, t_k+1), an input event at each t_k
+    rows = [(0.0, res.u[0])]
+    for k in range(1, n):
+        rows += [(res.t[k], res.u[k - 1]), (res.t[k], res.u[k])]
+    signals = np.array(rows, dtype=[("time", np.float64), ("u", np.float64)])
+    out = fmpy.simulate_fmu(str(fmus["plant:vibrator-ground"]), stop_time=res.t[-1],
+                            input=signals, output_interval=T, relative_tolerance=1e-10,
+                            output=["position", "velocity", "pressure"])  # fmt: skip
+    t_f = out["time"]
+    x_f = np.interp(res.t, t_f, out["position"])
+    err = np.max(np.abs(x_f - res.x[:, 0])) / np.max(np.abs(res.x[:, 0]))
+    print(f"plant FMU (FMPy CVode, rtol 1e-10) vs ehss.simulate: max |dx| / max |x| = {err:.3g}")
+    assert err <= 1e-6
+
+
+def test_controller_fmu_reproduces_recorded_u(fmus, pid_run):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    plant, c, res = pid_run
+    path = fmus["pid"]
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzip = extract(str(path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    pp = plant.to_vector()
+    rp = REF.to_vector()
+    inputs = [vr[k] for k in ("position", "velocity", "pressure", "acceleration",
+                              "r", "r1", "r2", "r3")]  # fmt: skip
+    worst = 0.0
+    for k in range(len(res.t) - 1):
+        x = res.x[k]
+        t = k * T
+        acc = acceleration_at(t, x[0], x[1], x[2], pp)
+        fmu.setReal(inputs, [x[0], x[1], x[2], acc, *reference_eval(t, rp)])
+        u = fmu.getReal([vr["u"]])[0]
+        worst = max(worst, abs(u - res.u[k]) / max(abs(res.u[k]), 1e-300))
+        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
+    fmu.terminate()
+    fmu.freeInstance()
+    shutil.rmtree(unzip, ignore_errors=True)
+    print(f"controller FMU vs recorded u: max rel error {worst:.3g}")
+    assert worst <= 1e-12
+
+
+def test_plant_fmu_parameters_have_units(fmus):
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmus["plant:vibrator-ground"]))
+    params = [v for v in md.modelVariables if v.causality == "parameter"]
+    assert {"mass", "bulk_modulus", "valve_gain", "theta1", "current_limit"} <= {
+        v.name for v in params}
+    assert all(v.unit for v in params)
+    assert {v.name: v.unit for v in params}["bulk_modulus"] == "Pa"
+
+
+def test_export_plant_command(tmp_path):
+    cmd = [sys.executable, "-m", "ehss.export", "plant", "--out", str(tmp_path / "p")]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == [
+        f"plant_{ld}.fmu" for ld in sorted(LOAD_MODELS)]
+    bad = subprocess.run(cmd[:-1] + [str(tmp_path / "q"), "--load", "granite"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert bad.returncode == 2 and "error:" in bad.stderr and not (tmp_path / "q").exists()
