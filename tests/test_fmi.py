@@ -158,3 +158,67 @@ def test_export_plant_command(tmp_path):
     bad = subprocess.run(cmd[:-1] + [str(tmp_path / "q"), "--load", "granite"],
                          capture_output=True, text=True)  # fmt: skip
     assert bad.returncode == 2 and "error:" in bad.stderr and not (tmp_path / "q").exists()
+
+
+def _pid_problem():
+    from ehss.tuning.problem import problem_from_dict
+
+    return problem_from_dict({
+        "plant": {"load": "vibrator-ground", "current_limit": 0.05},
+        "references": [{"r": "step:0.2", "weight": 1.0}],
+        "controller": {"name": "pid", "settings": {"sample_period": T},
+                       "tune": {"kp": {"low": 0.03, "high": 0.14},
+                                "ki": {"low": 0.01, "high": 3.0}}},
+        "objective": {"t_final": 1.0, "sample_dt": 0.01},
+        "optimizer": {"colony": 8, "max_cycles": 4, "seed": 7},
+    }, source="<test>")  # fmt: skip
+
+
+def test_fmu_plant_loop_reproduces_the_compiled_loop(tmp_path):
+    from ehss.export.fmu import plant_fmu
+    from ehss.export.fmu_plant import FMUPlant, simulate_fmu
+
+    problem = _pid_problem()
+    path = plant_fmu(problem.plant, tmp_path / "axis.fmu")
+    fp = FMUPlant(path)
+    try:
+        c = problem.controller
+        native = simulate(problem.plant, c, REF, objective=problem.objective)
+        m, ok, _ = simulate_fmu(fp, c, REF, problem.objective, plant=problem.plant)
+    finally:
+        fp.close()
+    assert ok and native.success
+    rel = abs(m[0] - native.objective) / native.objective
+    print(f"FMU loop Obj {m[0]!r} vs compiled {native.objective!r}: rel {rel:.3g}")
+    assert rel <= 1e-12
+
+
+def test_tune_against_exported_plant_fmu_lands_on_the_native_gains(tmp_path):
+    from ehss.export.fmu import plant_fmu
+    from ehss.export.fmu_plant import FMUPlant, tune_fmu
+    from ehss.tuning.run import solve
+
+    problem = _pid_problem()
+    native = solve(problem, [problem.plant])
+    fp = FMUPlant(plant_fmu(problem.plant, tmp_path / "axis.fmu"))
+    try:
+        via = tune_fmu(problem, fp)
+    finally:
+        fp.close()
+    print(f"native x {native.x} fun {native.fun!r}; FMU x {via.x} fun {via.fun!r}")
+    assert np.isfinite(native.fun)
+    np.testing.assert_allclose(via.x, native.x, rtol=1e-9)
+    assert via.fun == pytest.approx(native.fun, rel=1e-9)
+
+
+def test_fmu_plant_refuses_bad_files(tmp_path, fmus):
+    from ehss.export.fmu_plant import FMUError, FMUPlant
+
+    junk = tmp_path / "junk.fmu"
+    junk.write_text("not a zip")
+    with pytest.raises(FMUError, match="not an FMU"):
+        FMUPlant(junk)
+    with pytest.raises(FMUError, match="model-exchange"):
+        FMUPlant(fmus["pid"])  # a controller: a co-simulation FMU
+    with pytest.raises(FMUError, match="lacks the variable"):
+        FMUPlant(fmus["plant:nominal"], variables={"position": "rod_position"})
