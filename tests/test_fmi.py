@@ -222,3 +222,67 @@ def test_fmu_plant_refuses_bad_files(tmp_path, fmus):
         FMUPlant(fmus["pid"])  # a controller: a co-simulation FMU
     with pytest.raises(FMUError, match="lacks the variable"):
         FMUPlant(fmus["plant:nominal"], variables={"position": "rod_position"})
+
+
+PID_TOML = """
+[plant]
+load = "vibrator-ground"
+current_limit = 0.05
+fmu = "{fmu}"
+{extra}
+[[references]]
+r = "step:0.2"
+
+[controller]
+name = "pid"
+[controller.settings]
+sample_period = 0.001
+[controller.tune.kp]
+low = 0.03
+high = 0.14
+[controller.tune.ki]
+low = 0.01
+high = 3.0
+
+[objective]
+t_final = 1.0
+
+[optimizer]
+colony = 8
+max_cycles = 4
+seed = 7
+"""
+
+
+def test_export_tune_command_with_a_plant_fmu(tmp_path, fmus):
+    from ehss.export.fmu import plant_fmu
+    from ehss.tuning.run import solve
+
+    problem = _pid_problem()
+    plant_fmu(problem.plant, tmp_path / "axis.fmu")
+    (tmp_path / "p.toml").write_text(PID_TOML.format(fmu="axis.fmu", extra=""))
+    cmd = [sys.executable, "-m", "ehss.export", "tune", str(tmp_path / "p.toml"),
+           "--out", str(tmp_path / "out")]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    best = json.loads((tmp_path / "out" / "best.json").read_text())
+    native = solve(problem, [problem.plant])
+    assert [best["gains"]["kp"], best["gains"]["ki"]] == pytest.approx(list(native.x), rel=1e-9)
+    # bad input: a file that is not an FMU, an FMU without the loop's variables
+    (tmp_path / "junk.fmu").write_text("junk")
+    cases = {"junk.fmu": "not an FMU", fmus["pid"].as_posix(): "model-exchange"}
+    for fmu, msg in cases.items():
+        (tmp_path / "bad.toml").write_text(PID_TOML.format(fmu=fmu, extra=""))
+        out = tmp_path / "bad_out"
+        proc = subprocess.run(cmd[:4] + [str(tmp_path / "bad.toml"), "--out", str(out)],
+                              capture_output=True, text=True)  # fmt: skip
+        assert proc.returncode == 2 and msg in proc.stderr, proc.stderr
+        assert proc.stderr.count("error:") == 1 and not out.exists()
+    extra = '[plant.fmu_variables]\nposition = "rod_position"\n'
+    (tmp_path / "bad.toml").write_text(PID_TOML.format(fmu="axis.fmu", extra=extra))
+    proc = subprocess.run(cmd[:4] + [str(tmp_path / "bad.toml"), "--out", str(out)],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 2 and "lacks the variable" in proc.stderr
+    assert not out.exists()

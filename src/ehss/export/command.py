@@ -6,6 +6,7 @@ models as model-exchange FMUs (docs/export.md).
     ehss export controller --gains best.json [--problem FILE] [--controller NAME]
                            --sample-period T --out DIR [--precision double|float] [--fmu]
     ehss export plant [--problem FILE] [--load NAME] --out DIR
+    ehss export tune PROBLEM --out DIR      (PROBLEM's [plant] fmu = "axis.fmu")
 
 Every bad input (gains of another controller, a sample period <= 0, an unreadable file) is
 one ``error:`` line and exit status 2, and nothing is written: the files are made in a
@@ -50,6 +51,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     pl.add_argument("--problem", help="problem file whose plant is exported")
     pl.add_argument("--load", action="append", help="load model (default: every one)")
     pl.add_argument("--out", required=True, help="output folder")
+    tu = sub.add_parser("tune", help="tune against the plant FMU of [plant] fmu (FMPy)")
+    tu.add_argument("problem", help="problem file with [plant] fmu = \"axis.fmu\"")
+    tu.add_argument("--out", required=True, help="output folder (best.json)")
     p.set_defaults(func=run)
     return p
 
@@ -164,6 +168,40 @@ def _export_plant(args, tmp: Path) -> list[str]:
     return [plant_fmu(p, tmp / f"plant_{ld}.fmu", name=ld).name for ld, p in plants.items()]
 
 
+def _export_tune(args, tmp: Path) -> list[str]:
+    import numpy as np
+
+    from .fmu_plant import FMUError, load_fmu_problem, tune_fmu
+
+    try:
+        problem, fmu = load_fmu_problem(args.problem)
+        try:
+            res = tune_fmu(problem, fmu)
+        finally:
+            fmu.close()
+    except FMUError as exc:
+        raise ExportError(str(exc)) from None
+    G = problem.controller.tunable_vector()
+    names = problem.controller.tunable_names()
+    for n, v in zip(problem.names, res.x, strict=True):
+        G[names.index(n)] = v
+    ctrl = problem.controller.with_tunables(G)
+    best = {
+        "controller": problem.controller_name,
+        "gains": {**ctrl.gains.as_dict(),
+                  **{n: float(getattr(ctrl, n)) for n in problem.names
+                     if n in ctrl.SETTING_SLOTS}},
+        "settings": json.loads(json.dumps(ctrl.settings())),
+        "tuned": list(problem.names),
+        "objective": float(res.fun) if np.isfinite(res.fun) else None,
+        "plant_fmu": str(fmu.path),
+        "optimizer": "abc", "nfev": int(res.nfev), "nit": int(res.nit),
+        "history": [float(v) if np.isfinite(v) else None for v in res.history],
+    }  # fmt: skip
+    (tmp / "best.json").write_text(json.dumps(best, indent=2) + "\n")
+    return ["best.json"]
+
+
 def run(args) -> int:
     """Run ``ehss export``; 0 on success, 2 on a bad input (one ``error:`` line)."""
     from .build import CompilerError
@@ -174,10 +212,9 @@ def run(args) -> int:
     try:
         with tempfile.TemporaryDirectory(prefix="ehss-export-") as t:
             tmp = Path(t)
-            if args.export_what == "controller":
-                files = _export_controller(args, tmp)
-            else:
-                files = _export_plant(args, tmp)
+            make = {"controller": _export_controller, "plant": _export_plant,
+                    "tune": _export_tune}[args.export_what]
+            files = make(args, tmp)
             out.mkdir(parents=True, exist_ok=True)
             for f in files:
                 shutil.move(str(tmp / f), str(out / f))

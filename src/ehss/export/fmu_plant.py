@@ -354,3 +354,47 @@ def tune_fmu(problem, fmu_plant: FMUPlant):
                       max_cycles=o.max_cycles, max_evals=o.max_evals, max_time=o.max_time,
                       rng=rng, updating=o.updating, scale=problem.scales,
                       vectorized=True)  # fmt: skip
+
+
+def load_fmu_problem(path):
+    """(problem, FMUPlant) of a problem file whose ``[plant]`` names an FMU.
+
+    ``[plant] fmu = "axis.fmu"`` (relative to the problem file), optional
+    ``[plant.fmu_variables]`` (role -> FMU variable name, roles of
+    :data:`DEFAULT_VARIABLES`) and ``[plant.fmu_parameters]`` (FMU parameter -> value). The
+    other ``[plant]`` keys keep their meaning for the loop: ``current_limit`` [A] is the
+    valve current limit the loop applies, ``[plant.params]`` the supply difference of the
+    failure check and the controller's default design model.
+    """
+    import tomllib
+
+    from ..tuning.problem import problem_from_dict
+
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise FMUError(f"{path}: cannot read the problem file: {exc.strerror}") from None
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise FMUError(f"{path}: not valid TOML: {exc}") from None
+    plant = dict(data.get("plant") or {})
+    if "fmu" not in plant:
+        raise FMUError(f"{path}: plant.fmu: expected the plant FMU's file name")
+    fmu = plant.pop("fmu")
+    variables = plant.pop("fmu_variables", None)
+    parameters = plant.pop("fmu_parameters", None)
+    if not isinstance(fmu, str):
+        raise FMUError(f"{path}: plant.fmu: expected a file name, got {fmu!r}")
+    for key, table in (("fmu_variables", variables), ("fmu_parameters", parameters)):
+        if table is not None and not isinstance(table, dict):
+            raise FMUError(f"{path}: plant.{key}: expected a table, got {table!r}")
+    unknown = sorted(set(variables or {}) - set(DEFAULT_VARIABLES))
+    if unknown:
+        raise FMUError(f"{path}: plant.fmu_variables: unknown role(s) {unknown}; roles: "
+                       f"{sorted(DEFAULT_VARIABLES)}")  # fmt: skip
+    try:
+        problem = problem_from_dict({**data, "plant": plant}, source=str(path))
+    except ValueError as exc:
+        raise FMUError(str(exc)) from None
+    fmu_path = (path.parent / fmu) if not Path(fmu).is_absolute() else Path(fmu)
+    return problem, FMUPlant(fmu_path, variables=variables, parameters=parameters)
