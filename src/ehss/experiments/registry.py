@@ -14,30 +14,38 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..controllers.backstepping import BacksteppingGains
+from ..controllers import REGISTRY as CONTROLLERS
+from ..controllers.backstepping import VARIANTS, BacksteppingGains
 
 __all__ = ["ExperimentSpec", "REGISTRY", "resolve", "load_config", "QUICK"]
 
 
-# The controllers a figure can compare.
-# The controllers the figures compare: label -> (registered controller name, its settings,
-# where its gains come from). Gains: "table2" = the Table 2 best of each variant (one
-# entry per variant), "beyond" = the ABC tuning of the `beyond` experiment, None = the
-# controller's own defaults. ``controller_settings`` in a spec (or a TOML override)
-# changes the settings per label.
-COMPARED = {
-    "ABC-BSC": ("adaptive-backstepping", {}, "table2"),
-    "BSC": ("backstepping", {}, None),  # lambda = 10, gamma_a = 1e-8 (PAPER-SPEC 3)
-    "SMC": ("sliding-mode", {"sample_period": 1e-4}, None),  # ZOH 1e-4 s (PAPER-SPEC 4)
-    "PID": ("pid", {}, "beyond"),
-    "ARC": ("adaptive-robust", {}, "beyond"),
-}
+# The controllers the `beyond` experiment tunes by ABC on the Table 2 problem (its default
+# ``tune_controllers``); the figures compare them with those gains.
+BEYOND_CONTROLLERS = ("pid", "adaptive-robust")
+# Settings the figures give a compared controller over its defaults: the sliding-mode law
+# as a digital loop, zero-order hold at 1e-4 s (docs/interpretations.md, section 4).
+COMPARED_SETTINGS = {"sliding-mode": {"sample_period": 1e-4}}
 
 
-def _variants() -> tuple[str, ...]:
-    from ..controllers.backstepping import VARIANTS
+def _compared() -> dict:
+    """Every registered controller under its figure label (its ``label`` default): label ->
+    (registered name, its settings, where its gains come from). Gains: "table2" = the Table 2
+    best of each variant (one entry per variant) for the adaptive backstepping law,
+    "beyond" = the ABC tuning of the `beyond` experiment, None = the controller's own
+    defaults (the backstepping law's lambda = 10, gamma_a = 1e-8, docs/interpretations.md,
+    section 3)."""
+    out = {}
+    for name, cls in CONTROLLERS.items():
+        source = "table2" if name == "adaptive-backstepping" else None
+        source = "beyond" if name in BEYOND_CONTROLLERS else source
+        out[cls.label] = (name, dict(COMPARED_SETTINGS.get(name, {})), source)
+    return out
 
-    return VARIANTS
+
+# The controllers a figure can compare (``controller_settings`` in a spec, or a TOML
+# override, changes the settings per label).
+COMPARED = _compared()
 
 
 # +-20 % over m_t, B, P_s, the load coefficients and the leakage coefficients (the
@@ -69,7 +77,7 @@ class ExperimentSpec:
     reference: str = "step:0.2"
     disturbance: float = 0.1  # d [m/s]
     variants: tuple[str, ...] = ("paper", "certainty-equivalence")
-    controllers: tuple[str, ...] = ("ABC-BSC", "BSC", "SMC", "PID", "ARC")
+    controllers: tuple[str, ...] = tuple(COMPARED)
     panel: str = "output"  # what the paper's figure shows: "output" or "control"
     # Table 2 / ABC settings.
     n_runs: int = 8
@@ -100,25 +108,17 @@ class ExperimentSpec:
     # The robustness study, whose plants vary in time, keeps the Integrator's default.
     tuning_h_max: float = 1.0
     # SDIRK's BDF start-up in the tuning runs [s] (Integrator.bdf_startup, default 0.01 s).
-    # Table 2 sets 0.1 s: the adaptive backstepping law after its first 10 ms costs SDIRK
-    # about 1 350 RHS evaluations up to 0.1 s against BDF's 460 at lambda = 16, and the Hopf
-    # chattering that BDF would damp sets in after 0.35 s (measured over 80 + 120 candidates:
-    # 0.93x per candidate, statuses unchanged but at the Hopf boundary lambda 12.6-12.9,
-    # where the tolerance itself decides; Obj within 1.6e-7 of SDIRK at rtol 1e-9). PID and
-    # the adaptive robust law keep 10 ms (ARC 1.18x the time with 0.1 s; docs/numerics.md).
-    # Since the second 2026-12-22 session Table 2 sets 0.2 s: with its pressure tolerance
-    # (below) BDF's 0.1-0.2 s costs less than SDIRK's, the benchmark's smooth candidates'
-    # median 1.053 -> 0.945 ms, the Obj within 5.0e-7 of the 0.1 s start-up over 235 of 300
-    # candidates; 14 of the 300 change status, all at the two tolerance-decided boundaries
-    # (lambda 10.9-11.1, where the tight reference is smooth, and 12.3-12.9, where it
-    # chatters; docs/numerics.md).
+    # Table 2 sets 0.2 s: the adaptive backstepping law's start-up costs SDIRK more RHS
+    # evaluations than BDF, and with Table 2's pressure tolerance (below) BDF up to 0.2 s
+    # is the cheaper, its Obj within 5.0e-7 of a 0.1 s start-up; the candidates that change
+    # status lie at the two tolerance-decided boundaries (lambda 10.9-11.1 and 12.3-12.9).
+    # PID and the adaptive robust law keep 10 ms (docs/numerics.md, section 'Step control').
     tuning_bdf_startup: float = 0.01
     # Absolute-tolerance magnitudes of the tuning runs (Integrator.atol_scale: xi1 [m], xi2
     # [m/s], xi3 [Pa]; atol = rtol x scale). Table 2 sets the pressure's to 1e7 Pa (a third
     # of P_d) instead of 1e6: the load pressure dominates the error norm where the start-up
-    # spends its steps (5.26-5.5 ms at lambda = 16), and there 0.86x the RHS evaluations
-    # over the benchmark's smooth candidates, the Obj within 5.1e-7 of SDIRK at rtol 1e-9
-    # (1.8e-7 with 1e6; docs/numerics.md, second session of 2026-12-22).
+    # spends its steps, so 1e7 Pa saves RHS evaluations there, the Obj within 5.1e-7 of
+    # SDIRK at rtol 1e-9 (docs/numerics.md).
     tuning_atol_scale: tuple[float, float, float] = (0.01, 0.1, 1e6)
     # Landscape grid.
     grid_lam: int = 15
@@ -126,7 +126,7 @@ class ExperimentSpec:
     # Settings per compared label (over COMPARED's), e.g. {"SMC": {"sample_period": 1e-3}}.
     controller_settings: dict = field(default_factory=dict)
     # Registered controllers the `beyond` experiment tunes by ABC on the Table 2 problem.
-    tune_controllers: tuple[str, ...] = ("pid", "adaptive-robust")
+    tune_controllers: tuple[str, ...] = BEYOND_CONTROLLERS
     # Robustness: the [uncertainty] table (ehss.uncertainty.spec), its size, the references
     # and the sample periods [s] of the digital study.
     uncertainty: dict = field(default_factory=lambda: dict(ROBUSTNESS_UNCERTAINTY))
@@ -136,8 +136,8 @@ class ExperimentSpec:
     # ~25 000 steps when the plant is perturbed; a chattering one is cut here (and says so).
     robust_max_steps: int = 50000
     # The chattering recogniser is off there (inf): a loop that chatters for a while and
-    # settles is a completed run of the study, as it was before the recogniser (with it at
-    # 20 000/s one ABC-BSC (paper) step scenario of 256 is cut, measured 2026-12-17).
+    # settles is a completed run of the study (at 20 000 steps/s one ABC-BSC (paper) step
+    # scenario of 256 would be cut).
     robust_max_step_rate: float = math.inf
     digital_periods: tuple[float, ...] = (1e-4, 1e-3)
     # Robust tuning: sample period [s] of the tuned digital loop, out-of-sample set size.
@@ -157,10 +157,8 @@ class ExperimentSpec:
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"{self.key}.{name} must satisfy low < high, got ({lo}, {hi})")
-        from ..controllers import REGISTRY as CONTROLLERS
-
         for name, known in (
-            ("controllers", tuple(COMPARED)), ("variants", _variants()),
+            ("controllers", tuple(COMPARED)), ("variants", VARIANTS),
             ("tune_controllers", tuple(CONTROLLERS)),
         ):  # fmt: skip
             unknown = [c for c in getattr(self, name) if c not in known]
@@ -226,10 +224,9 @@ _TABLE2_PAPER = {
     "lam": [13.5585, 13.5580, 13.5583, 13.5585, 13.5580, 13.5585, 13.5581, 13.5589],
 }
 
-# expected_time_s: wall time measured in full `ehss reproduce` runs on the 2-core development
-# machine on 2026-12-17 (last run, kernels compiled: total 539 s; Table 2 109 s, beyond 47 s,
-# robustness 168-193 s, robust-tuning 128-148 s), rounded up; compile time (first run only,
-# about 45-55 s) excluded.
+# expected_time_s: the wall time of a full `ehss reproduce` on a 2-core machine with the
+# kernels compiled, rounded up (compile time, about 45-55 s on the first run only, excluded);
+# it orders the shared pool of independent runs (longest first).
 REGISTRY: dict[str, ExperimentSpec] = {
     s.key: s
     for s in (
@@ -269,13 +266,13 @@ REGISTRY: dict[str, ExperimentSpec] = {
             title="Output, r = 0.05 sin t m", expected_time_s=5.0,
         ),
         ExperimentSpec(
-            key="adaptation", kind="adaptation", paper_ref="(PAPER-SPEC 3)",
+            key="adaptation", kind="adaptation", paper_ref="(docs/interpretations.md, section 3)",
             title="What adaptation does: scalar gain vs normalised regressor",
             reference="step:0.2", variants=("paper", "certainty-equivalence"),
             expected_time_s=2.0,
         ),
         ExperimentSpec(
-            key="chattering", kind="chattering", paper_ref="(PAPER-SPEC 8)",
+            key="chattering", kind="chattering", paper_ref="(docs/interpretations.md, section 8)",
             title="The paper variant's chattering, its cause (|g| in M) and a smooth bound",
             variants=("paper",), expected_time_s=15.0,
             paper_values={"cases": [["sine:0.05", 13.5585], ["step:0.2", 12.0]]},
@@ -347,54 +344,44 @@ def load_config(path) -> dict:
     return data
 
 
+_FIELD_TYPES = {f.name: str(f.type) for f in dataclasses.fields(ExperimentSpec)}
+
+
 def _typed(key: str, name: str, value, default):
-    """``value`` converted to the type of the field's ``default``, or a ValueError naming it."""
+    """``value`` as the type of field ``name`` (:func:`ehss.tuning.settings.typed`; numbers may
+    be infinite), or a ValueError naming the section, the field and the value."""
+    from ..tuning.settings import SettingTypeError, typed
 
-    def fail(expected):
-        return ValueError(f"[{key}] {name} must be {expected}, got {value!r}")
+    try:
+        return typed(value, _FIELD_TYPES[name], finite=False)
+    except SettingTypeError as exc:
+        eg = f", e.g. {list(default)}" if isinstance(default, tuple) and default else ""
+        raise ValueError(f"[{key}] {name} must be {exc.expected}{eg}, got {value!r}") from None
 
-    if isinstance(default, bool):  # pragma: no cover - no bool fields today
-        if not isinstance(value, bool):
-            raise fail("true or false")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise fail("an integer")
-        return value
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise fail("a number")
-        return float(value)
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise fail("a string")
-        return value
-    if isinstance(default, tuple):
-        kind = type(default[0]) if default else str
-        n = len(default) if kind is float else None  # bounds are (low, high) pairs
-        expected = f"a list of {n} numbers, e.g. {list(default)}" if n else "a list of strings"
-        if not isinstance(value, list | tuple) or (n is not None and len(value) != n):
-            raise fail(expected)
-        items = []
-        for v in value:
-            if kind is float and (isinstance(v, bool) or not isinstance(v, int | float)):
-                raise fail(expected)
-            if kind is str and not isinstance(v, str):
-                raise fail(expected)
-            items.append(float(v) if kind is float else v)
-        return tuple(items)
-    if isinstance(default, dict):
-        if not isinstance(value, dict):
-            raise fail("a table")
-        return value
-    return value  # pragma: no cover
+
+def _controller_settings(section: str, table: dict) -> dict:
+    """The ``controller_settings`` of a config section: label -> settings of that compared
+    controller, each typed by its field; unknown labels and keys are errors."""
+    from ..tuning.settings import parse_settings
+
+    out = {}
+    for label, settings in table.items():
+        if label not in COMPARED:
+            raise ValueError(
+                f"[{section}] controller_settings: unknown controller label {label!r}; valid: "
+                f"{list(COMPARED)}"
+            )
+        where = f"[{section}] controller_settings.{label}"
+        if not isinstance(settings, dict):
+            raise ValueError(f"{where} must be a table of settings, got {settings!r}")
+        out[label] = parse_settings(COMPARED[label][0], settings, where=where)
+    return out
 
 
 def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> ExperimentSpec:
-    """The spec of ``key`` with the quick budget and the config's overrides applied."""
-    from . import kinds  # noqa: F401  (registers the handlers)
-    from .handlers import HANDLERS
-
+    """The spec of ``key`` with the quick budget and the config's overrides applied (its
+    ``kind`` is checked against the registered handlers where it runs,
+    :meth:`ehss.experiments.runner.Reproduction.spec`)."""
     if key not in REGISTRY:
         raise ValueError(f"experiment must be one of {sorted(REGISTRY)}, got {key!r}")
     spec = REGISTRY[key]
@@ -404,8 +391,6 @@ def resolve(key: str, *, quick: bool = False, config: dict | None = None) -> Exp
             if not hasattr(spec, name) or name in ("key", "kind"):
                 raise ValueError(f"[{section}] has no field {name!r}")
             changes[name] = _typed(section, name, value, getattr(spec, name))
-    if spec.kind not in HANDLERS:
-        raise ValueError(
-            f"{key}: ExperimentSpec.kind must be one of {sorted(HANDLERS)}, got {spec.kind!r}"
-        )
+            if name == "controller_settings":
+                changes[name] = _controller_settings(section, changes[name])
     return dataclasses.replace(spec, **changes)

@@ -18,7 +18,6 @@ reloaded.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -26,8 +25,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .. import __version__
+from ..io import read_json_strict
 from ..objective import Objective
+from ..provenance import git_revision, version
 from ..references import parse_reference
 from ..simulate import SimulationResult, simulate
 from . import kinds  # noqa: F401  (registers every experiment kind)
@@ -39,7 +39,6 @@ from .common import (
     _write_json,
     call,
     fingerprint,
-    git_revision,
     in_processes,
     make_plant,
     ultimate_bound,
@@ -131,9 +130,8 @@ def default_run_workers(quick: bool) -> int:
     get by default: the cores this process may use, or 1 with ``quick`` (a smoke test's runs
     take less than the processes' start).
 
-    At the paper's budget on two cores, 2026-12-18: all of Table 2 279.8 s with two processes
-    against 322.0 s in one (0.87x; paper variant 0.85x, certainty-equivalence 0.91x),
-    ``beyond`` 131.1 s against 186.7 s (0.70x); the same results (docs/numerics.md).
+    Processes, each with its share of the cores as numba threads, scale better than threads
+    in one batch, with the same results (docs/numerics.md).
     """
     return 1 if quick else usable_cores()
 
@@ -166,7 +164,13 @@ class Reproduction:
 
     def spec(self, key: str) -> ExperimentSpec:
         if key not in self.specs:
-            self.specs[key] = resolve(key, quick=self.quick, config=self.config)
+            spec = resolve(key, quick=self.quick, config=self.config)
+            if spec.kind not in HANDLERS:
+                raise ValueError(
+                    f"{key}: ExperimentSpec.kind must be one of {sorted(HANDLERS)}, got "
+                    f"{spec.kind!r}"
+                )
+            self.specs[key] = spec
         return self.specs[key]
 
     def objective(self, spec: ExperimentSpec) -> Objective:
@@ -248,7 +252,7 @@ class Reproduction:
         """Best ABC gains of Table 2 for ``variant`` if run, else the paper's optimum."""
         path = self.out / "table2" / variant / "summary.json"
         if path.exists():
-            best = json.loads(path.read_text())["best"]
+            best = read_json_strict(path, what="Table 2's summary")["best"]
             return (best["lam"], best["gamma_a"]), f"ABC, Table 2 ({variant})"
         return PAPER_OPTIMUM, "the paper's optimum (Table 2 not run here)"
 
@@ -331,7 +335,7 @@ class Reproduction:
         reproduction does not have yet, in ``run_workers`` processes side by side
         (:func:`~.common.in_processes`), each saved as it finishes; later
         :meth:`simulation` calls find them. One process, or fewer than two runs to do: nothing
-        here (the kinds simulate them one after the other as before). Each run is the same
+        here (the kinds simulate them one after the other). Each run is the same
         computation either way (the single-run kernels do not use threads)."""
         if self.run_workers <= 1:
             return
@@ -468,7 +472,7 @@ def _reproduce(
     rep.timings["total"] = time.perf_counter() - t_all
     provenance = {
         "package": "ehss",
-        "version": __version__,
+        "version": version(),
         "git_revision": git_revision(),
         "python": sys.version.split()[0],
         "quick": quick,
