@@ -196,7 +196,7 @@ def test_fmu_plant_loop_reproduces_the_compiled_loop(tmp_path):
 def test_tune_against_exported_plant_fmu_lands_on_the_native_gains(tmp_path):
     from ehss.export.fmu import plant_fmu
     from ehss.export.fmu_plant import FMUPlant, tune_fmu
-    from ehss.tuning.run import solve
+    from ehss.tuning import solve
 
     problem = _pid_problem()
     native = solve(problem, [problem.plant])
@@ -256,7 +256,7 @@ seed = 7
 
 def test_export_tune_command_with_a_plant_fmu(tmp_path, fmus):
     from ehss.export.fmu import plant_fmu
-    from ehss.tuning.run import solve
+    from ehss.tuning import solve
 
     problem = _pid_problem()
     plant_fmu(problem.plant, tmp_path / "axis.fmu")

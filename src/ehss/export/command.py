@@ -23,7 +23,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-__all__ = ["add_parser", "run", "main"]
+__all__ = ["NAME", "add_parser", "run", "main"]
+
+NAME = "export"  # the sub-command (ehss.cli's command-module protocol)
 
 
 class ExportError(ValueError):
@@ -33,7 +35,7 @@ class ExportError(ValueError):
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``export`` on the ``ehss`` command's subparsers."""
     p = subparsers.add_parser(
-        "export", help="export a controller as C99 / FMU, the plant as an FMU",
+        NAME, help="export a controller as C99 / FMU, the plant as an FMU",
         description=__doc__.split("\n\n")[0],
     )  # fmt: skip
     sub = p.add_subparsers(dest="export_what", required=True)
@@ -90,8 +92,7 @@ def controller_from_files(gains_path, problem_path=None, name=None, sample_perio
     if name not in REGISTRY:
         raise ExportError(f"controller must be one of {sorted(REGISTRY)}, got {name!r}")
     if problem_path is not None:
-        from ..tuning.problem import load_problem
-        from ..tuning.run import read_gains
+        from ..tuning import load_problem, read_gains
 
         try:
             problem = load_problem(problem_path)
@@ -203,7 +204,7 @@ def _export_tune(args, tmp: Path) -> list[str]:
 
 
 def run(args) -> int:
-    """Run ``ehss export``; 0 on success, 2 on a bad input (one ``error:`` line)."""
+    """Run ``ehss export``; 0 on success, 2 on a bad input (one ``ehss: error:`` line)."""
     from .build import CompilerError
     from .fmu import FMIHeadersMissing
     from .translate import TranslationError
@@ -219,7 +220,7 @@ def run(args) -> int:
             for f in files:
                 shutil.move(str(tmp / f), str(out / f))
     except (ExportError, TranslationError, CompilerError, FMIHeadersMissing) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"ehss: error: {exc}", file=sys.stderr)
         return 2
     for f in files:
         print(out / f)
