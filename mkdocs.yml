@@ -24,6 +24,7 @@ nav:
   - Uncertainty: uncertainty.md
   - Analysis: analysis.md
   - Adaptive robust control: arc.md
+  - Export (C, FMU): export.md
   - Equation numbers: equations.md
   - App: app.md
   - API reference:
