@@ -244,3 +244,47 @@ def test_export_command_writes_c_and_refuses_bad_input(tmp_path):
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 2 and "lam" in proc.stderr
     assert not (tmp_path / "bad").exists()
+
+
+def test_plant_c_matches_the_compiled_plant_with_every_term_on(tmp_path):
+    """The plant FMU's equations (ehss.plant.plant_rhs, acceleration_at) translated to C:
+    bit for bit on random states, times and currents, with the disturbance's sine, step and
+    counter-based noise, the time-varying mass and supply, and a current limit on."""
+    import ctypes
+
+    from ehss.export.build import compile_shared
+    from ehss.export.codegen import plant_sources
+    from ehss.plant import Disturbance, Variation, plant_rhs
+
+    plant = plant_from_name(
+        "vibrator-ground", current_limit=0.03,
+        disturbance=Disturbance(offset=0.05, amplitude=0.02, omega=3.0, phase=0.1, step=0.01,
+                                step_time=0.5, noise_amplitude=0.01, noise_hold=0.05,
+                                noise_seed=11),
+        variation=Variation(mass_amplitude=0.1, mass_omega=2.0, supply_drop=2e6,
+                            drop_start=0.2, drop_duration=0.5, supply_drift=1e5),
+    )  # fmt: skip
+    hname, header, source, _ = plant_sources(plant, prefix="p")
+    (tmp_path / hname).write_text(header)
+    (tmp_path / "p.c").write_text(source)
+    lib = ctypes.CDLL(str(compile_shared([tmp_path / "p.c"], tmp_path / "libp.so",
+                                         include_dirs=[tmp_path])))  # fmt: skip
+    dptr = ctypes.POINTER(ctypes.c_double)
+    lib.p_rhs.argtypes = [ctypes.c_double, dptr, ctypes.c_double, dptr, dptr]
+    lib.p_acceleration.argtypes = [ctypes.c_double, dptr, dptr]
+    lib.p_acceleration.restype = ctypes.c_double
+    pv = plant.to_vector()
+    rng = np.random.default_rng(5)
+    out_c, out_n = np.zeros(3), np.zeros(3)
+    worst = 0.0
+    for _ in range(5000):
+        t = rng.uniform(0.0, 2.0)
+        x = rng.normal(size=3) * [0.1, 0.3, 1e7]
+        u = rng.normal() * 0.05
+        lib.p_rhs(t, x.ctypes.data_as(dptr), u, pv.ctypes.data_as(dptr),
+                  out_c.ctypes.data_as(dptr))  # fmt: skip
+        plant_rhs(t, x, saturate_current(u, pv), pv, out_n)
+        a_c = lib.p_acceleration(t, x.ctypes.data_as(dptr), pv.ctypes.data_as(dptr))
+        a_n = acceleration_at(t, x[0], x[1], x[2], pv)
+        worst = max(worst, _rel(out_c, out_n), _rel(a_c, a_n))
+    assert worst == 0.0
