@@ -264,15 +264,14 @@ def test_plant_c_matches_the_compiled_plant_with_every_term_on(tmp_path):
         variation=Variation(mass_amplitude=0.1, mass_omega=2.0, supply_drop=2e6,
                             drop_start=0.2, drop_duration=0.5, supply_drift=1e5),
     )  # fmt: skip
-    hname, header, source, _ = plant_sources(plant, prefix="p")
-    (tmp_path / hname).write_text(header)
-    (tmp_path / "p.c").write_text(source)
+    pc = plant_sources(plant, prefix="p")
+    (tmp_path / pc.hname).write_text(pc.header)
+    (tmp_path / "p.c").write_text(pc.source)
     lib = ctypes.CDLL(str(compile_shared([tmp_path / "p.c"], tmp_path / "libp.so",
                                          include_dirs=[tmp_path])))  # fmt: skip
     dptr = ctypes.POINTER(ctypes.c_double)
     lib.p_rhs.argtypes = [ctypes.c_double, dptr, ctypes.c_double, dptr, dptr]
-    lib.p_acceleration.argtypes = [ctypes.c_double, dptr, dptr]
-    lib.p_acceleration.restype = ctypes.c_double
+    lib.p_outputs.argtypes = [ctypes.c_double, dptr, ctypes.c_double, dptr, dptr]
     pv = plant.to_vector()
     rng = np.random.default_rng(5)
     out_c, out_n = np.zeros(3), np.zeros(3)
@@ -284,7 +283,59 @@ def test_plant_c_matches_the_compiled_plant_with_every_term_on(tmp_path):
         lib.p_rhs(t, x.ctypes.data_as(dptr), u, pv.ctypes.data_as(dptr),
                   out_c.ctypes.data_as(dptr))  # fmt: skip
         plant_rhs(t, x, saturate_current(u, pv), pv, out_n)
-        a_c = lib.p_acceleration(t, x.ctypes.data_as(dptr), pv.ctypes.data_as(dptr))
-        a_n = acceleration_at(t, x[0], x[1], x[2], pv)
+        y = np.zeros(4)
+        lib.p_outputs(t, x.ctypes.data_as(dptr), u, pv.ctypes.data_as(dptr),
+                      y.ctypes.data_as(dptr))  # fmt: skip
+        a_c, a_n = y, [x[0], x[1], x[2], acceleration_at(t, x[0], x[1], x[2], pv)]
         worst = max(worst, _rel(out_c, out_n), _rel(a_c, a_n))
+    assert worst == 0.0
+
+
+def _valve_cylinders():
+    """The example axis (second-order spool, Stribeck friction, entrained air) and the same
+    with LuGre friction and a first-order spool."""
+    import dataclasses
+    from pathlib import Path
+
+    from ehss.plants import load_plant_file
+
+    root = Path(__file__).resolve().parents[1]
+    vc = load_plant_file(root / "examples" / "plants" / "industrial_axis.toml")
+    lugre = dataclasses.replace(
+        vc, friction=dataclasses.replace(vc.friction, model="lugre"),
+        valve=dataclasses.replace(vc.valve, spool="first-order"),
+    )  # fmt: skip
+    return [vc, lugre]
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_valve_cylinder_c_matches_the_compiled_model(which, tmp_path):
+    import ctypes
+
+    from ehss.export.build import compile_shared
+    from ehss.export.codegen import valve_cylinder_sources
+    from ehss.plants.valve_cylinder import vc_rhs
+
+    vc = _valve_cylinders()[which]
+    pc = valve_cylinder_sources(vc, prefix="vc")
+    (tmp_path / pc.hname).write_text(pc.header)
+    (tmp_path / "vc.c").write_text(pc.source)
+    lib = ctypes.CDLL(str(compile_shared([tmp_path / "vc.c"], tmp_path / "libvc.so",
+                                         include_dirs=[tmp_path])))  # fmt: skip
+    dptr = ctypes.POINTER(ctypes.c_double)
+    lib.vc_rhs.argtypes = [ctypes.c_double, dptr, ctypes.c_double, dptr, dptr]
+    pv = np.concatenate([vc.to_vector(), [vc.x0]])
+    n = vc.n_states
+    x0 = vc.initial_state()
+    rng = np.random.default_rng(9)
+    f = np.zeros(16)
+    out_c, out_n = np.zeros(n), np.zeros(n)
+    worst = 0.0
+    for _ in range(3000):
+        x = x0 + rng.normal(size=n) * np.r_[0.05, 0.2, 3e6, 3e6, 0.3, 50.0, 1e-5][:n]
+        u = rng.normal() * vc.valve.rated_current
+        lib.vc_rhs(0.0, x.ctypes.data_as(dptr), u, pv.ctypes.data_as(dptr),
+                   out_c.ctypes.data_as(dptr))  # fmt: skip
+        vc_rhs(0.0, x, u, pv[:-1], f, out_n)
+        worst = max(worst, _rel(out_c, out_n))
     assert worst == 0.0

@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -158,6 +159,14 @@ def test_export_plant_command(tmp_path):
     bad = subprocess.run(cmd[:-1] + [str(tmp_path / "q"), "--load", "granite"],
                          capture_output=True, text=True)  # fmt: skip
     assert bad.returncode == 2 and "error:" in bad.stderr and not (tmp_path / "q").exists()
+    root = Path(__file__).resolve().parents[1]
+    vc = subprocess.run(cmd + ["--plant-file", str(root / "examples/plants/paper.toml")],
+                        capture_output=True, text=True)  # fmt: skip
+    assert vc.returncode == 0, vc.stderr
+    assert (tmp_path / "p" / "plant_valve-cylinder.fmu").exists()
+    bad = subprocess.run(cmd[:-1] + [str(tmp_path / "q"), "--plant-file", "nothing.toml"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert bad.returncode == 2 and "error:" in bad.stderr and not (tmp_path / "q").exists()
 
 
 def _pid_problem():
@@ -286,3 +295,41 @@ def test_export_tune_command_with_a_plant_fmu(tmp_path, fmus):
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 2 and "lacks the variable" in proc.stderr
     assert not out.exists()
+
+
+def test_valve_cylinder_fmu_validates_and_matches_its_model(tmp_path):
+    from fmpy.validation import validate_fmu
+    from scipy.integrate import solve_ivp
+
+    from ehss.export.fmu import plant_fmu
+    from ehss.plants import load_plant_file
+    from ehss.plants.valve_cylinder import vc_rhs
+
+    root = Path(__file__).resolve().parents[1]
+    vc = load_plant_file(root / "examples" / "plants" / "industrial_axis.toml")
+    path = plant_fmu(vc, tmp_path / "axis.fmu")
+    assert validate_fmu(str(path)) == []
+    t_end, u_on = 0.2, 0.3 * vc.valve.rated_current
+    signals = np.array([(0.0, 0.0), (0.05, 0.0), (0.05, u_on), (t_end, u_on)],
+                       dtype=[("time", np.float64), ("u", np.float64)])  # fmt: skip
+    out = fmpy.simulate_fmu(str(path), stop_time=t_end, input=signals, output_interval=1e-3,
+                            relative_tolerance=1e-10, output=["position", "pressure"])  # fmt: skip
+    p, f = vc.to_vector(), np.zeros(16)
+
+    def rhs(t, x, u):
+        dx = np.zeros(x.size)
+        vc_rhs(t, x, u, p, f, dx)
+        return dx
+
+    x0 = vc.initial_state()
+    a = solve_ivp(rhs, (0.0, 0.05), x0, args=(0.0,), method="Radau", rtol=1e-11,
+                  atol=1e-12 * np.maximum(np.abs(x0), 1.0), dense_output=True)  # fmt: skip
+    b = solve_ivp(rhs, (0.05, t_end), a.y[:, -1], args=(u_on,), method="Radau", rtol=1e-11,
+                  atol=1e-12 * np.maximum(np.abs(x0), 1.0), dense_output=True)  # fmt: skip
+    t = out["time"]
+    ref = np.where(t <= 0.05, a.sol(np.minimum(t, 0.05))[0], b.sol(np.maximum(t, 0.05))[0])
+    disp = ref - vc.x0
+    err = np.max(np.abs(out["position"] - disp)) / np.max(np.abs(disp))
+    print(f"valve-cylinder FMU (FMPy CVode) vs scipy Radau on vc_rhs: {err:.3g} of the largest "
+          f"displacement")
+    assert err <= 1e-6

@@ -5,7 +5,7 @@ models as model-exchange FMUs (docs/export.md).
 
     ehss export controller --gains best.json [--problem FILE] [--controller NAME]
                            --sample-period T --out DIR [--precision double|float] [--fmu]
-    ehss export plant [--problem FILE] [--load NAME] --out DIR
+    ehss export plant [--problem FILE | --plant-file FILE] [--load NAME] --out DIR
     ehss export tune PROBLEM --out DIR      (PROBLEM's [plant] fmu = "axis.fmu")
 
 Every bad input (gains of another controller, a sample period <= 0, an unreadable file) is
@@ -51,6 +51,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="also build the co-simulation FMU (needs ehss[fmi])")
     pl = sub.add_parser("plant", help="the plant models as model-exchange FMUs")
     pl.add_argument("--problem", help="problem file whose plant is exported")
+    pl.add_argument("--plant-file", help="a valve-cylinder plant file (docs/plants.md)")
     pl.add_argument("--load", action="append", help="load model (default: every one)")
     pl.add_argument("--out", required=True, help="output folder")
     tu = sub.add_parser("tune", help="tune against the plant FMU of [plant] fmu (FMPy)")
@@ -152,8 +153,17 @@ def _export_plant(args, tmp: Path) -> list[str]:
     from ..plant import LOAD_MODELS, plant_from_name
     from .fmu import plant_fmu
 
-    if args.problem is not None:
-        from ..tuning.problem import load_problem
+    if args.problem is not None and args.plant_file is not None:
+        raise ExportError("give --problem or --plant-file, not both")
+    if args.plant_file is not None:
+        from ..plants import load_plant_file
+
+        try:
+            plants = {"valve-cylinder": load_plant_file(args.plant_file)}
+        except ValueError as exc:
+            raise ExportError(str(exc)) from None
+    elif args.problem is not None:
+        from ..tuning import load_problem
 
         try:
             problem = load_problem(args.problem)

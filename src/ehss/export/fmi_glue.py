@@ -286,14 +286,17 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2Stri
 }}
 """
 
-# The plant as a model-exchange FMU. Value references: 0..2 the states (xi1, xi2, xi3),
-# 3..5 their derivatives, 6 the input u, 7..10 the outputs (position, velocity, pressure,
-# acceleration), 100 + slot the parameters (slots of ehss.plant.Plant.to_vector).
+# The plant as a model-exchange FMU. Value references: 0 .. N_X - 1 the states, N_X ..
+# 2 N_X - 1 their derivatives, 2 N_X the input u, 2 N_X + 1 .. 2 N_X + 4 the outputs
+# (position, velocity, pressure, acceleration), 100 + slot the parameters (slots of the
+# plant's parameter vector).
 PLANT = r"""
 #include "{header}"
 
-#define N_X 3
-#define VR_U 6
+#define N_X {n_x}
+#define VR_U (2 * N_X)
+#define VR_Y (2 * N_X + 1)
+#define N_Y 4
 #define VR_PAR 100
 
 typedef struct {{
@@ -305,13 +308,14 @@ typedef struct {{
     double time;
 }} Instance;
 
+static const double X0[N_X] = {{ {x0} }};
+static const double NOMINAL[N_X] = {{ {nominal} }};
+
 static void start_values(Instance *m)
 {{
     int i;
     for (i = 0; i < {n_params}; i++) m->p[i] = {prefix}_defaults[i];
-    m->x[0] = {x0_0};
-    m->x[1] = {x0_1};
-    m->x[2] = {x0_2};
+    for (i = 0; i < N_X; i++) m->x[i] = X0[i];
     m->u = 0.0;
     m->time = 0.0;
 }}
@@ -367,16 +371,16 @@ fmi2Status fmi2Reset(fmi2Component c) {{ start_values((Instance *)c); return fmi
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
 {{
     Instance *m = (Instance *)c;
-    double dx[N_X];
+    double dx[N_X], y[N_Y];
     size_t i;
     {prefix}_rhs(m->time, m->x, m->u, m->p, dx);
+    {prefix}_outputs(m->time, m->x, m->u, m->p, y);
     for (i = 0; i < n; i++) {{
         fmi2ValueReference r = vr[i];
-        if (r < 3) v[i] = m->x[r];
-        else if (r < 6) v[i] = dx[r - 3];
+        if (r < N_X) v[i] = m->x[r];
+        else if (r < 2 * N_X) v[i] = dx[r - N_X];
         else if (r == VR_U) v[i] = m->u;
-        else if (r < 10) v[i] = m->x[r - 7];
-        else if (r == 10) v[i] = {prefix}_acceleration(m->time, m->x, m->p);
+        else if (r < VR_Y + N_Y) v[i] = y[r - VR_Y];
         else if (is_parameter(r)) v[i] = m->p[r - VR_PAR];
         else return fmi2Error;
     }}
@@ -390,7 +394,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     size_t i;
     for (i = 0; i < n; i++) {{
         fmi2ValueReference r = vr[i];
-        if (r < 3) m->x[r] = v[i];
+        if (r < N_X) m->x[r] = v[i];
         else if (r == VR_U) m->u = v[i];
         else if (is_parameter(r)) m->p[r - VR_PAR] = v[i];
         else {{
@@ -462,12 +466,10 @@ fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t n)
 
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size_t n)
 {{
+    size_t i;
     (void)c;
-    /* xi1 [m], xi2 [m/s], xi3 [Pa] */
     if (n != N_X) return fmi2Error;
-    x[0] = 0.1;
-    x[1] = 0.1;
-    x[2] = 1e6;
+    for (i = 0; i < n; i++) x[i] = NOMINAL[i];
     return fmi2OK;
 }}
 """

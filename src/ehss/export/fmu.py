@@ -41,8 +41,6 @@ PLANT_OUTPUTS = (
     ("pressure", "Pa", "load pressure xi3"),
     ("acceleration", "m/s2", "rod acceleration"),
 )
-_STATES = (("xi1", "m", "rod position"), ("xi2", "m/s", "rod velocity"),
-           ("xi3", "Pa", "load pressure"))  # fmt: skip
 
 
 class FMIHeadersMissing(RuntimeError):
@@ -167,34 +165,45 @@ def controller_fmu(controller, plant, out) -> Path:
 
 
 def plant_fmu(plant, out, name: str | None = None) -> Path:
-    """The plant (its load model, disturbance and variation) as a model-exchange FMU at
-    ``out``: states (xi1, xi2, xi3), input u [A], outputs the measured signals, the
-    parameters of :data:`ehss.export.codegen.PLANT_SLOTS` with their units."""
-    name = name or plant.load.name
-    prefix = c_prefix(f"plant_{name}")
-    hname, header, source, table = plant_sources(plant, prefix=prefix)
-    x0 = plant.x0
+    """A plant model as a model-exchange FMU at ``out``: the paper's plant (an
+    :class:`ehss.plant.Plant`: its load model, disturbance and variation) or a
+    valve-cylinder axis (:class:`ehss.plants.valve_cylinder.ValveCylinder`). States, input
+    u [A], the measured signals as outputs, the parameter vector's slots as parameters with
+    their units (docs/export.md, "FMUs")."""
+    from ..plants.valve_cylinder import ValveCylinder
+    from .codegen import valve_cylinder_sources
+
+    if isinstance(plant, ValveCylinder):
+        name = name or "valve-cylinder"
+        pc = valve_cylinder_sources(plant, prefix=c_prefix(f"plant_{name}"))
+    else:
+        name = name or plant.load.name
+        pc = plant_sources(plant, prefix=c_prefix(f"plant_{name}"))
+    n = len(pc.states)
     glue = COMMON + PLANT.format(
-        header=hname, prefix=prefix, guid="{guid}", n_params=len(plant.to_vector()),
-        x0_0=repr(x0[0]), x0_1=repr(x0[1]), x0_2=repr(x0[2]),
-        slots=", ".join(str(s) for s, *_ in table),
+        header=pc.hname, prefix=pc.prefix, guid="{guid}", n_params=pc.n_params, n_x=n,
+        x0=", ".join(repr(v) for v in pc.x0), nominal=", ".join(repr(v) for v in pc.nominal),
+        slots=", ".join(str(row[0]) for row in pc.table),
     )  # fmt: skip
-    guid = _guid(header, source, glue)
+    guid = _guid(pc.header, pc.source, glue)
     glue = glue.replace("{guid}", guid)
     variables = []
-    for i, (n, u, d) in enumerate(_STATES):
-        variables.append(_var(n, i, "local", "continuous", d, u, start=x0[i], initial="exact"))
-    for i, (n, u, d) in enumerate(_STATES):
-        variables.append(_var(f"der({n})", 3 + i, "local", "continuous", f"rate of {d}",
-                              f"{u}/s", initial="calculated", derivative=i + 1))  # fmt: skip
-    variables.append(_var("u", 6, "input", "continuous", "valve current", "A", start=0.0))
-    for i, (n, u, d) in enumerate(PLANT_OUTPUTS):
-        variables.append(_var(n, 7 + i, "output", "continuous", d, u, initial="calculated"))
-    for slot, n, u, d, v in table:
-        variables.append(_var(n, 100 + slot, "parameter", "fixed", d, u, start=v,
+    for i, (sn, u, d) in enumerate(pc.states):
+        variables.append(_var(sn, i, "local", "continuous", d, u, start=pc.x0[i],
                               initial="exact"))  # fmt: skip
-    outs = "\n".join(f'      <Unknown index="{8 + i}"/>' for i in range(len(PLANT_OUTPUTS)))
-    ders = "\n".join(f'      <Unknown index="{4 + i}"/>' for i in range(3))
+    for i, (sn, u, d) in enumerate(pc.states):
+        variables.append(_var(f"der({sn})", n + i, "local", "continuous", f"rate of {d}",
+                              f"{u}/s", initial="calculated", derivative=i + 1))  # fmt: skip
+    variables.append(_var("u", 2 * n, "input", "continuous", "valve current", "A", start=0.0))
+    for i, (on, u, d) in enumerate(PLANT_OUTPUTS):
+        variables.append(_var(on, 2 * n + 1 + i, "output", "continuous", d, u,
+                              initial="calculated"))  # fmt: skip
+    for slot, pn, u, d, v in pc.table:
+        variables.append(_var(pn, 100 + slot, "parameter", "fixed", d, u, start=v,
+                              initial="exact"))  # fmt: skip
+    # 1-based indices in ModelVariables: outputs follow the states, derivatives and u
+    outs = "\n".join(f'      <Unknown index="{2 * n + 2 + i}"/>' for i in range(len(PLANT_OUTPUTS)))
+    ders = "\n".join(f'      <Unknown index="{n + 1 + i}"/>' for i in range(n))
     structure = (f"    <Outputs>\n{outs}\n    </Outputs>\n    <Derivatives>\n{ders}\n"
                  f"    </Derivatives>\n    <InitialUnknowns>\n{outs}\n{ders}\n"
                  f"    </InitialUnknowns>")  # fmt: skip
@@ -202,10 +211,9 @@ def plant_fmu(plant, out, name: str | None = None) -> Path:
             'canNotUseMemoryManagementFunctions="false" '
             'canBeInstantiatedOnlyOncePerProcess="false"/>')  # fmt: skip
     experiment = '<DefaultExperiment startTime="0.0" stopTime="1.0"/>'
-    units = [u for _, u, _ in _STATES] + [f"{u}/s" for _, u, _ in _STATES] + ["A"]
-    units += [u for _, u, _ in PLANT_OUTPUTS] + [u for _, _, u, _, _ in table]
-    xml = _description(f"ehss plant {name}", prefix, guid,
-                       f"electro-hydraulic servo plant, {name} load (ehss export)", kind,
-                       units, variables, structure, experiment)  # fmt: skip
-    sources = {hname: header, hname[:-2] + ".c": source, "fmu.c": glue}
-    return _package(out, prefix, xml, sources)
+    units = [u for _, u, _ in pc.states] + [f"{u}/s" for _, u, _ in pc.states] + ["A"]
+    units += [u for _, u, _ in PLANT_OUTPUTS] + [row[2] for row in pc.table]
+    xml = _description(f"ehss plant {name}", pc.prefix, guid, f"{pc.title} (ehss export)",
+                       kind, units, variables, structure, experiment)  # fmt: skip
+    sources = {pc.hname: pc.header, pc.hname[:-2] + ".c": pc.source, "fmu.c": glue}
+    return _package(out, pc.prefix, xml, sources)

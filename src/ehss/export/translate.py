@@ -558,13 +558,21 @@ class _FunctionTranslator:
                 t = REAL if REAL in (ta, tb) else INT
             code = f"{a} {_ARITH[op]} {b}"
             return (f"({code})" if p < prec else code), t
+        if op is ast.Pow:
+            # numba evaluates float ** float by libm's pow; an integer or literal exponent
+            # it may expand into products, so only a computed float exponent is translated
+            a, ta = self.expr(e.left)
+            b, tb = self.expr(e.right)
+            if ta != REAL or tb != REAL or isinstance(e.right, ast.Constant):
+                raise self.err(e, "'**' is translated only as float ** (a computed float)")
+            return f"{self.tr.math_name('pow')}({_strip(a)}, {_strip(b)})", REAL
         if op in _BITS:
             a, ta = self.expr(e.left, 9)
             b, tb = self.expr(e.right, 9)
             if ta != U64 or tb != U64:
                 raise self.err(e, "bit operations are translated on np.uint64 values only")
             return f"({_paren(a)} {_BITS[op]} {_paren(b)})", U64
-        raise self.err(e, f"operator {op.__name__} is outside the subset (no '**', '//', '%')")
+        raise self.err(e, f"operator {op.__name__} is outside the subset (no '//', '%')")
 
     def subscript(self, e) -> tuple[str, str]:
         if not isinstance(e.value, ast.Name):
