@@ -333,3 +333,34 @@ def test_valve_cylinder_fmu_validates_and_matches_its_model(tmp_path):
     print(f"valve-cylinder FMU (FMPy CVode) vs scipy Radau on vc_rhs: {err:.3g} of the largest "
           f"displacement")
     assert err <= 1e-6
+
+
+def test_export_robustness_over_fmu_parameters_matches_native_scenarios(tmp_path):
+    import dataclasses
+    import json
+
+    from ehss.export.fmu import plant_fmu
+
+    problem = _pid_problem()
+    plant_fmu(problem.plant, tmp_path / "axis.fmu")
+    (tmp_path / "p.toml").write_text(PID_TOML.format(fmu="axis.fmu", extra=""))
+    (tmp_path / "best.json").write_text(json.dumps({"controller": "pid",
+                                                    "gains": {"kp": 0.1, "ki": 0.3}}))
+    cmd = [sys.executable, "-m", "ehss.export", "robustness", str(tmp_path / "p.toml"),
+           "--gains", str(tmp_path / "best.json"), "--vary", "mass=60:80", "--vary",
+           "bulk_modulus=1.8e9:2.6e9", "--n", "3", "--seed", "4", "--out", str(tmp_path / "o")]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads((tmp_path / "o" / "robustness.json").read_text())
+    assert res["parameters"] == ["mass", "bulk_modulus"] and len(res["costs"]) == 3
+    c = problem.controller
+    for (mass, bulk), cost in zip(res["scenarios"], res["costs"], strict=True):
+        params = dataclasses.replace(problem.plant.params, mass=mass, bulk_modulus=bulk)
+        native = simulate(problem.plant.replace(params=params), c, REF,
+                          objective=problem.objective)  # fmt: skip
+        assert cost == native.objective  # bit for bit: same operations, same constants
+    bad = cmd[:-1] + [str(tmp_path / "bad")]
+    bad[bad.index("mass=60:80")] = "weight=60:80"
+    proc = subprocess.run(bad, capture_output=True, text=True)
+    assert proc.returncode == 2 and "no parameter 'weight'" in proc.stderr
+    assert not (tmp_path / "bad").exists()

@@ -7,6 +7,8 @@ models as model-exchange FMUs (docs/export.md).
                            --sample-period T --out DIR [--precision double|float] [--fmu]
     ehss export plant [--problem FILE | --plant-file FILE] [--load NAME] --out DIR
     ehss export tune PROBLEM --out DIR      (PROBLEM's [plant] fmu = "axis.fmu")
+    ehss export robustness PROBLEM --gains best.json --vary NAME=LOW:HIGH ... [--n N]
+                           [--seed S] --out DIR
 
 Every bad input (gains of another controller, a sample period <= 0, an unreadable file) is
 one ``error:`` line and exit status 2, and nothing is written: the files are made in a
@@ -57,6 +59,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     tu = sub.add_parser("tune", help="tune against the plant FMU of [plant] fmu (FMPy)")
     tu.add_argument("problem", help="problem file with [plant] fmu = \"axis.fmu\"")
     tu.add_argument("--out", required=True, help="output folder (best.json)")
+    ro = sub.add_parser("robustness", help="the cost over scenarios of the plant FMU's "
+                        "parameters (FMPy)")  # fmt: skip
+    ro.add_argument("problem", help="problem file with [plant] fmu = \"axis.fmu\"")
+    ro.add_argument("--gains", required=True, help="best.json of the gains to check")
+    ro.add_argument("--vary", action="append", required=True, metavar="NAME=LOW:HIGH",
+                    help="an FMU parameter and its range, in its unit (repeatable)")
+    ro.add_argument("--n", type=int, default=16, help="Latin-hypercube scenarios (16)")
+    ro.add_argument("--seed", type=int, default=0)
+    ro.add_argument("--out", required=True, help="output folder (robustness.json)")
     p.set_defaults(func=run)
     return p
 
@@ -213,6 +224,42 @@ def _export_tune(args, tmp: Path) -> list[str]:
     return ["best.json"]
 
 
+def _parse_vary(items) -> dict:
+    out = {}
+    for item in items:
+        name, _, rng = item.partition("=")
+        lo, _, hi = rng.partition(":")
+        try:
+            out[name] = (float(lo), float(hi))
+        except ValueError:
+            raise ExportError(f"--vary {item!r}: expected NAME=LOW:HIGH") from None
+    return out
+
+
+def _export_robustness(args, tmp: Path) -> list[str]:
+    from .fmu_plant import FMUError, fmu_robustness, load_fmu_problem
+
+    ranges = _parse_vary(args.vary)
+    try:
+        problem, fmu = load_fmu_problem(args.problem)
+        try:
+            from ..tuning import read_gains
+
+            try:
+                ctrl = read_gains(problem, args.gains)
+            except ValueError as exc:
+                raise ExportError(str(exc)) from None
+            result = fmu_robustness(problem, fmu, ctrl, ranges, args.n, args.seed)
+        finally:
+            fmu.close()
+    except FMUError as exc:
+        raise ExportError(str(exc)) from None
+    result = {"controller": problem.controller_name, "gains": ctrl.gains.as_dict(),
+              "plant_fmu": str(fmu.path), **result}  # fmt: skip
+    (tmp / "robustness.json").write_text(json.dumps(result, indent=2) + "\n")
+    return ["robustness.json"]
+
+
 def run(args) -> int:
     """Run ``ehss export``; 0 on success, 2 on a bad input (one ``ehss: error:`` line)."""
     from .build import CompilerError
@@ -224,7 +271,7 @@ def run(args) -> int:
         with tempfile.TemporaryDirectory(prefix="ehss-export-") as t:
             tmp = Path(t)
             make = {"controller": _export_controller, "plant": _export_plant,
-                    "tune": _export_tune}[args.export_what]
+                    "tune": _export_tune, "robustness": _export_robustness}[args.export_what]
             files = make(args, tmp)
             out.mkdir(parents=True, exist_ok=True)
             for f in files:

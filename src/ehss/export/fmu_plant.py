@@ -398,3 +398,49 @@ def load_fmu_problem(path):
         raise FMUError(str(exc)) from None
     fmu_path = (path.parent / fmu) if not Path(fmu).is_absolute() else Path(fmu)
     return problem, FMUPlant(fmu_path, variables=variables, parameters=parameters)
+
+
+def fmu_robustness(problem, fmu_plant: FMUPlant, controller, ranges: dict, n: int,
+                   seed: int = 0) -> dict:  # fmt: skip
+    """The problem's cost of ``controller`` on ``n`` Latin-hypercube scenarios of the FMU's
+    parameters (``ranges``: FMU parameter -> (low, high) in its unit).
+
+    Returns ``{"parameters": names, "scenarios": [[values...]], "costs": [...],
+    "summary": {mean, median, worst, failed}}``; a failed run costs +inf (None in JSON).
+    """
+    from scipy.stats import qmc
+
+    names = {v.name: v for v in fmu_plant.md.modelVariables}
+    for k, (lo, hi) in ranges.items():
+        if k not in names or names[k].causality != "parameter":
+            raise FMUError(f"{fmu_plant.path}: has no parameter {k!r}")
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise FMUError(f"parameter {k}: expected low < high, got {lo!r}, {hi!r}")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise FMUError(f"n must be an integer >= 1, got {n!r}")
+    keys = list(ranges)
+    lo = np.array([ranges[k][0] for k in keys])
+    hi = np.array([ranges[k][1] for k in keys])
+    pts = lo + qmc.LatinHypercube(d=len(keys), seed=seed).random(n) * (hi - lo)
+    base = dict(fmu_plant.parameters)
+    obj = FMUObjective(problem, fmu_plant)
+    costs = []
+    try:
+        for row in pts:
+            fmu_plant.parameters = {**base, **{names[k].valueReference: float(v)
+                                               for k, v in zip(keys, row, strict=True)}}
+            total = 0.0
+            for ref in problem.references:
+                if ref.weight != 0:
+                    total += ref.weight * obj.run_cost(controller, ref)
+            costs.append(total if np.isfinite(total) else math.inf)
+    finally:
+        fmu_plant.parameters = base
+    c = np.array(costs)
+    ok = np.isfinite(c)
+    summary = {"mean": float(c[ok].mean()) if ok.any() else None,
+               "median": float(np.median(c[ok])) if ok.any() else None,
+               "worst": float(c.max()) if ok.all() else None,
+               "failed": int((~ok).sum())}  # fmt: skip
+    return {"parameters": keys, "scenarios": pts.tolist(),
+            "costs": [float(v) if np.isfinite(v) else None for v in c], "summary": summary}
