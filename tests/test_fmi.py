@@ -364,3 +364,35 @@ def test_export_robustness_over_fmu_parameters_matches_native_scenarios(tmp_path
     proc = subprocess.run(bad, capture_output=True, text=True)
     assert proc.returncode == 2 and "no parameter 'weight'" in proc.stderr
     assert not (tmp_path / "bad").exists()
+
+
+def test_export_controller_command_with_problem_and_fmu(tmp_path):
+    import json
+
+    from fmpy.validation import validate_fmu
+
+    (tmp_path / "p.toml").write_text(PID_TOML.format(fmu="axis.fmu", extra="")
+                                     .replace('fmu = "axis.fmu"\n', ""))  # fmt: skip
+    (tmp_path / "best.json").write_text(json.dumps({"controller": "pid",
+                                                    "gains": {"kp": 0.12, "ki": 0.4}}))
+    cmd = [sys.executable, "-m", "ehss.export", "controller", "--gains",
+           str(tmp_path / "best.json"), "--problem", str(tmp_path / "p.toml"),
+           "--sample-period", "1e-3", "--fmu", "--out", str(tmp_path / "o")]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "o"
+    assert validate_fmu(str(out / "pid.fmu")) == []
+    text = (out / "ehss_pid.c").read_text()
+    assert "0.12,  /* [1] I_KP: gain kp [A/m] */" in text
+    assert "0.05,  /* [21] current_limit [A]" in text  # the problem's [plant] current_limit
+    manifest = json.loads((out / "export.json").read_text())
+    assert manifest["current_limit_A"] == 0.05 and manifest["sample_period_s"] == 1e-3
+    # gains of another controller than the problem's
+    (tmp_path / "smc.json").write_text(json.dumps({"controller": "sliding-mode",
+                                                   "gains": {"omega": 30.0}}))
+    bad = cmd[:]
+    bad[bad.index(str(tmp_path / "best.json"))] = str(tmp_path / "smc.json")
+    bad[-1] = str(tmp_path / "bad")
+    proc = subprocess.run(bad, capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.count("error:") == 1, proc.stderr
+    assert "sliding-mode" in proc.stderr and not (tmp_path / "bad").exists()
