@@ -38,7 +38,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``export`` on the ``ehss`` command's subparsers."""
     p = subparsers.add_parser(
         NAME, help="export a controller as C99 / FMU, the plant as an FMU",
-        description=__doc__.split("\n\n")[0],
+        description="Export a controller's digital loop as C99 (and a co-simulation FMU) and "
+        "the plant models as model-exchange FMUs; tune and check a controller against a "
+        "plant FMU (docs/export.md).",
     )  # fmt: skip
     sub = p.add_subparsers(dest="export_what", required=True)
     c = sub.add_parser("controller", help="the digital controller as C99 (and an FMU)")
