@@ -396,3 +396,15 @@ def test_export_controller_command_with_problem_and_fmu(tmp_path):
     proc = subprocess.run(bad, capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stderr.count("error:") == 1, proc.stderr
     assert "sliding-mode" in proc.stderr and not (tmp_path / "bad").exists()
+
+
+def test_names_fmu_recognises_a_plant_fmu_problem(tmp_path):
+    from ehss.export.fmu_plant import names_fmu
+
+    (tmp_path / "a.toml").write_text(PID_TOML.format(fmu="axis.fmu", extra=""))
+    (tmp_path / "b.toml").write_text(PID_TOML.format(fmu="axis.fmu", extra="")
+                                     .replace('fmu = "axis.fmu"\n', ""))  # fmt: skip
+    (tmp_path / "c.toml").write_text("not [toml")
+    assert names_fmu(tmp_path / "a.toml")
+    assert not names_fmu(tmp_path / "b.toml")
+    assert not names_fmu(tmp_path / "c.toml") and not names_fmu(tmp_path / "missing.toml")

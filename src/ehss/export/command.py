@@ -25,7 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-__all__ = ["NAME", "add_parser", "run", "main"]
+__all__ = ["NAME", "add_parser", "run", "run_tune_fmu", "main"]
 
 NAME = "export"  # the sub-command (ehss.cli's command-module protocol)
 
@@ -284,6 +284,12 @@ def run(args) -> int:
     for f in files:
         print(out / f)
     return 0
+
+
+def run_tune_fmu(problem, out) -> int:
+    """``ehss export tune PROBLEM --out DIR`` from another command (``ehss tune`` on a
+    problem file with ``[plant] fmu``)."""
+    return run(argparse.Namespace(export_what="tune", problem=problem, out=out))
 
 
 def main(argv=None) -> int:

@@ -444,3 +444,16 @@ def fmu_robustness(problem, fmu_plant: FMUPlant, controller, ranges: dict, n: in
                "failed": int((~ok).sum())}  # fmt: skip
     return {"parameters": keys, "scenarios": pts.tolist(),
             "costs": [float(v) if np.isfinite(v) else None for v in c], "summary": summary}
+
+
+def names_fmu(path) -> bool:
+    """Whether the TOML problem file at ``path`` names a plant FMU (``[plant] fmu``); False
+    for anything unreadable (the regular loader then reports it)."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False
+    plant = data.get("plant")
+    return isinstance(plant, dict) and "fmu" in plant
