@@ -35,7 +35,7 @@ from .engine import METRIC_UNITS
 __all__ = ["Page"]
 
 _BAND_COLOR = "#9ecae1"
-_FMT_LOG = CustomJSTickFormatter(code="return Math.pow(10, tick).toPrecision(4)")
+_LOG_FORMAT = "return Math.pow(10, tick).toPrecision(4)"  # a log slider holds log10(value)
 
 
 def _fmt(v) -> str:
@@ -67,6 +67,7 @@ class Page:
         self.seq = 0
         self.job = None
         self._quiet = False
+        self._widgets = {}
         self._build(out_dir)
         self.request()
 
@@ -90,7 +91,7 @@ class Page:
         self.gain_box = column(name="gain_box")
         self.plant_box = column(name="plant_box")
         self._make_sliders()
-        self.band_toggle = Checkbox(name="band", label="robustness band", active=False)
+        self.band_toggle = Checkbox(name="band_toggle", label="robustness band", active=False)
         self.band_toggle.on_change("active", self._on_band)
         self.scenarios = TextInput(name="scenarios", title="scenarios", width=120,
                                    value=str(self.state.n_scenarios))
@@ -126,18 +127,30 @@ class Page:
         self.doc.title = "ehss app"
 
     def _slider(self, spec):
+        """The slider and field of ``spec``: one pair of models per name for the whole
+        session (a controller switch reconfigures them), so a name stays unique."""
         log = spec.scale == "log"
         lo, hi = (math.log10(spec.low), math.log10(spec.high)) if log else (spec.low, spec.high)
         val = math.log10(spec.value) if log else spec.value
         if log and spec.value <= 0:
             val = lo
-        title = f"{spec.name} [{spec.unit}]" + (" (log)" if log else "")
-        s = Slider(name=f"slider_{spec.name}", title=title, start=lo, end=hi, value=val,
-                   step=(hi - lo) / 500, width=230, format=_FMT_LOG if log else "0[.]0000")
-        s.tags = [spec.scale]
+        title = f"{spec.name} [{spec.unit}]" if len(spec.unit) <= 12 else spec.name
+        title += " (log)" if log else ""
+        fmt = CustomJSTickFormatter(code=_LOG_FORMAT) if log else "0[.]0000"
+        conf = dict(title=title, start=lo, end=hi, value=val, step=(hi - lo) / 500,
+                    format=fmt, tags=[spec.scale])  # fmt: skip
+        if spec.name in self._widgets:
+            s, f = self._widgets[spec.name]
+            self._quiet = True
+            s.update(**conf)
+            f.value = repr(float(spec.value))
+            self._quiet = False
+            return s, f
+        s = Slider(name=f"slider_{spec.name}", width=230, **conf)
         f = TextInput(name=f"field_{spec.name}", value=repr(float(spec.value)), width=110)
         s.on_change("value", partial(self._on_slider, spec.name))
         f.on_change("value", partial(self._on_field, spec.name))
+        self._widgets[spec.name] = (s, f)
         return s, f
 
     def _make_sliders(self) -> None:
@@ -146,9 +159,12 @@ class Page:
         for spec in self.engine.sliders(self.state):
             s, f = self._slider(spec)
             self.sliders[spec.name], self.fields[spec.name] = s, f
-            (gains if spec.group == "gain" else plant).append(row(s, f))
+            if spec.group == "gain":
+                gains.append(row(s, f))
+            elif not self.plant_box.children:
+                plant.append(row(s, f))
         self.gain_box.children = gains
-        if not self.plant_box.children:
+        if plant:
             self.plant_box.children = plant
 
     def _make_plots(self) -> None:
