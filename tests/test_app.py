@@ -332,7 +332,7 @@ def test_browser_bad_values_are_refused_on_the_page(page, engine):
 
 @pytest.mark.slow
 def test_browser_unstable_candidate_band_and_controller_switch(page, engine):
-    from ehss.app.browser import model_value, run_count
+    from ehss.app.browser import model_value, run_count, status_text
 
     n = run_count(page)
     page.evaluate("() => { Bokeh.documents[0].get_model_by_name('controller').value = 'pid' }")
@@ -342,7 +342,7 @@ def test_browser_unstable_candidate_band_and_controller_switch(page, engine):
     n = run_count(page)
     page.evaluate("() => { Bokeh.documents[0].get_model_by_name('field_kp').value = '1.0' }")
     _wait_run(page, n)
-    status = model_value(page, "status", "text")
+    status = status_text(page)
     assert "FAILED at t = 0.0" in status and "pressure" in status
     bode = model_value(page, "bode_cl", "data")
     assert len(bode["w"]) > 0  # the linear law has its closed-loop Bode plot
@@ -353,8 +353,10 @@ def test_browser_unstable_candidate_band_and_controller_switch(page, engine):
     n = run_count(page)
     page.evaluate("() => { Bokeh.documents[0].get_model_by_name('band_toggle').active = true }")
     _wait_run(page, n)
-    page.wait_for_function("() => Bokeh.documents[0].get_model_by_name('status').text"
-                           ".includes('of 32 scenarios failed')", timeout=60_000)  # fmt: skip
+    page.wait_for_function(
+        "() => Bokeh.documents[0].get_model_by_name('status')"
+        ".data.text[0].includes('of 32 scenarios failed')", timeout=60_000,
+    )  # fmt: skip
     band = model_value(page, "band", "data")
     assert len(band["t"]) == 2001
     page.evaluate("() => { Bokeh.documents[0].get_model_by_name('band_toggle').active = false }")
@@ -374,8 +376,8 @@ def test_browser_tune_stays_responsive_and_moves_sliders(page, engine):
     ms = move_and_time(page, "slider_lam", 14.0)
     _wait_run(page, n)
     assert ms < 10_000
-    page.wait_for_function("() => Bokeh.documents[0].get_model_by_name('progress').text"
-                           ".includes('done')", timeout=240_000)  # fmt: skip
+    page.wait_for_function("() => Bokeh.documents[0].get_model_by_name('progress')"
+                           ".data.text[0].includes('done')", timeout=240_000)  # fmt: skip
     conv = model_value(page, "convergence", "data")
     assert len(conv["cycle"]) == 4
     problem = engine.problem_for(state).with_optimizer(max_cycles=3)

@@ -30,6 +30,8 @@ __all__ = [
     "move_and_time",
     "model_value",
     "run_count",
+    "status_text",
+    "progress_text",
 ]
 
 CHROMIUM_ARGS = (
@@ -189,9 +191,15 @@ def model_value(page, name: str, attr: str = "value"):
 
 
 def run_count(page) -> int:
-    """The page's run counter (from the status line, 'run N')."""
-    import re
+    """The page's run counter (how many results it has shown)."""
+    return int(model_value(page, "status", "data")["run"][0])
 
-    text = model_value(page, "status", "text") or ""
-    m = re.search(r"run (\d+)", text)
-    return int(m.group(1)) if m else 0
+
+def status_text(page) -> str:
+    """The page's status line (run, ok or the failure and its time, the band's failures)."""
+    return str(model_value(page, "status", "data")["text"][0])
+
+
+def progress_text(page) -> str:
+    """The text of the tuning progress bar."""
+    return str(model_value(page, "progress", "data")["text"][0])

@@ -20,12 +20,10 @@ from bokeh.models import (
     Checkbox,
     ColumnDataSource,
     CustomJSTickFormatter,
-    DataTable,
     Div,
     Select,
     Slider,
     Span,
-    TableColumn,
     TextInput,
 )
 from bokeh.plotting import figure
@@ -42,6 +40,13 @@ def _fmt(v) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
     return f"{v:.6g}"
+
+
+def _bare(f) -> None:
+    """No axes, grid or outline: a figure used as a canvas for text and bars."""
+    f.axis.visible = False
+    f.grid.visible = False
+    f.outline_line_color = None
 
 
 def _fig(title, y_label, x_range=None, **kw):
@@ -75,7 +80,9 @@ class Page:
     def _build(self, out_dir: str) -> None:
         e = self.engine
         self.message = Div(name="message", text="", width=360, styles={"color": "#b00"})
-        self.status = Div(name="status", text="starting", width=1040)
+        # What changes on every run is drawn as text glyphs in a figure, never as a Div: a
+        # Div's new text re-lays the whole page out (docs/app.md, section 'Latency').
+        self.status = ColumnDataSource(name="status", data=dict(text=["starting"], run=[0]))
         self.controller = Select(name="controller", title="controller", width=360,
                                  value=self.state.controller, options=e.controller_names())
         self.controller.on_change("value", self._on_controller)
@@ -102,7 +109,14 @@ class Page:
         self.tune_button.on_click(self._on_tune)
         self.stop_button = Button(name="stop", label="stop", width=110, disabled=True)
         self.stop_button.on_click(self._on_stop)
-        self.progress = Div(name="progress", text=self._progress_html(0.0, "idle"), width=360)
+        self.progress = ColumnDataSource(name="progress", data=dict(frac=[0.0], text=["idle"]))
+        self.f_prog = figure(width=360, height=34, x_range=(0, 1), y_range=(0, 1),
+                             toolbar_location=None, min_border=0)  # fmt: skip
+        self.f_prog.hbar(y=0.5, height=1, left=0, right="frac", source=self.progress,
+                         color="#6baed6")  # fmt: skip
+        self.f_prog.text(x=0.02, y=0.5, text="text", source=self.progress,
+                         text_baseline="middle", text_font_size="12px")  # fmt: skip
+        _bare(self.f_prog)
         self.save_dir = TextInput(name="save_dir", title="save into folder", width=240,
                                   value=out_dir)
         self.save_button = Button(name="save", label="save", width=110)
@@ -114,16 +128,19 @@ class Page:
             Div(text="<b>gains and settings</b>"), self.gain_box,
             Div(text="<b>plant</b>"), self.plant_box,
             row(self.band_toggle, self.scenarios),
-            row(self.cycles, self.tune_button, self.stop_button), self.progress,
+            row(self.cycles, self.tune_button, self.stop_button), self.f_prog,
             row(self.save_dir, self.save_button), self.message, width=380,
         )  # fmt: skip
         plots = column(
-            self.status,
+            self.f_info,
             row(self.f_x, self.f_e), row(self.f_u, self.f_p),
-            row(self.metrics_table, self.constraints_table),
             row(self.f_mag, self.f_phase), row(self.f_conv, self.bode_note),
         )  # fmt: skip
         self.doc.add_root(row(controls, plots, name="app"))
+        # the tables' data, full precision, for scripts and tests (not drawn)
+        self.doc.add_root(self.metrics_src)
+        self.doc.add_root(self.cons_src)
+        self.doc.add_root(self.status)
         self.doc.title = "ehss app"
 
     def _slider(self, spec):
@@ -195,19 +212,15 @@ class Page:
             f.xaxis.axis_label = "t [s]"
         self.metrics_src = ColumnDataSource(name="metrics", data=dict(metric=[], value=[],
                                                                        text=[], unit=[]))
-        self.metrics_table = DataTable(source=self.metrics_src, width=420, height=200,
-                                       index_position=None, columns=[
-            TableColumn(field="metric", title="metric"),
-            TableColumn(field="text", title="value"),
-            TableColumn(field="unit", title="unit")])  # fmt: skip
         self.cons_src = ColumnDataSource(name="constraints", data=dict(metric=[], value=[],
                                                                         bound=[], status=[]))
-        self.constraints_table = DataTable(source=self.cons_src, width=600, height=200,
-                                           index_position=None, columns=[
-            TableColumn(field="metric", title="constraint"),
-            TableColumn(field="value", title="value"),
-            TableColumn(field="bound", title="bound"),
-            TableColumn(field="status", title="met / violated")])  # fmt: skip
+        self.info = ColumnDataSource(name="info", data=dict(x=[], y=[], text=[], color=[],
+                                                             weight=[]))  # fmt: skip
+        self.f_info = figure(width=1040, height=190, x_range=(0, 1), y_range=(0, 1),
+                             toolbar_location=None, min_border=0)  # fmt: skip
+        self.f_info.text(x="x", y="y", text="text", color="color", text_font_style="weight",
+                         source=self.info, text_baseline="top", text_font_size="13px")
+        _bare(self.f_info)
         self.bode = ColumnDataSource(name="bode", data=dict(w=[], db=[], ph=[]))
         self.bode_cl = ColumnDataSource(name="bode_cl", data=dict(w=[], db=[], ph=[]))
         self.f_mag = _fig("Bode (linearised at rest): magnitude", "|G| [dB]", x_axis_type="log")
@@ -220,7 +233,8 @@ class Page:
         self.f_phase.line("w", "ph", source=self.bode_cl, color="#e6550d")
         for f in (self.f_mag, self.f_phase):
             f.xaxis.axis_label = "omega [rad/s]"
-        self.bode_note = Div(name="bode_note", text="", width=500)
+        self.bode_note = Div(name="bode_note", text="", width=500, height=60)
+        self._bode_key = None
         self.conv = ColumnDataSource(name="convergence", data=dict(cycle=[], best=[]))
         self.f_conv = _fig("tuning: best-so-far cost", "cost", y_axis_type="log")
         self.f_conv.line("cycle", "best", source=self.conv)
@@ -356,7 +370,12 @@ class Page:
         self.seq += 1
         if out.get("error"):
             self._say(out["error"])
-            self.status.text = f"run {self.seq}: refused, the plots show the last valid state"
+            text = f"run {self.seq}: refused, the plots show the last valid state"
+            d = {k: list(v) for k, v in self.info.data.items()}
+            if d["text"]:
+                d["text"][0], d["color"][0] = text, "#b00"
+                self.info.data = d
+            self.status.data = dict(text=[text], run=[self.seq])
             return
         self.ts.data = dict(t=out["t"], x1=out["x1"], r=out["r"], e1=out["e1"], u=out["u"],
                             p=out["p"] / 1e5)  # fmt: skip
@@ -377,10 +396,10 @@ class Page:
         self._show_band(out.get("band"))
         self._show_bode(out.get("bode"))
         if out["success"]:
-            head = f"<b>run {self.seq}</b>: ok, Obj = {_fmt(m['Obj'])}"
+            head = f"run {self.seq}: ok, Obj = {_fmt(m['Obj'])}"
         else:
-            head = (f"<b style='color:#b00'>run {self.seq}: FAILED at t = "
-                    f"{_fmt(out['failure_time'])} s: {out['message']}</b>")  # fmt: skip
+            head = (f"run {self.seq}: FAILED at t = {_fmt(out['failure_time'])} s: "
+                    f"{out['message']}")  # fmt: skip
         band = out.get("band")
         tail = ""
         if band is not None:
@@ -389,17 +408,51 @@ class Page:
                 first = f", first at t = {_fmt(min(f['time'] for f in band['failures']))} s"
             tail = (f"; band: {band['n_failed']} of {band['n']} scenarios failed{first}, "
                     f"Obj median {_fmt(band['obj_median'])}, worst {_fmt(band['obj_worst'])}")
-        self.status.text = (f"{head}{tail} <span style='color:#777'>(computed in "
-                            f"{1e3 * out['wall_s']:.1f} ms)</span>")  # fmt: skip
+        self._status(f"{head}{tail} (computed in {1e3 * out['wall_s']:.1f} ms)",
+                     not out["success"], names, m, cons)  # fmt: skip
+
+    def _status(self, text, bad, names=(), m=None, cons=()) -> None:
+        """The status line, the metrics and the constraints as text rows of ``f_info``."""
+        rows = [(0.0, 0.97, text, "#b00" if bad else "#111", "bold")]
+        step = 0.115
+        rows.append((0.0, 0.84, "metric", "#555", "bold"))
+        rows.append((0.16, 0.84, "value", "#555", "bold"))
+        rows.append((0.27, 0.84, "unit", "#555", "bold"))
+        for i, k in enumerate(names):
+            y = 0.84 - (i + 1) * step
+            rows += [(0.0, y, k, "#111", "normal"), (0.16, y, _fmt(m[k]), "#111", "normal"),
+                     (0.27, y, METRIC_UNITS[k], "#555", "normal")]  # fmt: skip
+        if names:
+            rows += [(0.5, 0.84, "constraint", "#555", "bold"), (0.74, 0.84, "value", "#555",
+                     "bold"), (0.85, 0.84, "met / violated", "#555", "bold")]  # fmt: skip
+        if names and not cons:
+            rows.append((0.5, 0.84 - step, "the problem has no constraints", "#555", "italic"))
+        for i, c in enumerate(cons):
+            y = 0.84 - (i + 1) * step
+            rows += [(0.5, y, f"{c['metric']} <= {c['max']:g} {c['unit']} ({c['mode']})",
+                      "#111", "normal"), (0.74, y, _fmt(c["value"]), "#111", "normal"),
+                     (0.85, y, "met" if c["met"] else "VIOLATED",
+                      "#060" if c["met"] else "#b00", "bold")]  # fmt: skip
+        x, y, t, col, w = zip(*rows, strict=True)
+        self.info.data = dict(x=list(x), y=list(y), text=list(t), color=list(col),
+                              weight=list(w))  # fmt: skip
+        self.status.data = dict(text=[text], run=[self.seq])
 
     def _show_band(self, band) -> None:
         if band is None:
-            self.band.data = dict(t=[], x_lo=[], x_hi=[], e_lo=[], e_hi=[], u_lo=[], u_hi=[])
+            if len(self.band.data["t"]):  # already empty: no redraw
+                self.band.data = dict(t=[], x_lo=[], x_hi=[], e_lo=[], e_hi=[], u_lo=[], u_hi=[])
             return
         self.band.data = {k: band[k] for k in ("t", "x_lo", "x_hi", "e_lo", "e_hi", "u_lo",
                                                 "u_hi")}  # fmt: skip
 
     def _show_bode(self, bode) -> None:
+        key = None if bode is None else (tuple(bode.get("plant_db", ())),
+                                         bode.get("closed_loop") is not None and
+                                         tuple(bode["closed_loop"]["db"]))  # fmt: skip
+        if key is not None and key == self._bode_key:
+            return  # unchanged: sending it again would only redraw it
+        self._bode_key = key
         if bode is None or "error" in bode:
             self.bode.data = dict(w=[], db=[], ph=[])
             self.bode_cl.data = dict(w=[], db=[], ph=[])
@@ -418,10 +471,9 @@ class Page:
         self.bode_note.text = note
 
     # -- tuning and saving -----------------------------------------------------------------
-    @staticmethod
-    def _progress_html(fraction: float, text: str) -> str:
-        val = "" if math.isnan(fraction) else f" value='{fraction:.3f}'"
-        return f"<progress max='1'{val} style='width:200px'></progress> {text}"
+    def _progress(self, fraction: float, text: str) -> None:
+        frac = 0.0 if math.isnan(fraction) else float(fraction)
+        self.progress.data = dict(frac=[frac], text=[text])
 
     def _on_tune(self) -> None:
         from .worker import TuningJob
@@ -438,7 +490,7 @@ class Page:
         self.conv.data = dict(cycle=[], best=[])
         self.job = TuningJob(problem)
         self.tune_button.disabled, self.stop_button.disabled = True, False
-        self.progress.text = self._progress_html(0.0, "tuning: starting")
+        self._progress(0.0, "tuning: starting")
         self._poller = self.doc.add_periodic_callback(self._poll, 250)
 
     def _poll(self) -> None:
@@ -454,18 +506,18 @@ class Page:
         frac = st["fraction"]
         if not st["done"]:
             best = _fmt(prog["history"][-1]) if prog and prog["history"] else "-"
-            self.progress.text = self._progress_html(
+            self._progress(
                 frac, f"cycle {prog['nit'] if prog else 0}, best {best}")
             return
         self._end_job()
         res = st["result"]
         if not res.get("ok"):
-            self.progress.text = self._progress_html(frac, "tuning failed")
+            self._progress(frac, "tuning failed")
             self._say(f"tuning failed: {res.get('error')}")
             return
         h = np.asarray(res["history"], dtype=float)
         self.conv.data = dict(cycle=np.arange(h.size), best=np.where(np.isfinite(h), h, np.nan))
-        self.progress.text = self._progress_html(
+        self._progress(
             1.0, f"done: best {_fmt(res['fun'])} after {res['nfev']} evaluations "
             f"({res['wall_s']:.1f} s)")  # fmt: skip
         self._say("sliders moved to the tuned gains", error=False)
@@ -481,7 +533,7 @@ class Page:
         if self.job is not None:
             self.job.stop()
             self._end_job()
-            self.progress.text = self._progress_html(0.0, "stopped")
+            self._progress(0.0, "stopped")
 
     def _on_save(self) -> None:
         folder = self.save_dir.value.strip()
