@@ -21,6 +21,7 @@ from bokeh.models import (
     ColumnDataSource,
     CustomJSTickFormatter,
     Div,
+    Range1d,
     Select,
     Slider,
     Span,
@@ -40,6 +41,16 @@ def _fmt(v) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
     return f"{v:.6g}"
+
+
+def _span(arrays, pad: float = 0.05) -> dict:
+    """``start``/``end`` of a y range holding every finite value of ``arrays``."""
+    vals = [np.asarray(a, dtype=float) for a in arrays if a is not None and len(a)]
+    vals = np.concatenate(vals) if vals else np.zeros(1)
+    vals = vals[np.isfinite(vals)]
+    lo, hi = (float(vals.min()), float(vals.max())) if vals.size else (-1.0, 1.0)
+    d = (hi - lo) * pad or max(abs(hi), 1e-12) * pad
+    return {"start": lo - d, "end": hi + d}
 
 
 def _bare(f) -> None:
@@ -188,7 +199,11 @@ class Page:
         self.ts = ColumnDataSource(name="ts", data=dict(t=[], x1=[], r=[], e1=[], u=[], p=[]))
         self.band = ColumnDataSource(name="band", data=dict(t=[], x_lo=[], x_hi=[], e_lo=[],
                                                              e_hi=[], u_lo=[], u_hi=[]))
-        self.f_x = _fig("position and reference", "xi1, r [m]")
+        # The time plots' ranges are set here from the data, not autoscaled in the browser:
+        # an autoscaled range draws each plot twice per run (docs/app.md, section 'Latency').
+        t_final = self.engine.problem.objective.t_final
+        self.f_x = _fig("position and reference", "xi1, r [m]", Range1d(0, t_final),
+                        y_range=Range1d(-1, 1))  # fmt: skip
         xr = self.f_x.x_range
         self.f_x.varea("t", "x_lo", "x_hi", source=self.band, color=_BAND_COLOR, alpha=0.6,
                        legend_label="band")  # fmt: skip
@@ -196,19 +211,24 @@ class Page:
                       legend_label="r")  # fmt: skip
         self.f_x.line("t", "x1", source=self.ts, color="#08519c", legend_label="xi1")
         self.f_x.legend.location = "bottom_right"
-        self.f_e = _fig("tracking error", "e1 [m]", xr)
+        self.f_e = _fig("tracking error", "e1 [m]", xr, y_range=Range1d(-1, 1))
         self.f_e.varea("t", "e_lo", "e_hi", source=self.band, color=_BAND_COLOR, alpha=0.6)
         self.f_e.line("t", "e1", source=self.ts, color="#a50f15")
-        self.f_u = _fig("valve current", "u [A]", xr)
+        self.f_u = _fig("valve current", "u [A]", xr, y_range=Range1d(-1, 1))
         self.f_u.varea("t", "u_lo", "u_hi", source=self.band, color=_BAND_COLOR, alpha=0.6)
         self.f_u.line("t", "u", source=self.ts, color="#006d2c")
-        self.f_p = _fig("load pressure", "xi3 [bar]", xr)
+        self.f_p = _fig("load pressure", "xi3 [bar]", xr, y_range=Range1d(-1, 1))
         self.f_p.line("t", "p", source=self.ts, color="#54278f")
         self.p_hi = Span(location=0, dimension="width", line_dash="dotted", line_color="#b00")
         self.p_lo = Span(location=0, dimension="width", line_dash="dotted", line_color="#b00")
         self.f_p.add_layout(self.p_hi)
         self.f_p.add_layout(self.p_lo)
         for f in (self.f_x, self.f_e, self.f_u, self.f_p):
+            # few labels and no minor ticks: every label is measured on every redraw
+            f.yaxis.ticker.desired_num_ticks = 4
+            f.axis.minor_tick_line_color = None
+            f.min_border_left = 60
+        for f in (self.f_u, self.f_p):
             f.xaxis.axis_label = "t [s]"
         self.metrics_src = ColumnDataSource(name="metrics", data=dict(metric=[], value=[],
                                                                        text=[], unit=[]))
@@ -393,14 +413,21 @@ class Page:
             bound=[f"<= {c['max']:g} {c['unit']}" for c in cons],
             status=["met" if c["met"] else "VIOLATED" for c in cons],
         )  # fmt: skip
-        self._show_band(out.get("band"))
+        band = out.get("band")
+        self._show_band(band)
+        b = band or {}
+        p_lim = out["p_limit"] / 1e5
+        for f, series in ((self.f_x, (out["x1"], out["r"], b.get("x_lo"), b.get("x_hi"))),
+                          (self.f_e, (out["e1"], b.get("e_lo"), b.get("e_hi"))),
+                          (self.f_u, (out["u"], b.get("u_lo"), b.get("u_hi"))),
+                          (self.f_p, (out["p"] / 1e5, np.array([-p_lim, p_lim])))):
+            f.y_range.update(**_span(series))
         self._show_bode(out.get("bode"))
         if out["success"]:
             head = f"run {self.seq}: ok, Obj = {_fmt(m['Obj'])}"
         else:
             head = (f"run {self.seq}: FAILED at t = {_fmt(out['failure_time'])} s: "
                     f"{out['message']}")  # fmt: skip
-        band = out.get("band")
         tail = ""
         if band is not None:
             first = ""
