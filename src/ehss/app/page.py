@@ -416,11 +416,10 @@ class Page:
         band = out.get("band")
         self._show_band(band)
         b = band or {}
-        p_lim = out["p_limit"] / 1e5
         for f, series in ((self.f_x, (out["x1"], out["r"], b.get("x_lo"), b.get("x_hi"))),
                           (self.f_e, (out["e1"], b.get("e_lo"), b.get("e_hi"))),
                           (self.f_u, (out["u"], b.get("u_lo"), b.get("u_hi"))),
-                          (self.f_p, (out["p"] / 1e5, np.array([-p_lim, p_lim])))):
+                          (self.f_p, (out["p"] / 1e5,))):
             f.y_range.update(**_span(series))
         self._show_bode(out.get("bode"))
         if out["success"]:
