@@ -108,7 +108,7 @@ def _screenshot(page, path: Path, cycles: int) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--problem", default=str(ROOT / "examples" / "table2.toml"))
+    ap.add_argument("--problem", default=os.path.relpath(ROOT / "examples" / "table2.toml"))
     ap.add_argument("--moves", type=int, default=50, help="measured moves per case")
     ap.add_argument("--warmup", type=int, default=5, help="unmeasured moves first")
     ap.add_argument("--screenshot", default=None, help="PNG of the page after a short tuning")

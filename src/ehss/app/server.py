@@ -46,7 +46,10 @@ def make_server(problem, *, host: str = "127.0.0.1", port: int = 8050, refine: i
         page = Page(doc, engine, evaluator, out_dir=out_dir)
         doc.on_session_destroyed(lambda ctx: page.close())
 
-    origins = [f"{host}:{port}"] + ([f"localhost:{port}"] if host == "127.0.0.1" else [])
+    # a page bound to this machine only accepts its own origins; one bound elsewhere on
+    # purpose (--host) is opened under whatever name the network gives the machine
+    local = host in ("127.0.0.1", "localhost")
+    origins = [f"127.0.0.1:{port}", f"localhost:{port}"] if local else ["*"]
     server = Server(
         {"/": Application(FunctionHandler(make_document))}, address=host, port=port,
         allow_websocket_origin=origins, num_procs=1,
