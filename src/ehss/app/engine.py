@@ -146,6 +146,8 @@ class Engine:
         self.refine = int(refine)
         self._base = problem.to_dict()
         self._band_cache: dict = {}
+        self._plants_cache: dict = {}
+        self._bode_cache: dict = {}
 
     # -- the state -------------------------------------------------------------------------
     def controller_names(self) -> list[str]:
@@ -330,7 +332,12 @@ class Engine:
             "sim_wall_s": res.stats["wall_time_s"],
         }
         out["band"] = self._band(problem, state) if state.band else None
-        out["bode"] = _bode(problem)
+        # the Bode plot depends on the plant and, for the linear law, its gains only
+        key = (state.plant, state.controller, state.sample_period,
+               state.tunables if state.controller == "pid" else None)  # fmt: skip
+        if key not in self._bode_cache:
+            self._bode_cache = {key: _bode(problem)}
+        out["bode"] = self._bode_cache[key]
         out["wall_s"] = time.perf_counter() - t0
         return out
 
@@ -353,7 +360,10 @@ class Engine:
         from ..simulate import simulate_batch
 
         sset = self._scenarios(problem, state.n_scenarios)
-        plants = sset.plants(problem.plant)
+        key = (state.plant, state.n_scenarios)  # the scenarios of this page plant
+        if key not in self._plants_cache:
+            self._plants_cache = {key: sset.plants(problem.plant)}
+        plants = self._plants_cache[key]
         ctrl = problem.controller
         ref = problem.references[0]
         res = simulate_batch(
@@ -518,8 +528,8 @@ def _bode(problem: TuningProblem) -> dict:
     w = BODE_OMEGA
     try:
         A, B = jacobians(problem.plant, equilibrium(problem.plant, 0.0))
-        eye = np.eye(3)
-        g = np.array([np.linalg.solve(1j * wi * eye - A, B)[0, 0] for wi in w])
+        M = 1j * w[:, None, None] * np.eye(3)[None] - A[None]
+        g = np.linalg.solve(M, np.broadcast_to(B, (w.size, 3, 1)))[:, 0, 0]
     except (ValueError, np.linalg.LinAlgError) as exc:
         return {"omega": w, "error": str(exc)}
     out = {"omega": w, "plant_db": 20 * np.log10(np.abs(g)),
