@@ -9,12 +9,12 @@ from .command import add_parser
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ehss")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["app", *(sys.argv[1:] if argv is None else argv)])
+    parser = add_parser(argparse.ArgumentParser().add_subparsers())
+    parser.prog = "python -m ehss.app"
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         return args.func(args)
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:  # a bad problem file, a port in use
         print(f"ehss app: error: {exc}", file=sys.stderr)
         return 2
 

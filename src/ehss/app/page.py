@@ -1,4 +1,4 @@
-"""The page: Bokeh widgets and plots of one session, wired to the engine in the worker.
+"""The page: Bokeh widgets and plots of one browser tab, wired to the engine in the worker.
 
 Every change of a slider, field or choice makes a new :class:`~ehss.app.engine.PageState`;
 the page sends it to the evaluation worker unless a run is in flight, in which case it keeps

@@ -1,4 +1,4 @@
-"""The Bokeh server of ``ehss app``: one evaluation worker shared by every session.
+"""The Bokeh server of ``ehss app``: one evaluation worker shared by every open page.
 
 Bokeh rather than Panel: the page needs sliders, text fields, a few plots and server
 callbacks, which Bokeh has; Panel would add its own layer (and dependencies) on top of the
@@ -39,11 +39,10 @@ def make_server(problem, *, host: str = "127.0.0.1", port: int = 8050, refine: i
     from .page import Page
 
     engine = Engine(problem, refine=refine)
-    evaluator = Evaluator(engine)
-    evaluator.submit(engine.initial_state())  # the worker loads its kernels now
+    workers = []  # the evaluator, started once the port is bound
 
     def make_document(doc):
-        page = Page(doc, engine, evaluator, out_dir=out_dir)
+        page = Page(doc, engine, workers[0], out_dir=out_dir)
         doc.on_session_destroyed(lambda ctx: page.close())
 
     # a page bound to this machine only accepts its own origins; one bound elsewhere on
@@ -54,6 +53,9 @@ def make_server(problem, *, host: str = "127.0.0.1", port: int = 8050, refine: i
         {"/": Application(FunctionHandler(make_document))}, address=host, port=port,
         allow_websocket_origin=origins, num_procs=1,
     )  # fmt: skip
+    evaluator = Evaluator(engine)
+    evaluator.submit(engine.initial_state())  # the worker loads its kernels now
+    workers.append(evaluator)
     return server, evaluator
 
 
@@ -62,6 +64,12 @@ def serve(problem, *, host: str = "127.0.0.1", port: int = 8050, refine: int = 1
     """Serve until interrupted (Ctrl-C); returns 0."""
     server, evaluator = make_server(problem, host=host, port=port, refine=refine,
                                     out_dir=out_dir)  # fmt: skip
+    import signal
+
+    def stop(*_):  # SIGTERM stops like Ctrl-C: the worker processes end with the server
+        server.io_loop.add_callback_from_signal(server.io_loop.stop)
+
+    signal.signal(signal.SIGTERM, stop)
     server.start()
     log(f"ehss app: serving {problem.source} at http://{host}:{port}/ (Ctrl-C stops)")
     sys.stdout.flush()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
+import os
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -26,9 +27,23 @@ __all__ = ["Evaluator", "TuningJob", "read_progress", "tuning_plants"]
 _ENGINE = None  # the worker process's Engine (set by _init)
 
 
-def _init(engine) -> None:
+def _exit_with_parent(parent: int) -> None:
+    """End this process once its parent is gone (killed, or stopped without closing it)."""
+    import os
+    import threading
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True, name="ehss-app-parent-watch").start()
+
+
+def _init(engine, parent: int) -> None:
     global _ENGINE
     _ENGINE = engine
+    _exit_with_parent(parent)
 
 
 def _evaluate(state):
@@ -54,7 +69,7 @@ class Evaluator:
     def _start(self) -> None:
         self._pool = ProcessPoolExecutor(
             max_workers=1, mp_context=mp.get_context("spawn"), initializer=_init,
-            initargs=(self.engine,),
+            initargs=(self.engine, os.getpid()),
         )  # fmt: skip
 
     def submit(self, state):
@@ -72,7 +87,11 @@ class Evaluator:
         return self._pool.submit(_save, state, folder)
 
     def close(self) -> None:
+        """Stop the worker now (a run in flight is abandoned)."""
+        procs = list(getattr(self._pool, "_processes", {}).values())
         self._pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            p.terminate()
 
 
 def tuning_plants(problem):
@@ -83,11 +102,12 @@ def tuning_plants(problem):
     return problem.uncertainty.sample().plants(problem.plant)
 
 
-def _tune(problem, folder: str) -> None:
+def _tune(problem, folder: str, parent: int) -> None:
     """Run the problem's optimizer (:func:`ehss.tuning.solve`, the run ``ehss tune`` makes)
     and write ``result.json`` into ``folder``; the ABC's checkpoint there is the progress."""
     from ..tuning.run import controller_with, solve
 
+    _exit_with_parent(parent)
     folder = Path(folder)
     t0 = time.perf_counter()
     try:
@@ -138,7 +158,7 @@ class TuningJob:
         self.folder = Path(tempfile.mkdtemp(prefix="ehss-app-tune-"))
         self.started = time.monotonic()
         self._proc = mp.get_context("spawn").Process(
-            target=_tune, args=(problem, str(self.folder)), daemon=True
+            target=_tune, args=(problem, str(self.folder), os.getpid()), daemon=True
         )
         self._proc.start()
 
