@@ -24,7 +24,6 @@ from bokeh.models import (
     Range1d,
     Select,
     Slider,
-    Span,
     TextInput,
 )
 from bokeh.plotting import figure
@@ -34,6 +33,7 @@ from .engine import METRIC_UNITS
 __all__ = ["Page"]
 
 _BAND_COLOR = "#9ecae1"
+_HEAD, _BODY = 0.84, 0.725  # rows of the info panel [1 of its height]
 _LOG_FORMAT = "return Math.pow(10, tick).toPrecision(4)"  # a log slider holds log10(value)
 
 
@@ -202,15 +202,14 @@ class Page:
         # The time plots' ranges are set here from the data, not autoscaled in the browser:
         # an autoscaled range draws each plot twice per run (docs/app.md, section 'Latency').
         t_final = self.engine.problem.objective.t_final
-        self.f_x = _fig("position and reference", "xi1, r [m]", Range1d(0, t_final),
+        # no legend (it is measured on every redraw): the title says which line is which
+        self.f_x = _fig("position xi1, reference r (dashed), band (shaded)", "xi1, r [m]",
+                        Range1d(0, t_final),
                         y_range=Range1d(-1, 1))  # fmt: skip
         xr = self.f_x.x_range
-        self.f_x.varea("t", "x_lo", "x_hi", source=self.band, color=_BAND_COLOR, alpha=0.6,
-                       legend_label="band")  # fmt: skip
-        self.f_x.line("t", "r", source=self.ts, color="#777", line_dash="dashed",
-                      legend_label="r")  # fmt: skip
-        self.f_x.line("t", "x1", source=self.ts, color="#08519c", legend_label="xi1")
-        self.f_x.legend.location = "bottom_right"
+        self.f_x.varea("t", "x_lo", "x_hi", source=self.band, color=_BAND_COLOR, alpha=0.6)
+        self.f_x.line("t", "r", source=self.ts, color="#777", line_dash="dashed")
+        self.f_x.line("t", "x1", source=self.ts, color="#08519c")
         self.f_e = _fig("tracking error", "e1 [m]", xr, y_range=Range1d(-1, 1))
         self.f_e.varea("t", "e_lo", "e_hi", source=self.band, color=_BAND_COLOR, alpha=0.6)
         self.f_e.line("t", "e1", source=self.ts, color="#a50f15")
@@ -219,10 +218,6 @@ class Page:
         self.f_u.line("t", "u", source=self.ts, color="#006d2c")
         self.f_p = _fig("load pressure", "xi3 [bar]", xr, y_range=Range1d(-1, 1))
         self.f_p.line("t", "p", source=self.ts, color="#54278f")
-        self.p_hi = Span(location=0, dimension="width", line_dash="dotted", line_color="#b00")
-        self.p_lo = Span(location=0, dimension="width", line_dash="dotted", line_color="#b00")
-        self.f_p.add_layout(self.p_hi)
-        self.f_p.add_layout(self.p_lo)
         for f in (self.f_x, self.f_e, self.f_u, self.f_p):
             # few labels and no minor ticks: every label is measured on every redraw
             f.yaxis.ticker.desired_num_ticks = 4
@@ -230,16 +225,22 @@ class Page:
             f.min_border_left = 60
         for f in (self.f_u, self.f_p):
             f.xaxis.axis_label = "t [s]"
+        for f in (self.f_x, self.f_e):  # the plots below show the shared time axis
+            f.xaxis.visible = False
         self.metrics_src = ColumnDataSource(name="metrics", data=dict(metric=[], value=[],
                                                                        text=[], unit=[]))
         self.cons_src = ColumnDataSource(name="constraints", data=dict(metric=[], value=[],
                                                                         bound=[], status=[]))
-        self.info = ColumnDataSource(name="info", data=dict(x=[], y=[], text=[], color=[],
-                                                             weight=[]))  # fmt: skip
+        self.info = ColumnDataSource(name="info", data=dict(x=[], y=[], text=[], color=[]))
         self.f_info = figure(width=1040, height=190, x_range=(0, 1), y_range=(0, 1),
                              toolbar_location=None, min_border=0)  # fmt: skip
-        self.f_info.text(x="x", y="y", text="text", color="color", text_font_style="weight",
-                         source=self.info, text_baseline="top", text_font_size="13px")
+        heads = ColumnDataSource(data=dict(
+            x=[0.0, 0.16, 0.27, 0.5, 0.74, 0.85], y=[_HEAD] * 6,
+            text=["metric", "value", "unit", "constraint", "value", "met / violated"]))
+        self.f_info.text(x="x", y="y", text="text", source=heads, color="#555",
+                         text_font_style="bold", text_baseline="top", text_font_size="13px")
+        self.f_info.text(x="x", y="y", text="text", color="color", source=self.info,
+                         text_baseline="top", text_font_size="13px", text_line_height=1.45)
         _bare(self.f_info)
         self.bode = ColumnDataSource(name="bode", data=dict(w=[], db=[], ph=[]))
         self.bode_cl = ColumnDataSource(name="bode_cl", data=dict(w=[], db=[], ph=[]))
@@ -399,7 +400,6 @@ class Page:
             return
         self.ts.data = dict(t=out["t"], x1=out["x1"], r=out["r"], e1=out["e1"], u=out["u"],
                             p=out["p"] / 1e5)  # fmt: skip
-        self.p_hi.location, self.p_lo.location = out["p_limit"] / 1e5, -out["p_limit"] / 1e5
         m = out["metrics"]
         names = list(m)
         self.metrics_src.data = dict(
@@ -438,30 +438,24 @@ class Page:
                      not out["success"], names, m, cons)  # fmt: skip
 
     def _status(self, text, bad, names=(), m=None, cons=()) -> None:
-        """The status line, the metrics and the constraints as text rows of ``f_info``."""
-        rows = [(0.0, 0.97, text, "#b00" if bad else "#111", "bold")]
-        step = 0.115
-        rows.append((0.0, 0.84, "metric", "#555", "bold"))
-        rows.append((0.16, 0.84, "value", "#555", "bold"))
-        rows.append((0.27, 0.84, "unit", "#555", "bold"))
-        for i, k in enumerate(names):
-            y = 0.84 - (i + 1) * step
-            rows += [(0.0, y, k, "#111", "normal"), (0.16, y, _fmt(m[k]), "#111", "normal"),
-                     (0.27, y, METRIC_UNITS[k], "#555", "normal")]  # fmt: skip
+        """The status line, the metrics and the constraints as text in ``f_info``: one
+        multi-line text per column (few items: each one is measured on every redraw)."""
+        rows = [(0.0, 0.97, text, "#b00" if bad else "#111")]
         if names:
-            rows += [(0.5, 0.84, "constraint", "#555", "bold"), (0.74, 0.84, "value", "#555",
-                     "bold"), (0.85, 0.84, "met / violated", "#555", "bold")]  # fmt: skip
+            rows += [(0.0, _BODY, "\n".join(names), "#111"),
+                     (0.16, _BODY, "\n".join(_fmt(m[k]) for k in names), "#111"),
+                     (0.27, _BODY, "\n".join(METRIC_UNITS[k] for k in names), "#555")]
         if names and not cons:
-            rows.append((0.5, 0.84 - step, "the problem has no constraints", "#555", "italic"))
-        for i, c in enumerate(cons):
-            y = 0.84 - (i + 1) * step
-            rows += [(0.5, y, f"{c['metric']} <= {c['max']:g} {c['unit']} ({c['mode']})",
-                      "#111", "normal"), (0.74, y, _fmt(c["value"]), "#111", "normal"),
-                     (0.85, y, "met" if c["met"] else "VIOLATED",
-                      "#060" if c["met"] else "#b00", "bold")]  # fmt: skip
-        x, y, t, col, w = zip(*rows, strict=True)
-        self.info.data = dict(x=list(x), y=list(y), text=list(t), color=list(col),
-                              weight=list(w))  # fmt: skip
+            rows.append((0.5, _BODY, "the problem has no constraints", "#555"))
+        if cons:
+            rows += [(0.5, _BODY, "\n".join(f"{c['metric']} <= {c['max']:g} {c['unit']} "
+                                             f"({c['mode']})" for c in cons), "#111"),
+                     (0.74, _BODY, "\n".join(_fmt(c["value"]) for c in cons), "#111")]
+            for i, c in enumerate(cons):  # one item each: its own colour
+                rows.append((0.85, _BODY, "\n" * i + ("met" if c["met"] else "VIOLATED"),
+                             "#060" if c["met"] else "#b00"))  # fmt: skip
+        x, y, t, col = zip(*rows, strict=True)
+        self.info.data = dict(x=list(x), y=list(y), text=list(t), color=list(col))
         self.status.data = dict(text=[text], run=[self.seq])
 
     def _show_band(self, band) -> None:
