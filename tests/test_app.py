@@ -294,6 +294,13 @@ def test_browser_slider_moves_change_plot_and_metrics(page, engine):
     move_and_time(page, "slider_gamma_a", math.log10(4e-9))  # a log slider holds log10
     _wait_run(page, n)
     _check_against_simulate(page, engine)
+    # a log slider's end is the box's end exactly (10**log10(4.4e9) rounds past it)
+    n = run_count(page)
+    move_and_time(page, "slider_bulk_modulus", model_value(page, "slider_bulk_modulus", "end"))
+    _wait_run(page, n)
+    assert model_value(page, "field_bulk_modulus") == repr(4.4e9)
+    assert "refused" not in model_value(page, "message", "text")
+    _check_against_simulate(page, engine)
     # typing a value into a field runs exactly that value
     n = run_count(page)
     page.evaluate("() => { Bokeh.documents[0].get_model_by_name('field_lam').value = '12.5' }")
@@ -303,6 +310,7 @@ def test_browser_slider_moves_change_plot_and_metrics(page, engine):
     assert gamma_a == pytest.approx(4e-9, rel=1e-12)
     assert _check_against_simulate(page, engine)["Obj"] == engine.evaluate(
         engine.initial_state().with_value("lam", 12.5).with_value("gamma_a", gamma_a)
+        .with_value("bulk_modulus", 4.4e9)
     )["metrics"]["Obj"]
 
 

@@ -166,7 +166,7 @@ class Page:
         title += " (log)" if log else ""
         fmt = CustomJSTickFormatter(code=_LOG_FORMAT) if log else "0[.]0000"
         conf = dict(title=title, start=lo, end=hi, value=val, step=(hi - lo) / 500,
-                    format=fmt, tags=[spec.scale])  # fmt: skip
+                    format=fmt, tags=[spec.scale, spec.low, spec.high])  # fmt: skip
         if spec.name in self._widgets:
             s, f = self._widgets[spec.name]
             self._quiet = True
@@ -275,7 +275,9 @@ class Page:
         if self._quiet:
             return
         s = self.sliders[name]
-        value = 10.0**new if s.tags == ["log"] else float(new)
+        log, low, high = s.tags[0] == "log", s.tags[1], s.tags[2]
+        # 10**log10(high) may round past high: the slider's ends are the box's ends
+        value = min(max(10.0**new if log else float(new), low), high)
         try:
             value = self.engine.check_value(self.state, name, value)
         except ValueError as exc:
@@ -297,7 +299,7 @@ class Page:
         self._say("")
         self._quiet = True
         s = self.sliders[name]
-        s.value = math.log10(value) if s.tags == ["log"] else value
+        s.value = math.log10(value) if s.tags[0] == "log" else value
         self._quiet = False
         self._set_state(self.state.with_value(name, value))
 
@@ -308,7 +310,7 @@ class Page:
         for name, v in values.items():
             if name in self.sliders:
                 s = self.sliders[name]
-                s.value = min(max(math.log10(v) if s.tags == ["log"] and v > 0 else v,
+                s.value = min(max(math.log10(v) if s.tags[0] == "log" and v > 0 else v,
                                   s.start), s.end)  # fmt: skip
                 self.fields[name].value = repr(float(v))
                 state = state.with_value(name, v)
