@@ -27,6 +27,8 @@ nav:
   - Export (C, FMU): export.md
   - Equation numbers: equations.md
   - Plant models: plants.md
+  - Live tuning page: app.md
+  - Pareto fronts: pareto.md
   - API reference:
       - Simulation: reference/simulate.md
       - Plant: reference/plant.md

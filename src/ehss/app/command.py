@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["add_parser", "run"]
+__all__ = ["NAME", "add_parser", "run"]
+
+NAME = "app"  # the sub-command (ehss.cli's command-module protocol)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``app`` to an ``argparse`` sub-parser set; ``run`` is its handler (set as the
     ``func`` default)."""
     p = subparsers.add_parser(
-        "app",
+        NAME,
         help="serve an interactive page to simulate, score and tune a problem (Bokeh)",
         description="Serve a page with a slider per tunable gain, the plant's main "
         "parameters, live plots and metrics, a robustness band, the linearised Bode plot, "

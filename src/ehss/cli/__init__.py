@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 
 from .. import __version__
+from ..app import command as app
+from ..export import command as export
 from . import (
     compile_kernels,
     frequency_response,
@@ -37,6 +39,8 @@ COMMANDS = (
     frequency_response,
     identify,
     plant,
+    export,
+    app,
 )
 
 

@@ -77,14 +77,34 @@ def add_parser(subparsers):
         "--gains",
         default=None,
         metavar="FILE",
-        help="with --problem: the gains of an `ehss tune` best.json",
+        help="with --problem: the gains of an `ehss tune` best.json (or front.json)",
+    )
+    s.add_argument(
+        "--point",
+        type=int,
+        default=None,
+        metavar="K",
+        help="with a pareto problem and --gains front.json: the front's point K "
+        "(default the knee)",
     )
     return s
 
 
 def run(args) -> int:
     if args.problem is not None:
+        from ..tuning.pareto import is_pareto_file, simulate_front_point
+
+        if is_pareto_file(args.problem):  # a point of a Pareto front (docs/pareto.md)
+            if args.gains is None:
+                raise ValueError("--problem with a pareto objective needs --gains front.json "
+                                 "(or the pareto run's best.json)")  # fmt: skip
+            return simulate_front_point(args.problem, args.gains, args.point,
+                                        check_out_dir(args.out), refine=args.refine)  # fmt: skip
+        if args.point is not None:
+            raise ValueError("--point needs a problem with [objective] kind = \"pareto\"")
         return _run_problem(args)
+    if args.point is not None:
+        raise ValueError("--point needs --problem (a pareto problem) and --gains front.json")
     if args.gains is not None:
         raise ValueError("--gains needs --problem (the problem the gains were tuned on)")
     from ..io import OutputSet

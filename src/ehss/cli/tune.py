@@ -57,6 +57,19 @@ def run(args) -> int:
     if args.problem is None:
         raise ValueError("tune needs a problem file (ehss tune problem.toml --out DIR), or "
                          "--example to print one")  # fmt: skip
+    from ..export.fmu_plant import names_fmu
+    from ..tuning.pareto import is_pareto_file, tune_command
+
+    if is_pareto_file(args.problem):  # [objective] kind = "pareto" (docs/pareto.md)
+        return tune_command(args.problem, check_out_dir(args.out), colony=args.colony,
+                            cycles=args.cycles, seed=args.seed, resume=args.resume,
+                            workers=args.workers, scheduler=args.scheduler,
+                            progress=sys.stderr.isatty(),
+                            log=lambda m: print(m, file=sys.stderr))  # fmt: skip
+    if names_fmu(args.problem):  # [plant] fmu: the loop runs against that FMU (docs/export.md)
+        from ..export.command import run_tune_fmu
+
+        return run_tune_fmu(args.problem, str(check_out_dir(args.out)))
     problem = load_problem(args.problem)
     changes = _optimizer_changes(args)
     if changes:
