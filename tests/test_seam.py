@@ -311,8 +311,8 @@ def test_batch_over_plants_equals_single_runs_row_by_row():
 
 def test_batch_grid_of_a_run_refused_at_t0_is_nan_not_uninitialised_memory():
     """RK4 refuses a horizon longer than its step budget before its first sample; the
-    grid row then holds NaN everywhere (the row kernel's scratch used to be np.empty, and
-    sample 0 kept whatever memory it got)."""
+    grid row then holds NaN everywhere, never the uninitialised memory of an np.empty
+    scratch."""
     from ehss.controllers import controller_from_name
     from ehss.simulate import Integrator
 

@@ -522,9 +522,8 @@ def test_a_failed_bdf_start_up_falls_back_to_sdirk_from_zero():
     """Scenario 190 of a 200-scenario draw of the robustness study's space (seed 1) under
     Table 2-like gains: BDF underflows where the load pressure leaves P_d. That is no verdict
     on the loop: SDIRK runs from t = 0 instead, as with bdf_startup = 0, and the failed
-    attempt's RHS evaluations are counted. (The earlier cases of this test, scenarios 127
-    and 8, no longer fail: since the Jacobian's pressure column steps away from the orifice
-    kink, and since BDF's Newton holds an estimate on its bound, docs/numerics.md.)"""
+    attempt's RHS evaluations are counted (docs/numerics.md, "Step control and the valve
+    switch")."""
     from ehss.uncertainty.space import apply
 
     changes = {
