@@ -31,7 +31,9 @@ def _check_table2(out, key, spec, html):
 def _check_response(out, key, spec, html):
     data = np.loadtxt(out / key / f"{key}.csv", delimiter=",", skiprows=1)
     assert data.shape[0] == 501 and np.isfinite(data).all()
-    for f in (out / "sims").glob("*.npz"):
+    sims = sorted((out / "sims").glob("*.npz"))
+    assert sims, "the response kind saved no simulation"
+    for f in sims:
         assert SimulationResult.load(f).t[-1] == pytest.approx(0.5)
 
 

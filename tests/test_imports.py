@@ -24,6 +24,7 @@ def _modules() -> dict[str, tuple[Path, bool]]:
         parts = list(path.relative_to(ROOT.parent).with_suffix("").parts)
         is_pkg = parts[-1] == "__init__"
         out[".".join(parts[:-1] if is_pkg else parts)] = (path, is_pkg)
+    assert len(out) > 50, f"found only {len(out)} modules under {ROOT}"
     return out
 
 

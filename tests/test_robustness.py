@@ -405,7 +405,7 @@ BAD_TOML = "[uncertainty\nsampler = 'lhs'\n"
         (["--seed", "-1"], ["--seed must be an integer >= 0"]),
         (["--gains", "MISSING.json"], ["MISSING.json", "cannot read the gains file"]),
         (["--gains", "NAN"], ["NaN"]),
-        (["--gains", "SMC"], ["gains of controller 'sliding-mode'"]),
+        (["--gains", "SMC"], ["the gains are for 'sliding-mode'"]),
         (["--from-reproduce", "NODIR"], ["table2/paper/summary.json", "does not exist"]),
         (["--variant", "paper"], ["--variant is the Table 2 variant"]),
         (["--set", "lam=abc"], ["--set lam: expected a number", "'abc'"]),
