@@ -55,12 +55,12 @@ def _decode(obj):
     return obj
 
 
-def write_state(path: str | os.PathLike, state: dict) -> None:
-    """Write a state dict to ``path`` (``.npz`` + JSON, no pickle), atomically."""
+def write_npz(path: str | os.PathLike, state: dict) -> None:
+    """Write ``state`` to ``path`` atomically: its arrays in an ``.npz``, everything else as
+    one JSON entry ``meta`` (no pickle). Used by every checkpoint of the package's
+    optimizers."""
     arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
     meta = {k: v for k, v in state.items() if not isinstance(v, np.ndarray)}
-    meta["best_f"] = repr(meta["best_f"])  # keeps inf exact and JSON strict
-    meta["rng_state"] = _encode(meta["rng_state"])
     arrays["meta"] = np.array(json.dumps(meta))
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=path.name + ".", suffix=".tmp")
@@ -76,8 +76,8 @@ def write_state(path: str | os.PathLike, state: dict) -> None:
         raise
 
 
-def read_state(path: str | os.PathLike) -> dict:
-    """The state dict written by :func:`write_state`; ``ValueError`` for an unreadable file."""
+def read_npz(path: str | os.PathLike) -> dict:
+    """The state written by :func:`write_npz`; ``ValueError`` for an unreadable file."""
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
@@ -87,9 +87,23 @@ def read_state(path: str | os.PathLike) -> dict:
             f"checkpoint {str(path)!r} is unreadable ({type(exc).__name__}: {exc}); "
             "delete it to start afresh or pass resume=False"
         ) from None
-    meta["best_f"] = float(meta["best_f"])
-    meta["rng_state"] = _decode(meta["rng_state"])
     state.update(meta)
+    return state
+
+
+def write_state(path: str | os.PathLike, state: dict) -> None:
+    """Write a bee colony's state dict to ``path`` (:func:`write_npz`)."""
+    state = dict(state)
+    state["best_f"] = repr(state["best_f"])  # keeps inf exact and JSON strict
+    state["rng_state"] = _encode(state["rng_state"])
+    write_npz(path, state)
+
+
+def read_state(path: str | os.PathLike) -> dict:
+    """The state dict written by :func:`write_state`; ``ValueError`` for an unreadable file."""
+    state = read_npz(path)
+    state["best_f"] = float(state["best_f"])
+    state["rng_state"] = _decode(state["rng_state"])
     return state
 
 

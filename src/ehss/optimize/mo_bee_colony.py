@@ -34,13 +34,10 @@ a scout (only when a source is abandoned) draws ``random(D)``.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import pickle
-import tempfile
 import warnings
-import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -48,6 +45,7 @@ import numpy as np
 from scipy.optimize import Bounds, OptimizeResult
 
 from ._backends import _is_dask_client, make_map
+from .checkpoint import _decode, _encode, read_npz, write_npz
 from .pareto import (
     crowding_distance,
     hypervolume,
@@ -285,7 +283,7 @@ class MOBeeColonySolver:
             "nfev": int(s["nfev"]), "nit": int(s["nit"]), "n_failed": int(s["n_failed"]),
             "first_error": s["first_error"],
             "scouts": np.array(s["scouts"], dtype=np.int64).reshape(-1, 2),
-            "rng_state": _json_rng(s["rng"]),
+            "rng_state": _encode(s["rng"]),
         }  # fmt: skip
 
     def load_state_dict(self, state: dict) -> None:
@@ -322,41 +320,18 @@ class MOBeeColonySolver:
         self._n_failed = int(state["n_failed"])
         self._first_error = state["first_error"]
         self._scouts = [(int(c), int(i)) for c, i in np.asarray(state["scouts"]).reshape(-1, 2)]
-        rs = _unjson_rng(state["rng_state"])
+        rs = _decode(state["rng_state"])
         if type(self._rng.bit_generator).__name__ != rs["bit_generator"]:
             self._rng = np.random.Generator(getattr(np.random, rs["bit_generator"])())
         self._rng.bit_generator.state = rs
 
     def save(self, path) -> None:
         """Write :meth:`state_dict` to ``path`` (``.npz`` + JSON, no pickle) atomically."""
-        state = self.state_dict()
-        arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
-        meta = {k: v for k, v in state.items() if not isinstance(v, np.ndarray)}
-        arrays["meta"] = np.array(json.dumps(meta))
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        write_npz(path, self.state_dict())
 
     def load(self, path) -> None:
         """Restore a state written by :meth:`save`."""
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                state = {k: data[k] for k in data.files if k != "meta"}
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-            raise ValueError(f"checkpoint {str(path)!r} is unreadable ({type(exc).__name__}: "
-                             f"{exc}); delete it to start afresh") from None  # fmt: skip
-        state.update(meta)
-        self.load_state_dict(state)
+        self.load_state_dict(read_npz(path))
 
     # ------------------------------------------------------------------------------------------
     # iteration
@@ -623,24 +598,6 @@ class MOBeeColonySolver:
             self.save(self._checkpoint)
         if stop:
             self._stop_reason = "callback"
-
-
-def _json_rng(state):
-    if isinstance(state, dict):
-        return {k: _json_rng(v) for k, v in state.items()}
-    if isinstance(state, np.ndarray):
-        return {"__ndarray__": state.tolist(), "dtype": str(state.dtype)}
-    if isinstance(state, np.integer):
-        return int(state)
-    return state
-
-
-def _unjson_rng(state):
-    if isinstance(state, dict):
-        if "__ndarray__" in state:
-            return np.array(state["__ndarray__"], dtype=state["dtype"])
-        return {k: _unjson_rng(v) for k, v in state.items()}
-    return state
 
 
 def mo_bee_colony(func: Callable, bounds, n_objectives: int, **kwargs) -> OptimizeResult:

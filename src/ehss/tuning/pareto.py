@@ -36,7 +36,6 @@ import difflib
 import json
 import math
 import time
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from types import SimpleNamespace
@@ -46,7 +45,7 @@ import numpy as np
 from ..io import atomic_path, dumps_strict, write_json_atomic
 from ..objective import METRIC_INDEX
 from ..optimize.pareto import ReferencePointError, hypervolume, knee_point
-from .problem import TuningProblem, problem_from_dict
+from .problem import TuningProblem, problem_from_dict, read_problem_file
 
 __all__ = [
     "PARETO_METRICS",
@@ -161,22 +160,6 @@ class ParetoProblem:
 # ------------------------------------------------------------------------------------------
 # parsing
 # ------------------------------------------------------------------------------------------
-def _read(path) -> dict:
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read the problem file: {exc.strerror}") from None
-    try:
-        text = raw.decode("utf-8")
-        return json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not UTF-8 text: {exc}") from None
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        kind = "JSON" if path.suffix == ".json" else "TOML"
-        raise ValueError(f"{path}: not valid {kind}: {exc}") from None
-
-
 def _kind(data: Mapping, source: str) -> str:
     obj = data.get("objective", {})
     kind = obj.get("kind", "scalar") if isinstance(obj, Mapping) else "scalar"
@@ -190,7 +173,7 @@ def _kind(data: Mapping, source: str) -> str:
 
 def is_pareto_file(path) -> bool:
     """True when the problem file at ``path`` says ``[objective] kind = "pareto"``."""
-    return _kind(_read(path), str(path)) == "pareto"
+    return _kind(read_problem_file(path), str(path)) == "pareto"
 
 
 def _objective_spec(err, key: str, item, default) -> ParetoObjectiveSpec:
@@ -281,7 +264,7 @@ def pareto_problem_from_dict(data: Mapping, source: str = "<dict>") -> ParetoPro
 
 def load_pareto_problem(path) -> ParetoProblem:
     """Read and validate a Pareto problem file (TOML or the resolved ``.json``)."""
-    return pareto_problem_from_dict(_read(path), source=str(path))
+    return pareto_problem_from_dict(read_problem_file(path), source=str(path))
 
 
 # ------------------------------------------------------------------------------------------

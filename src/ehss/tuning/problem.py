@@ -672,8 +672,9 @@ def problem_from_dict(data: Mapping, source: str = "<dict>") -> TuningProblem:
     )  # fmt: skip
 
 
-def load_problem(path) -> TuningProblem:
-    """Read and validate a problem file: TOML, or the resolved ``.json`` of :func:`save_problem`."""
+def read_problem_file(path) -> dict:
+    """The raw table of a problem file (TOML, or strict JSON for ``.json``), or a ValueError
+    naming the file: the one reader of problem files (scalar and Pareto problems)."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -685,10 +686,14 @@ def load_problem(path) -> TuningProblem:
         raise ValueError(f"{path}: not UTF-8 text: {exc}") from None
     kind = "JSON" if path.suffix == ".json" else "TOML"
     try:
-        data = loads_strict(text) if kind == "JSON" else tomllib.loads(text)
+        return loads_strict(text) if kind == "JSON" else tomllib.loads(text)
     except ValueError as exc:  # TOMLDecodeError and JSONDecodeError are ValueErrors
         raise ValueError(f"{path}: not valid {kind}: {exc}") from None
-    return problem_from_dict(data, source=str(path))
+
+
+def load_problem(path) -> TuningProblem:
+    """Read and validate a problem file: TOML, or the resolved ``.json`` of :func:`save_problem`."""
+    return problem_from_dict(read_problem_file(path), source=str(Path(path)))
 
 
 def save_problem(problem: TuningProblem, path) -> Path:
