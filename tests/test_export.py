@@ -1,6 +1,6 @@
 """The exported C of every controller against the compiled law, and the translator's subset.
 
-The C is compiled here with the system compiler (docs/export.md, "Agreement"): it must
+The C is compiled here with the system compiler (docs/export.md, "Numbers"): it must
 match the numba law on 10,000 random measured states and along a recorded zero-order-hold
 run within 1e-12 relative (it is expected bit for bit); the float build's error is measured
 and printed.

@@ -140,3 +140,29 @@ def test_version_in_one_place():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert "version" not in project and "version" in project["dynamic"]
     assert version("ehss") == ehss.__version__
+
+
+DOC_REFERENCE = re.compile(r"docs/([a-z_]+\.md)(?:,?\s*(?:section\s*)?[\"']([^\"']+)[\"'])?")
+
+
+def test_code_points_to_docs_sections_that_exist():
+    """A comment's 'docs/X.md, "Section"' names a page and a heading that exist."""
+    headings = {
+        d.name: [h.lstrip("#").strip().lower() for h in d.read_text().splitlines()
+                 if h.startswith("#")]  # fmt: skip
+        for d in (ROOT / "docs").glob("*.md")
+    }
+    bad, seen = [], 0
+    for path in tracked_files():
+        if path.suffix != ".py" or path == Path(__file__).resolve():
+            continue
+        for k, line in enumerate(path.read_text().splitlines(), 1):
+            for m in DOC_REFERENCE.finditer(line):
+                seen += 1
+                doc, section = m.groups()
+                if doc not in headings:
+                    bad.append(f"{path.relative_to(ROOT)}:{k}: no docs/{doc}")
+                elif section and not any(section.lower() in h for h in headings[doc]):
+                    bad.append(f"{path.relative_to(ROOT)}:{k}: no section {section!r} in {doc}")
+    assert seen > 50, f"only {seen} references to docs found"
+    assert not bad, "\n".join(bad)

@@ -521,7 +521,7 @@ def _constraints(problem: TuningProblem, res, refine: int) -> list[dict]:
 
 def _bode(problem: TuningProblem) -> dict:
     """The valve-to-position Bode plot of the plant linearised at rest, and for a linear
-    law (PID) the closed loop r -> xi1 (docs/app.md, section 'Bode')."""
+    law (PID) the closed loop r -> xi1 (docs/app.md, "What the page holds")."""
     from ..analysis.frequency import pid_gains_of, pid_loop_response
     from ..analysis.linearize import equilibrium, jacobians
 

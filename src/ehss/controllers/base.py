@@ -119,7 +119,7 @@ class Controller:
     discontinuous: ClassVar[bool] = False
     #: The error-controlled method ``Integrator(method="auto")`` runs for this loop:
     #: "sdirk" (L-stable, the safe default) or "bdf" where the loop was measured to suit it
-    #: (well damped, no Hopf chattering: docs/numerics.md, "Which integrator").
+    #: (well damped, no Hopf chattering: docs/numerics.md, "Integrators").
     auto_method: ClassVar[str] = "sdirk"
     #: Settings an optimizer may tune beside the gains: name -> (slot in the vector,
     #: default search bounds, scale "linear" | "log", unit).

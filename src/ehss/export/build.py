@@ -10,7 +10,7 @@ from pathlib import Path
 __all__ = ["CFLAGS", "compiler", "compile_shared", "CompilerError"]
 
 # -ffp-contract=off: no fused multiply-add, which numba does not emit either, so every
-# operation rounds as the compiled law's does (docs/export.md, "Agreement").
+# operation rounds as the compiled law's does (docs/export.md, "Numbers").
 CFLAGS = ("-O2", "-std=c99", "-fPIC", "-ffp-contract=off", "-Wall", "-Wextra")
 
 

@@ -342,7 +342,7 @@ class Fluid:
                 high=ATMOSPHERE, high_open=True, unit="Pa")  # fmt: skip
 
     def effective_bulk_modulus(self, p):
-        """beta_e(p) [Pa] at gauge pressure p [Pa] (docs/plants.md, "Entrained air")."""
+        """beta_e(p) [Pa] at gauge pressure p [Pa] (docs/plants.md, "Equations")."""
         return _beta_eff(np.asarray(p, dtype=float), self.bulk_modulus, self.air_fraction,
                          self.polytropic_index, self.cavitation_pressure)  # fmt: skip
 
@@ -695,7 +695,7 @@ class ValveCylinder:
 @nb.njit(**LEAF, inline="always")
 def _beta_eff_scalar(p, beta, air, poly, p_cav):
     """Effective bulk modulus [Pa] at gauge pressure p [Pa] of oil with entrained air
-    (docs/plants.md, "Entrained air"): the air's volume fraction at p follows the
+    (docs/plants.md, "Equations"): the air's volume fraction at p follows the
     polytropic law; the mixture's compliance is the volume-weighted sum of the oil's and
     the air's (1 / (n p_abs))."""
     if air == 0.0:
