@@ -93,6 +93,7 @@ def test_parse_frequencies():
             parse_frequencies(bad)
 
 
+@pytest.mark.slow
 def test_nonlinear_loop_through_simulate_tracks_and_fails_at_force_limit():
     plant = plant_from_name("vibrator-ground")
     ctrl = controller_from_name("sliding-mode")
@@ -165,6 +166,7 @@ def test_stepped_sine_of_linear_pid_loop_matches_its_bode_curve():
     assert resp.bandwidth() == pytest.approx(bw_exact, rel=0.05)
 
 
+@pytest.mark.slow
 def test_registered_pid_small_signal_matches_linearised_loop():
     """The nonlinear loop (ehss.simulate) at 0.1 mm against T(j w) of the linearised loop."""
     from ehss.analysis.frequency import pid_gains_of

@@ -39,6 +39,7 @@ def _direct(problem, state: PageState, refine: int = 1):
                     integrator=problem.integrator, refine=refine)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_evaluate_is_ehss_simulate(engine):
     state = engine.initial_state().with_value("lam", 12.5).with_value("gamma_a", 3e-9)
     out = engine.evaluate(state)
@@ -110,6 +111,7 @@ def test_unstable_candidate_shows_the_failure_and_its_time(engine):
     assert math.isinf(out["metrics"]["Obj"])
 
 
+@pytest.mark.slow
 def test_band_is_the_batch_of_the_uncertainty_set():
     problem = load_problem(EXAMPLES / "robust.toml")
     e = Engine(problem)
@@ -178,6 +180,7 @@ def test_save_reload_same_gains_and_obj(engine, tmp_path):
     assert summary["cost_nominal"] == best["objective"]
 
 
+@pytest.mark.slow
 def test_save_another_controller_and_digital(engine, tmp_path):
     state = dataclasses.replace(engine.initial_state("pid").with_value("kp", 0.05),
                                 sample_period=1e-3)  # fmt: skip

@@ -6,6 +6,8 @@ import ast
 import shutil
 from pathlib import Path
 
+import pytest
+
 import ehss._numba_cache as nc
 
 ROOT = Path(nc.__file__).resolve().parent
@@ -48,6 +50,7 @@ def _imports(mod: str, path: Path, tree, modules: dict) -> set:
     return out
 
 
+@pytest.mark.slow
 def test_kernel_sources_are_the_import_closure_of_every_compiling_module():
     modules = {_module(p): p for p in ROOT.rglob("*.py")}
     trees = {m: ast.parse(p.read_text()) for m, p in modules.items()}
@@ -79,6 +82,7 @@ def test_a_new_kernel_module_is_a_kernel_source(tmp_path):
     assert after - before == {"kernels/extra.py", "io.py"}
 
 
+@pytest.mark.slow
 def test_source_hash_changes_with_a_kernel_source_and_only_then(tmp_path, monkeypatch):
     copy = tmp_path / "ehss"
     shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns("__pycache__"))

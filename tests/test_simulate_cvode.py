@@ -40,6 +40,7 @@ def cvode_objective(plant, controller, reference, rtol):
     return float(np.sum(e1[1:] ** 2 + u[1:] ** 2)), e1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("variant", "gains"),
     [("paper", (13.5585, 1e-10)), ("paper", (16.0, 1e-7)), ("certainty-equivalence", (9.0, 1e-9))],
