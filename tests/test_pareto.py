@@ -425,3 +425,27 @@ def test_objectives_aggregate_over_the_scenarios_each_its_own_way():
     # the default aggregate is the [uncertainty] table's (mean without one there)
     d["objective"]["objectives"] = [{"metric": "ise"}, {"metric": "iae"}]
     assert [s.label for s in pareto_problem_from_dict(d).objectives] == ["ise[mean]", "iae[mean]"]
+
+
+def test_command_line_pareto_bad_input_exits_2_and_writes_nothing(tmp_path):
+    """``ehss tune`` on a pareto problem with one objective, and ``ehss simulate --point``
+    without a pareto problem: one named error each, exit 2, no output folder."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "examples" / "pareto.toml").read_text()
+    one = text.replace('[[objective.objectives]]\nmetric = "total_variation_u"', "")
+    assert one != text
+    bad = tmp_path / "one.toml"
+    bad.write_text(one)
+    cases = [
+        (["tune", str(bad), "--out", str(tmp_path / "o1")], "objective"),
+        (["simulate", "--point", "2", "--out", str(tmp_path / "o2")], "--point"),
+    ]
+    for argv, needle in cases:
+        proc = subprocess.run([sys.executable, "-m", "ehss", *argv], capture_output=True,
+                              text=True)  # fmt: skip
+        assert proc.returncode == 2, proc.stderr
+        assert needle in proc.stderr and "Traceback" not in proc.stderr
+        assert not (tmp_path / argv[-1]).exists()
