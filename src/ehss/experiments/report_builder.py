@@ -94,7 +94,18 @@ def _timing_table(rep, provenance: dict) -> dict:
 
 
 def build_report(rep, produced: dict, provenance: dict):
-    """Write figures, tables, report.md and report.html into ``rep.out``; return html path."""
+    """Write figures, tables, report.md and report.html into ``rep.out``; return html path.
+
+    The ledger's rechecks (:func:`ledger.rechecks`) run here, after the experiments; their
+    wall time is a row of the timing table (not in the experiments' total)."""
+    checks = None
+    if any(REGISTRY[k].kind == "response" for k in produced):
+        checks = ledger.rechecks(rep, produced)
+        times = {k: v for k, v in provenance["wall_time_s"].items() if k != "total"}
+        times["ledger rechecks"] = round(checks["wall_time_s"], 2)
+        if "total" in provenance["wall_time_s"]:
+            times["total"] = provenance["wall_time_s"]["total"]
+        provenance = {**provenance, "wall_time_s": times}
     sections = [{
         "title": "What was run",
         "body": (
@@ -113,7 +124,7 @@ def build_report(rep, produced: dict, provenance: dict):
         if handler.kind in kinds_run:
             made = handler.section(rep, produced)
             sections += made if isinstance(made, list) else [made]
-    ledger_section = ledger.section(rep, produced)
+    ledger_section = ledger.section(rep, produced, checks)
     if ledger_section is not None:
         sections.append(ledger_section)
     sections.append({
