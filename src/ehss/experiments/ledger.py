@@ -692,6 +692,7 @@ def section(rep, produced: dict, checks: dict | None = None) -> dict | None:
                                   "steps per s", "peak |xi3|/P_d", "at the second setting"],
                        "rows": ends})  # fmt: skip
     cost = (checks or {}).get("wall_time_s")
+    write_verdicts(rep.out / "ledger" / "verdicts.json", verdicts, spec_variants)
     return {
         "title": "Ledger of the paper's claims, judged from these results",
         "body": (
@@ -719,3 +720,15 @@ def tally_sentence(variant: str, verdicts: list[Verdict]) -> str:
     if n[NOT_JUDGED]:
         text += f", {n[NOT_JUDGED]} not judged at the quick budget"
     return text
+
+
+def write_verdicts(path, verdicts: list[Verdict], variants) -> None:
+    """``ledger/verdicts.json``: every verdict (with its rechecks' outcomes) and the tally
+    per variant (what ``scripts/status_table.py`` reads)."""
+    from .common import _write_json
+
+    _write_json(path, {
+        "verdicts": [dataclasses.asdict(v) for v in verdicts],
+        "tally": {variant: tally([v for v in verdicts if v.variant == variant])
+                  for variant in variants if any(v.variant == variant for v in verdicts)},
+    })  # fmt: skip
