@@ -126,3 +126,115 @@ def test_table2_findings_follow_the_numbers():
     bumpy[1, 2] = 0.5
     text = _findings(Rep(), spec, on, {"landscape": {"paper": (lam, gam, bumpy)}})
     assert "does not fall monotonically" in text and "varies by at most 0.87" in text
+
+
+# ------------------------------------------------------------------ fragile verdicts
+
+
+def _flipping_recheck():
+    """A second setting under which ABC-BSC (paper)'s run on the sum of sines ends at the
+    pressure limit: claims (1) and (5), which read that run, would then hold only partly."""
+    failed = _m(success=False, ise=float("inf"), late=float("inf"), tv=float("inf"))
+    failed.update(message="load pressure |xi3| reached the supply/return difference P_d",
+                  failure_time_s=14.0, step_rate=1.2e5, peak_pressure_ratio=1.0)  # fmt: skip
+    return {"setting": "rtol 1e-08", "variant": None,
+            "responses": {"sum-of-sines:0.05": {"ABC-BSC (paper)": failed}}, "bound": {}}
+
+
+def test_a_verdict_that_changes_under_a_recheck_is_fragile_and_left_out_of_the_tally():
+    from ehss.experiments.ledger import FRAGILE, recheck_text, tally, tally_sentence
+
+    ev = _evidence()
+    ev["rechecks"] = [_flipping_recheck()]
+    verdicts = judge(ev, variants=("paper",))
+    v5 = next(v for v in verdicts if v.claim.startswith("(5)"))
+    assert v5.verdict == FRAGILE and v5.as_run == HOLDS
+    assert [o[:2] for o in v5.outcomes] == [("rtol 1e-08", PARTLY)]
+    # the report row shows both outcomes, side by side
+    text = recheck_text(v5)
+    assert "as run: **holds**" in text and "rtol 1e-08: **partly**" in text
+    assert "ISE inf vs BSC" in text and "ISE 0.0001 vs BSC" in v5.numbers
+    # counted neither as holding nor as failing
+    n = tally(verdicts)
+    assert (n[HOLDS], n[PARTLY], n[FAILS], n[FRAGILE]) == (7, 0, 0, 2)
+    assert tally_sentence("paper", verdicts) == (
+        "paper: 7 of 9 claims hold, 0 partly, 0 do not, 2 fragile (counted in neither)"
+    )
+    assert next(v for v in verdicts if v.claim.startswith("(1)")).verdict == FRAGILE
+    # a claim that reads other runs keeps its verdict and lists the recheck
+    v3 = next(v for v in verdicts if v.claim.startswith("(3)"))
+    assert v3.verdict == HOLDS and "same verdict under: rtol 1e-08" in recheck_text(v3)
+    # a claim whose evidence no recheck repeats is not listed beside it
+    v8 = next(v for v in verdicts if v.claim.startswith("(8)"))
+    assert v8.verdict == HOLDS and v8.outcomes == () and recheck_text(v8) == "-"
+
+
+def test_a_recheck_of_one_variant_leaves_the_other_alone():
+    from ehss.experiments.ledger import FRAGILE
+
+    ev = _evidence()
+    for ref in ev["responses"]:
+        ev["responses"][ref]["ABC-BSC (CE)"] = ev["responses"][ref]["ABC-BSC (paper)"]
+    flip = _flipping_recheck()
+    flip["variant"] = "certainty-equivalence"
+    flip["responses"] = {"sum-of-sines:0.05": {"ABC-BSC (CE)": flip["responses"][
+        "sum-of-sines:0.05"]["ABC-BSC (paper)"]}}  # fmt: skip
+    ev["rechecks"] = [flip]
+    got = {(v.claim[:3], v.variant): v.verdict for v in judge(ev)}
+    assert got["(5)", "certainty-equivalence"] == FRAGILE
+    assert got["(5)", "paper"] == HOLDS
+
+
+def test_a_bound_that_a_recheck_breaks_is_fragile():
+    from ehss.experiments.ledger import FRAGILE
+
+    ev = _evidence()
+    ev["rechecks"] = [{"setting": "gains of run 3", "variant": "paper", "responses": {},
+                       "bound": {"paper": {"max_late": 1.0, "bound": 2e-4}}}]  # fmt: skip
+    assert _verdicts(ev)["(7)"] == FRAGILE
+
+
+# ------------------------------------------------------------------ degenerate evidence
+
+
+def test_degenerate_evidence_is_not_judged_and_says_why():
+    from ehss.experiments.ledger import NOT_JUDGED, tally
+
+    ev = _evidence()
+    for runs in ev["responses"].values():
+        for m in runs.values():
+            m["late_max_abs_e1"] = None
+    ev["late_window"] = (10.0, 2.0)
+    ev["bound"]["paper"]["max_late"] = None
+    ev["robustness"]["step:0.2"]["ABC-BSC (paper)"].update(q95_late=None, nominal_late=None)
+    ev["varying"]["m(t)"]["ABC-BSC (paper)"].update(late_max_abs_e1=None, nominal_late=None)
+    ev["table2"]["paper"]["budget"] = (2, 6, 2)
+    verdicts = judge(ev, variants=("paper",))
+    got = {v.claim[:3]: v for v in verdicts}
+    assert {k for k, v in got.items() if v.verdict == NOT_JUDGED} == {
+        "(2)", "(4)", "(6)", "(7)", "(8)", "(9)"}  # fmt: skip
+    assert "end at t = 2 s, before the late window t > 10 s" in got["(2)"].numbers
+    assert "2 runs of colony 6, 2 cycles, not the paper's 8 of colony 50" in got["(6)"].numbers
+    assert tally(verdicts)[HOLDS] == 3  # (1), (3), (5): measured over the whole run
+
+
+def test_a_failed_deciding_run_says_how_it_ended_and_how_the_tighter_setting_ends():
+    from ehss.experiments.ledger import run_ends
+
+    ev = _evidence()
+    sos = ev["responses"]["sum-of-sines:0.05"]
+    sos["ABC-BSC (paper)"] = _flipping_recheck()["responses"]["sum-of-sines:0.05"][
+        "ABC-BSC (paper)"]  # fmt: skip
+    sos["SMC"].update(message="state or valve current became non-finite (NaN or inf): the "
+                      "loop diverged", failure_time_s=3.0, step_rate=1e4,
+                      peak_pressure_ratio=0.5)  # fmt: skip
+    tight = {"setting": "rtol 1e-08 (the figures' 1e-07)", "reference": "sum-of-sines:0.05",
+             "label": "ABC-BSC (paper)", "success": True}  # fmt: skip
+    rows = {(r[0], r[1]): r for r in run_ends(ev, {"runs": [tight]})}
+    end = rows["sum-of-sines:0.05", "ABC-BSC (paper)"]
+    assert end[2].startswith("load pressure") and end[3] == "14"
+    assert end[4] == "1.2e+05 (chattering)" and end[6] == "runs to the end"
+    assert rows["sum-of-sines:0.05", "SMC"][6] == "not rerun (a fixed-step digital loop)"
+    tight.update(success=False, message=sos["ABC-BSC (paper)"]["message"], failure_time_s=13.5)
+    again = run_ends(ev, {"runs": [tight]})
+    assert next(r for r in again if r[1] == "ABC-BSC (paper)")[6] == "the same end at t = 13.5 s"

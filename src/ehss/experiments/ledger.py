@@ -68,6 +68,8 @@ def _tally(checks: list[bool]) -> str:
 
 
 def _f(v, d=3) -> str:
+    if v is None:
+        return "-"
     return "inf" if v == float("inf") else f"{v:.{d}g}"
 
 
@@ -637,24 +639,25 @@ def run_ends(ev: dict, checks: dict) -> list[list[str]]:
         for label, m in runs.items():
             if m["success"] or label not in (*RECHECKED, "SMC"):
                 continue
-            chatter = " (chattering)" if m["step_rate"] > CHATTER_STEP_RATE else ""
+            rate, msg = m.get("step_rate", float("nan")), m.get("message", "failed")
+            chatter = " (chattering)" if rate > CHATTER_STEP_RATE else ""
             t = tight.get((ref, label))
             if t is None:
                 again = "not rerun (a fixed-step digital loop)" if label == "SMC" else "not rerun"
             elif t["success"]:
                 again = "runs to the end"
             else:
-                again = ("the same end" if t["message"] == m["message"] else t["message"]) + (
+                again = ("the same end" if t["message"] == msg else t["message"]) + (
                     f" at t = {_f(t['failure_time_s'], 4)} s"
                 )
             rows.append(
                 [
                     ref,
                     label,
-                    m["message"],
-                    _f(m["failure_time_s"], 4),
-                    _f(m["step_rate"]) + chatter,
-                    _f(m["peak_pressure_ratio"], 8),
+                    msg,
+                    _f(m.get("failure_time_s"), 4),
+                    _f(rate) + chatter,
+                    _f(m.get("peak_pressure_ratio"), 8),
                     again,
                 ]
             )
