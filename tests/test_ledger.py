@@ -137,8 +137,12 @@ def _flipping_recheck():
     failed = _m(success=False, ise=float("inf"), late=float("inf"), tv=float("inf"))
     failed.update(message="load pressure |xi3| reached the supply/return difference P_d",
                   failure_time_s=14.0, step_rate=1.2e5, peak_pressure_ratio=1.0)  # fmt: skip
-    return {"setting": "rtol 1e-08", "variant": None,
-            "responses": {"sum-of-sines:0.05": {"ABC-BSC (paper)": failed}}, "bound": {}}
+    return {
+        "setting": "rtol 1e-08",
+        "variant": None,
+        "responses": {"sum-of-sines:0.05": {"ABC-BSC (paper)": failed}},
+        "bound": {},
+    }
 
 
 def test_a_verdict_that_changes_under_a_recheck_is_fragile_and_left_out_of_the_tally():
@@ -238,3 +242,80 @@ def test_a_failed_deciding_run_says_how_it_ended_and_how_the_tighter_setting_end
     tight.update(success=False, message=sos["ABC-BSC (paper)"]["message"], failure_time_s=13.5)
     again = run_ends(ev, {"runs": [tight]})
     assert next(r for r in again if r[1] == "ABC-BSC (paper)")[6] == "the same end at t = 13.5 s"
+
+
+# ------------------------------------------------------------------ a quick reproduction
+
+# The experiments the ledger reads, at less than the quick budget (the late window t > 10 s
+# is empty at either horizon).
+SMALL = {"all": {"t_final": 0.5, "n_runs": 2, "colony_size": 4, "max_cycles": 1,
+                 "tuning_max_steps": 3000, "n_scenarios": 4}}  # fmt: skip
+LEDGER_KEYS = ("table2", "fig5", "fig7", "fig9", "fig10", "robustness")
+
+
+@pytest.fixture(scope="module")
+def quick_out(tmp_path_factory):
+    from ehss.experiments import reproduce
+
+    out = tmp_path_factory.mktemp("quick")
+    reproduce(LEDGER_KEYS, out=out, quick=True, config=SMALL)
+    return out
+
+
+def test_the_quick_reproduction_judges_nothing_from_degenerate_evidence(quick_out):
+    import json
+
+    from ehss.experiments.ledger import FRAGILE, NOT_JUDGED
+
+    saved = json.loads((quick_out / "ledger" / "verdicts.json").read_text())
+    got = {(v["claim"][:3], v["variant"]): v for v in saved["verdicts"]}
+    assert len(got) == 18
+    for claim in ("(2)", "(4)", "(6)", "(7)", "(8)", "(9)"):
+        for variant in ("paper", "certainty-equivalence"):
+            v = got[claim, variant]
+            assert v["verdict"] == NOT_JUDGED, (claim, variant, v)
+            why = "Table 2 ran 2 runs of colony 4, 1 cycles" if claim == "(6)" else (
+                "the runs end at t = 0.5 s, before the late window t > 10 s")  # fmt: skip
+            assert why in v["numbers"]
+    for claim in ("(1)", "(3)", "(5)"):
+        for variant in ("paper", "certainty-equivalence"):
+            assert got[claim, variant]["verdict"] in (HOLDS, PARTLY, FAILS, FRAGILE)
+            assert got[claim, variant]["outcomes"], "the rechecks read the responses"
+    for variant, n in saved["tally"].items():
+        assert n[NOT_JUDGED] == 6 and sum(n.values()) == 9, variant
+    text = (quick_out / "report.md").read_text()
+    assert "| not judged at the quick budget | the runs end at t = 0.5 s" in text
+    assert "late max\\|e1\\| 0 vs 0 m" not in text and "max \\|\\|e\\|\\|^2 inf" not in text
+    assert "| ledger rechecks |" in text
+    checks = json.loads((quick_out / "ledger" / "rechecks.json").read_text())
+    settings = {r["setting"] for r in checks["runs"]}
+    assert any(s.startswith("rtol 1e-08") for s in settings)
+    assert any(s.startswith("the gains of Table 2 run") for s in settings)
+    assert all(r["budget"] <= 5_000_000 for r in checks["runs"])
+
+
+def test_status_table_prints_the_readme_rows_of_a_reproduction(quick_out, capsys):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).parent.parent / "scripts" / "status_table.py"
+    spec = importlib.util.spec_from_file_location("status_table", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main([str(quick_out)]) == 0
+    out, err = capsys.readouterr()
+    rows = [r for r in out.splitlines() if r.startswith("| ") and not r.startswith("| result")]
+    s = json.loads((quick_out / "table2" / "paper" / "summary.json").read_text())
+    table2 = next(r for r in rows if r.startswith("| Table 2, paper reading"))
+    assert f"{s['best']['objective']:.6f} at lambda" in table2 and "(colony 4, 1 cycles)" in table2
+    rob = json.loads((quick_out / "robustness" / "robustness.json").read_text())
+    rate = rob["evidence"]["robustness"]["step:0.2"]["SMC"]["failure_rate"]
+    assert f"SMC {100 * rate:.1f} %" in next(r for r in rows if "Latin-hypercube" in r)
+    ledger_row = next(r for r in rows if r.startswith("| Claims ledger"))
+    assert "6 not judged at the quick budget" in ledger_row
+    prov = json.loads((quick_out / "provenance.json").read_text())
+    wall = next(r for r in rows if r.startswith("| Wall time"))
+    assert f"{prov['wall_time_s']['total']:.0f} s" in wall and "at the quick budget" in wall
+    assert "no beyond results" in err  # beyond was not run: its row is left out
+    assert mod.main([str(quick_out / "nothing")]) == 2
