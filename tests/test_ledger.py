@@ -236,12 +236,16 @@ def test_a_failed_deciding_run_says_how_it_ended_and_how_the_tighter_setting_end
              "label": "ABC-BSC (paper)", "success": True}  # fmt: skip
     rows = {(r[0], r[1]): r for r in run_ends(ev, {"runs": [tight]})}
     end = rows["sum-of-sines:0.05", "ABC-BSC (paper)"]
-    assert end[2].startswith("load pressure") and end[3] == "14"
-    assert end[4] == "1.2e+05 (chattering)" and end[6] == "runs to the end"
-    assert rows["sum-of-sines:0.05", "SMC"][6] == "not rerun (a fixed-step digital loop)"
-    tight.update(success=False, message=sos["ABC-BSC (paper)"]["message"], failure_time_s=13.5)
+    assert end[2] == "as reproduced" and end[3].startswith("load pressure") and end[4] == "14"
+    assert end[5] == "1.2e+05 (chattering)" and end[7] == "runs to the end"
+    assert rows["sum-of-sines:0.05", "SMC"][7] == "not rerun (a fixed-step digital loop)"
+    tight.update(success=False, message=sos["ABC-BSC (paper)"]["message"], failure_time_s=13.5,
+                 step_rate=1e5, peak_pressure_ratio=1.0)  # fmt: skip
     again = run_ends(ev, {"runs": [tight]})
-    assert next(r for r in again if r[1] == "ABC-BSC (paper)")[6] == "the same end at t = 13.5 s"
+    mine = [r for r in again if r[1] == "ABC-BSC (paper)"]
+    assert mine[0][7] == "the same end at t = 13.5 s"
+    # the failed recheck is a row of its own
+    assert mine[1][2] == "rtol 1e-08 (the figures' 1e-07)" and mine[1][4] == "13.5"
 
 
 # ------------------------------------------------------------------ a quick reproduction

@@ -8,8 +8,10 @@ so a different result flips the verdict (tests/test_ledger.py does exactly that)
 Evidence (all optional; built by :func:`evidence_from` from a reproduction)::
 
     responses:  {reference: {label: {"success", "ise", "late_max_abs_e1",
-                 "total_variation_u", "oscillations", "objective"}}}
-    table2:     {variant: {"spread_rel", "lam", "gamma_a", "objective"}}
+                 "total_variation_u", "oscillations", "objective", and how the run ended:
+                 "message", "failure_time_s", "steps", "step_rate", "peak_pressure_ratio"}}}
+    table2:     {variant: {"spread_rel", "lam", "gamma_a", "objective",
+                 "budget": (runs, colony, cycles)}}
     bound:      {variant: {"max_late": ||e||^2 for t > 10 s, "bound": the Theorem's}}
     robustness: {reference: {label: {"failure_rate", "q95_objective", "nominal_objective",
                  "q95_late", "nominal_late"}}}
@@ -21,7 +23,7 @@ the claims that read it are *not judged*, as is a Table 2 run at less than the p
 budget. ``rechecks`` are the deciding runs repeated under a second numerical setting and at
 neighbouring gains of the flat valley (:func:`rechecks`); a claim whose verdict changes
 under one of them is *fragile* and counts neither as holding nor as failing
-(docs/interpretations.md, section 7).
+(docs/numerics.md, section 'Chattering').
 
 Labels: ``ABC-BSC (paper)`` / ``ABC-BSC (CE)`` (per variant), ``BSC``, ``SMC``.
 """
@@ -201,7 +203,7 @@ def table2_agreement(ev, variant):
     criterion = ("spread of Obj < 1e-3 relative (agreement); lambda within 0.01, gamma_a "
                  "within 1e-11 and Obj within 1 % of the paper's (location)")  # fmt: skip
     budget = t.get("budget")
-    if budget is not None and tuple(budget) < TABLE2_BUDGET:
+    if budget is not None and any(b < p for b, p in zip(budget, TABLE2_BUDGET, strict=True)):
         return Verdict(claim, variant, criterion, NOT_JUDGED,
                        f"Table 2 ran {budget[0]} runs of colony {budget[1]}, {budget[2]} cycles, "
                        f"not the paper's {TABLE2_BUDGET[0]} of colony {TABLE2_BUDGET[1]}, "
@@ -472,7 +474,7 @@ def _unmeasured_late(rep, spec, part: dict) -> dict:
 # The second numerical setting of the deciding runs: the figure runs' Integrator at a 10x
 # tighter rtol (1e-8). At 1e-9 the paper variant's chattering run on the sum of sines
 # takes more than 6 million SDIRK steps; BDF, the other method at hand, ends it in step-size
-# underflow at t = 5.2 s (docs/numerics.md, section 'Step control').
+# underflow at t = 5.2 s (measured; docs/numerics.md, section 'Chattering').
 RECHECK_RTOL_FACTOR = 0.1
 # Neighbouring gains per variant inside the flat valley: this many other Table 2 runs (the
 # nearest and the farthest from the best in (lambda, log gamma_a), scaled to the box).
@@ -628,10 +630,18 @@ def rechecks(rep, produced: dict) -> dict:
     return result
 
 
+def _end_row(ref: str, label: str, run: str, m: dict, again: str) -> list[str]:
+    rate, msg = m.get("step_rate", float("nan")), m.get("message", "failed")
+    chatter = " (chattering)" if rate > CHATTER_STEP_RATE else ""
+    return [ref, label, run, msg, _f(m.get("failure_time_s"), 4), _f(rate) + chatter,
+            _f(m.get("peak_pressure_ratio"), 8), again]  # fmt: skip
+
+
 def run_ends(ev: dict, checks: dict) -> list[list[str]]:
-    """Rows of the failed deciding runs: how each ended (pressure limit, step-size
-    underflow, ...), when, its step rate (chattering above :data:`CHATTER_STEP_RATE`), its
-    peak |xi3|/P_d, and how the second setting's rerun ended."""
+    """Rows of the failed deciding runs, as reproduced and in the rechecks: how each ended
+    (pressure limit, step-size underflow, ...), when, its step rate (chattering above
+    :data:`CHATTER_STEP_RATE`), its peak |xi3|/P_d, and how the second setting's rerun of
+    a reproduced run ended. A recheck past its step budget is not listed (no outcome)."""
     tight = {(r["reference"], r["label"]): r for r in checks.get("runs", [])
              if r["setting"].startswith("rtol")}  # fmt: skip
     rows = []
@@ -639,28 +649,19 @@ def run_ends(ev: dict, checks: dict) -> list[list[str]]:
         for label, m in runs.items():
             if m["success"] or label not in (*RECHECKED, "SMC"):
                 continue
-            rate, msg = m.get("step_rate", float("nan")), m.get("message", "failed")
-            chatter = " (chattering)" if rate > CHATTER_STEP_RATE else ""
             t = tight.get((ref, label))
             if t is None:
                 again = "not rerun (a fixed-step digital loop)" if label == "SMC" else "not rerun"
             elif t["success"]:
                 again = "runs to the end"
             else:
-                again = ("the same end" if t["message"] == msg else t["message"]) + (
-                    f" at t = {_f(t['failure_time_s'], 4)} s"
-                )
-            rows.append(
-                [
-                    ref,
-                    label,
-                    msg,
-                    _f(m.get("failure_time_s"), 4),
-                    _f(rate) + chatter,
-                    _f(m.get("peak_pressure_ratio"), 8),
-                    again,
-                ]
-            )
+                same = t["message"] == m.get("message")
+                again = ("the same end" if same else t["message"]) + (
+                    f" at t = {_f(t['failure_time_s'], 4)} s")  # fmt: skip
+            rows.append(_end_row(ref, label, "as reproduced", m, again))
+    for r in checks.get("runs", []):
+        if not r["success"] and not r["message"].startswith("step budget"):
+            rows.append(_end_row(r["reference"], r["label"], r["setting"], r, "-"))
     return rows
 
 
@@ -691,7 +692,7 @@ def section(rep, produced: dict, checks: dict | None = None) -> dict | None:
     ends = run_ends(ev, checks or {})
     if ends:
         tables.append({"caption": "Failed deciding runs: how each ended",
-                       "header": ["reference", "controller", "end", "at t [s]",
+                       "header": ["reference", "controller", "run", "end", "at t [s]",
                                   "steps per s", "peak |xi3|/P_d", "at the second setting"],
                        "rows": ends})  # fmt: skip
     cost = (checks or {}).get("wall_time_s")
