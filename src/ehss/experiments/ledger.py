@@ -334,8 +334,8 @@ def recheck_text(v: Verdict) -> str:
         return "-" if v.verdict != NOT_JUDGED else "not rechecked"
     if v.verdict != FRAGILE:
         return "same verdict under: " + "; ".join(o[0] for o in v.outcomes)
-    side = " | ".join(f"{s}: **{o}** ({n})" for s, o, n in v.outcomes)
-    return f"as run: **{v.as_run}** | {side}"
+    side = " — ".join(f"{s}: **{o}** ({n})" for s, o, n in v.outcomes)
+    return f"as run: **{v.as_run}** — {side}"
 
 
 def judge(evidence: dict, variants=("paper", "certainty-equivalence")) -> list[Verdict]:
