@@ -126,3 +126,200 @@ def test_table2_findings_follow_the_numbers():
     bumpy[1, 2] = 0.5
     text = _findings(Rep(), spec, on, {"landscape": {"paper": (lam, gam, bumpy)}})
     assert "does not fall monotonically" in text and "varies by at most 0.87" in text
+
+
+# ------------------------------------------------------------------ fragile verdicts
+
+
+def _flipping_recheck():
+    """A second setting under which ABC-BSC (paper)'s run on the sum of sines ends at the
+    pressure limit: claims (1) and (5), which read that run, would then hold only partly."""
+    failed = _m(success=False, ise=float("inf"), late=float("inf"), tv=float("inf"))
+    failed.update(message="load pressure |xi3| reached the supply/return difference P_d",
+                  failure_time_s=14.0, step_rate=1.2e5, peak_pressure_ratio=1.0)  # fmt: skip
+    return {
+        "setting": "rtol 1e-08",
+        "variant": None,
+        "responses": {"sum-of-sines:0.05": {"ABC-BSC (paper)": failed}},
+        "bound": {},
+    }
+
+
+def test_a_verdict_that_changes_under_a_recheck_is_fragile_and_left_out_of_the_tally():
+    from ehss.experiments.ledger import FRAGILE, recheck_text, tally, tally_sentence
+
+    ev = _evidence()
+    ev["rechecks"] = [_flipping_recheck()]
+    verdicts = judge(ev, variants=("paper",))
+    v5 = next(v for v in verdicts if v.claim.startswith("(5)"))
+    assert v5.verdict == FRAGILE and v5.as_run == HOLDS
+    assert [o[:2] for o in v5.outcomes] == [("rtol 1e-08", PARTLY)]
+    # the report row shows both outcomes, side by side
+    text = recheck_text(v5)
+    assert "as run: **holds**" in text and "rtol 1e-08: **partly**" in text
+    assert "ISE inf vs BSC" in text and "ISE 0.0001 vs BSC" in v5.numbers
+    # counted neither as holding nor as failing
+    n = tally(verdicts)
+    assert (n[HOLDS], n[PARTLY], n[FAILS], n[FRAGILE]) == (7, 0, 0, 2)
+    assert tally_sentence("paper", verdicts) == (
+        "paper: 7 of 9 claims hold, 0 partly, 0 do not, 2 fragile (counted in neither)"
+    )
+    assert next(v for v in verdicts if v.claim.startswith("(1)")).verdict == FRAGILE
+    # a claim that reads other runs keeps its verdict and lists the recheck
+    v3 = next(v for v in verdicts if v.claim.startswith("(3)"))
+    assert v3.verdict == HOLDS and "same verdict under: rtol 1e-08" in recheck_text(v3)
+    # a claim whose evidence no recheck repeats is not listed beside it
+    v8 = next(v for v in verdicts if v.claim.startswith("(8)"))
+    assert v8.verdict == HOLDS and v8.outcomes == () and recheck_text(v8) == "-"
+
+
+def test_a_recheck_of_one_variant_leaves_the_other_alone():
+    from ehss.experiments.ledger import FRAGILE
+
+    ev = _evidence()
+    for ref in ev["responses"]:
+        ev["responses"][ref]["ABC-BSC (CE)"] = ev["responses"][ref]["ABC-BSC (paper)"]
+    flip = _flipping_recheck()
+    flip["variant"] = "certainty-equivalence"
+    flip["responses"] = {"sum-of-sines:0.05": {"ABC-BSC (CE)": flip["responses"][
+        "sum-of-sines:0.05"]["ABC-BSC (paper)"]}}  # fmt: skip
+    ev["rechecks"] = [flip]
+    got = {(v.claim[:3], v.variant): v.verdict for v in judge(ev)}
+    assert got["(5)", "certainty-equivalence"] == FRAGILE
+    assert got["(5)", "paper"] == HOLDS
+
+
+def test_a_bound_that_a_recheck_breaks_is_fragile():
+    from ehss.experiments.ledger import FRAGILE
+
+    ev = _evidence()
+    ev["rechecks"] = [{"setting": "gains of run 3", "variant": "paper", "responses": {},
+                       "bound": {"paper": {"max_late": 1.0, "bound": 2e-4}}}]  # fmt: skip
+    assert _verdicts(ev)["(7)"] == FRAGILE
+
+
+# ------------------------------------------------------------------ degenerate evidence
+
+
+def test_degenerate_evidence_is_not_judged_and_says_why():
+    from ehss.experiments.ledger import NOT_JUDGED, tally
+
+    ev = _evidence()
+    for runs in ev["responses"].values():
+        for m in runs.values():
+            m["late_max_abs_e1"] = None
+    ev["late_window"] = (10.0, 2.0)
+    ev["bound"]["paper"]["max_late"] = None
+    ev["robustness"]["step:0.2"]["ABC-BSC (paper)"].update(q95_late=None, nominal_late=None)
+    ev["varying"]["m(t)"]["ABC-BSC (paper)"].update(late_max_abs_e1=None, nominal_late=None)
+    ev["table2"]["paper"]["budget"] = (2, 6, 2)
+    verdicts = judge(ev, variants=("paper",))
+    got = {v.claim[:3]: v for v in verdicts}
+    assert {k for k, v in got.items() if v.verdict == NOT_JUDGED} == {
+        "(2)", "(4)", "(6)", "(7)", "(8)", "(9)"}  # fmt: skip
+    assert "end at t = 2 s, before the late window t > 10 s" in got["(2)"].numbers
+    assert "2 runs of colony 6, 2 cycles, not the paper's 8 of colony 50" in got["(6)"].numbers
+    assert tally(verdicts)[HOLDS] == 3  # (1), (3), (5): measured over the whole run
+
+
+def test_a_failed_deciding_run_says_how_it_ended_and_how_the_tighter_setting_ends():
+    from ehss.experiments.ledger import run_ends
+
+    ev = _evidence()
+    sos = ev["responses"]["sum-of-sines:0.05"]
+    sos["ABC-BSC (paper)"] = _flipping_recheck()["responses"]["sum-of-sines:0.05"][
+        "ABC-BSC (paper)"]  # fmt: skip
+    sos["SMC"].update(message="state or valve current became non-finite (NaN or inf): the "
+                      "loop diverged", failure_time_s=3.0, step_rate=1e4,
+                      peak_pressure_ratio=0.5)  # fmt: skip
+    tight = {"setting": "rtol 1e-08 (the figures' 1e-07)", "reference": "sum-of-sines:0.05",
+             "label": "ABC-BSC (paper)", "success": True}  # fmt: skip
+    rows = {(r[0], r[1]): r for r in run_ends(ev, {"runs": [tight]})}
+    end = rows["sum-of-sines:0.05", "ABC-BSC (paper)"]
+    assert end[2] == "as reproduced" and end[3].startswith("load pressure") and end[4] == "14"
+    assert end[5] == "1.2e+05 (chattering)" and end[7] == "runs to the end"
+    assert rows["sum-of-sines:0.05", "SMC"][7] == "not rerun (a fixed-step digital loop)"
+    tight.update(success=False, message=sos["ABC-BSC (paper)"]["message"], failure_time_s=13.5,
+                 step_rate=1e5, peak_pressure_ratio=1.0)  # fmt: skip
+    again = run_ends(ev, {"runs": [tight]})
+    mine = [r for r in again if r[1] == "ABC-BSC (paper)"]
+    assert mine[0][7] == "the same end at t = 13.5 s"
+    # the failed recheck is a row of its own
+    assert mine[1][2] == "rtol 1e-08 (the figures' 1e-07)" and mine[1][4] == "13.5"
+
+
+# ------------------------------------------------------------------ a quick reproduction
+
+# The experiments the ledger reads, at less than the quick budget (the late window t > 10 s
+# is empty at either horizon).
+SMALL = {"all": {"t_final": 0.5, "n_runs": 2, "colony_size": 4, "max_cycles": 1,
+                 "tuning_max_steps": 3000, "n_scenarios": 4}}  # fmt: skip
+LEDGER_KEYS = ("table2", "fig5", "fig7", "fig9", "fig10", "robustness")
+
+
+@pytest.fixture(scope="module")
+def quick_out(tmp_path_factory):
+    from ehss.experiments import reproduce
+
+    out = tmp_path_factory.mktemp("quick")
+    reproduce(LEDGER_KEYS, out=out, quick=True, config=SMALL)
+    return out
+
+
+def test_the_quick_reproduction_judges_nothing_from_degenerate_evidence(quick_out):
+    import json
+
+    from ehss.experiments.ledger import FRAGILE, NOT_JUDGED
+
+    saved = json.loads((quick_out / "ledger" / "verdicts.json").read_text())
+    got = {(v["claim"][:3], v["variant"]): v for v in saved["verdicts"]}
+    assert len(got) == 18
+    for claim in ("(2)", "(4)", "(6)", "(7)", "(8)", "(9)"):
+        for variant in ("paper", "certainty-equivalence"):
+            v = got[claim, variant]
+            assert v["verdict"] == NOT_JUDGED, (claim, variant, v)
+            why = "Table 2 ran 2 runs of colony 4, 1 cycles" if claim == "(6)" else (
+                "the runs end at t = 0.5 s, before the late window t > 10 s")  # fmt: skip
+            assert why in v["numbers"]
+    for claim in ("(1)", "(3)", "(5)"):
+        for variant in ("paper", "certainty-equivalence"):
+            assert got[claim, variant]["verdict"] in (HOLDS, PARTLY, FAILS, FRAGILE)
+            assert got[claim, variant]["outcomes"], "the rechecks read the responses"
+    for variant, n in saved["tally"].items():
+        assert n[NOT_JUDGED] == 6 and sum(n.values()) == 9, variant
+    text = (quick_out / "report.md").read_text()
+    assert "| not judged at the quick budget | the runs end at t = 0.5 s" in text
+    assert "late max\\|e1\\| 0 vs 0 m" not in text and "max \\|\\|e\\|\\|^2 inf" not in text
+    assert "| ledger rechecks |" in text
+    checks = json.loads((quick_out / "ledger" / "rechecks.json").read_text())
+    settings = {r["setting"] for r in checks["runs"]}
+    assert any(s.startswith("rtol 1e-08") for s in settings)
+    assert any(s.startswith("the gains of Table 2 run") for s in settings)
+    assert all(r["budget"] <= 5_000_000 for r in checks["runs"])
+
+
+def test_status_table_prints_the_readme_rows_of_a_reproduction(quick_out, capsys):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).parent.parent / "scripts" / "status_table.py"
+    spec = importlib.util.spec_from_file_location("status_table", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main([str(quick_out)]) == 0
+    out, err = capsys.readouterr()
+    rows = [r for r in out.splitlines() if r.startswith("| ") and not r.startswith("| result")]
+    s = json.loads((quick_out / "table2" / "paper" / "summary.json").read_text())
+    table2 = next(r for r in rows if r.startswith("| Table 2, paper reading"))
+    assert f"{s['best']['objective']:.6f} at lambda" in table2 and "(colony 4, 1 cycles)" in table2
+    rob = json.loads((quick_out / "robustness" / "robustness.json").read_text())
+    rate = rob["evidence"]["robustness"]["step:0.2"]["SMC"]["failure_rate"]
+    assert f"SMC {100 * rate:.1f} %" in next(r for r in rows if "Latin-hypercube" in r)
+    ledger_row = next(r for r in rows if r.startswith("| Claims ledger"))
+    assert "6 not judged at the quick budget" in ledger_row
+    prov = json.loads((quick_out / "provenance.json").read_text())
+    wall = next(r for r in rows if r.startswith("| Wall time"))
+    assert f"{prov['wall_time_s']['total']:.0f} s" in wall and "at the quick budget" in wall
+    assert "no beyond results" in err  # beyond was not run: its row is left out
+    assert mod.main([str(quick_out / "nothing")]) == 2
