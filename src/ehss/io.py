@@ -9,7 +9,8 @@ half a file. Every JSON file the package reads goes through :func:`read_json_str
 :func:`loads_strict`), which refuses ``NaN`` and ``Infinity``.
 :class:`OutputSet` does the same for a group of files that belong together (a simulation
 folder): all are written to temporaries first and renamed only when every one succeeded,
-the summary last.
+the summary last. :class:`OutputLock` lets one command at a time write into a folder, and
+:func:`refuse_symlinks` keeps a write inside it.
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ __all__ = [
     "write_json_atomic",
     "atomic_path",
     "OutputSet",
+    "OutputLock",
+    "check_out_dir",
+    "refuse_symlinks",
 ]
 
 
@@ -220,3 +224,82 @@ def check_out_dir(path, option: str = "--out") -> Path:
             f"{option} {str(out)!r} is not writable (no write access to {str(probe)!r})"
         )
     return out
+
+
+def refuse_symlinks(folder, names, option: str = "--out") -> None:
+    """Refuse to write ``folder/name`` for any of ``names`` that is a symbolic link, or whose
+    real path lies outside ``folder``: a planted link would make the rename or the write land
+    outside the output folder."""
+    folder = Path(folder)
+    real = os.path.realpath(folder)
+    for name in names:
+        p = folder / name
+        inside = os.path.realpath(p).startswith(real.rstrip(os.sep) + os.sep)
+        if p.is_symlink() or not inside:
+            raise ValueError(
+                f"{option} {str(folder)!r}: {str(p)!r} is a symbolic link (or leads outside "
+                "the folder); ehss does not write through it: remove it or use another "
+                f"{option}"
+            )
+
+
+class OutputLock:
+    """``<out>/.ehss-<command>.lock`` holding the pid: one such command per folder at a time.
+
+    A lock whose pid is no longer running is taken over (the process was killed).
+    """
+
+    NAME = ".ehss-reproduce.lock"
+
+    def __init__(self, out, command: str = "reproduce"):
+        self.command = command
+        self.path = Path(out) / (self.NAME if command == "reproduce" else f".ehss-{command}.lock")
+        self._held = False
+
+    def __enter__(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                pid = self._owner()
+                if pid is not None and not _pid_alive(pid):
+                    import sys
+
+                    print(f"removing stale lock {self.path} (pid {pid} is not running)",
+                          file=sys.stderr)  # fmt: skip
+                    self.path.unlink(missing_ok=True)
+                    continue
+                raise ValueError(
+                    f"--out {str(self.path.parent)!r} is in use by another ehss {self.command} "
+                    f"(pid {pid if pid is not None else 'unknown'}, lock file "
+                    f"{str(self.path)!r}); wait for it, use another --out, or delete the lock "
+                    "file if that process is gone"
+                ) from None
+            with os.fdopen(fd, "w") as fh:
+                fh.write(f"{os.getpid()}\n")
+            self._held = True
+            return self
+        raise ValueError(f"could not take the lock file {str(self.path)!r}")  # pragma: no cover
+
+    def _owner(self) -> int | None:
+        try:
+            return int(self.path.read_text().strip())
+        except (OSError, ValueError):
+            return None
+
+    def __exit__(self, *exc):
+        if self._held:
+            self.path.unlink(missing_ok=True)
+            self._held = False
+        return False
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

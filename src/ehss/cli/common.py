@@ -49,6 +49,8 @@ def int_option(option: str, text, low: int) -> int:
 
 # ------------------------------------------------------------------------ errors
 def _interrupted_message(command, args) -> str:
+    if callable(getattr(command, "interrupted", None)):
+        return command.interrupted(args)
     hint = getattr(command, "INTERRUPTED", None)
     if hint is not None:
         return hint
@@ -60,8 +62,9 @@ def _interrupted_message(command, args) -> str:
 def run_guarded(command, args) -> int:
     """``command.run(args)`` with every warning on one line; bad input (ValueError) and
     file-system faults (OSError) become one ``ehss: error:`` line and exit status 2, Ctrl-C
-    one ``ehss: interrupted`` line and 130 (the message is the module's ``INTERRUPTED``,
-    where it has one)."""
+    one ``ehss: interrupted`` line and 130 (the message is the module's ``interrupted(args)``
+    or ``INTERRUPTED``, where it has one; after a file-system fault its ``write_failed(args)``
+    says what the folder holds)."""
     from .._warnings import one_line
 
     try:
@@ -75,10 +78,10 @@ def run_guarded(command, args) -> int:
         return 0
     except OSError as exc:  # a full disk, a folder that vanished: one line, nothing half-done
         what = f" ({exc.filename})" if exc.filename else ""
-        print(
-            f"ehss: error: {exc.strerror or exc}{what}; outputs already in place were kept",
-            file=sys.stderr,
-        )
+        kept = "outputs already in place were kept"
+        if callable(getattr(command, "write_failed", None)):
+            kept = command.write_failed(args)
+        print(f"ehss: error: {exc.strerror or exc}{what}; {kept}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"ehss: {_interrupted_message(command, args)}", file=sys.stderr)

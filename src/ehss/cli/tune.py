@@ -10,6 +10,27 @@ from .common import check_out_dir
 NAME = "tune"
 
 
+def interrupted(args) -> str:
+    """The Ctrl-C line: what the folder holds and how to continue."""
+    from pathlib import Path
+
+    out = Path(args.out)
+    if any((out / n).exists() for n in ("optimizer.ckpt.npz", "optimizer_nominal.ckpt.npz")):
+        return (f"interrupted; {str(out)!r} holds the problem and the optimizer's checkpoint "
+                f"but no result (best.json): rerun with --resume --out {args.out} to "
+                "continue")  # fmt: skip
+    if (out / "best.json").exists():
+        return f"interrupted; {str(out)!r} holds the result it held before"
+    return f"interrupted; no result (best.json) was written to {str(out)!r}"
+
+
+def write_failed(args) -> str:
+    """The line after a failed write (a full disk): no half result is in place."""
+    return (f"no result (best.json) is in {str(args.out)!r}; what was staged was removed, "
+            "the optimizer's checkpoint (if any) is kept: free space, rerun with "
+            "--resume")  # fmt: skip
+
+
 def add_parser(subparsers):
     tu = subparsers.add_parser(
         NAME,
@@ -30,6 +51,12 @@ def add_parser(subparsers):
         help="processes (-1 all cores); default the problem's [execution]",
     )
     tu.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler")
+    tu.add_argument(
+        "--scheduler-from-problem",
+        action="store_true",
+        help="connect to the problem file's [execution] scheduler (refused without this: a "
+        "problem file is data, see docs/tuning.md)",
+    )
     tu.add_argument("--colony", type=int, default=None, help="override optimizer.colony")
     tu.add_argument("--cycles", type=int, default=None, help="override optimizer.max_cycles")
     tu.add_argument("--seed", type=int, default=None, help="override optimizer.seed")
@@ -65,7 +92,8 @@ def run(args) -> int:
                             cycles=args.cycles, seed=args.seed, resume=args.resume,
                             workers=args.workers, scheduler=args.scheduler,
                             progress=sys.stderr.isatty(),
-                            log=lambda m: print(m, file=sys.stderr))  # fmt: skip
+                            log=lambda m: print(m, file=sys.stderr, flush=True),
+                            scheduler_from_problem=args.scheduler_from_problem)  # fmt: skip
     if names_fmu(args.problem):  # [plant] fmu: the loop runs against that FMU (docs/export.md)
         from ..export.command import run_tune_fmu
 
@@ -79,7 +107,8 @@ def run(args) -> int:
     out = check_out_dir(args.out)
     best = tune(problem, out, resume=args.resume, workers=args.workers,
                 scheduler=args.scheduler, progress=sys.stderr.isatty(),
-                log=lambda m: print(m, file=sys.stderr))  # fmt: skip
+                log=lambda m: print(m, file=sys.stderr, flush=True),
+                scheduler_from_problem=args.scheduler_from_problem)  # fmt: skip
     gains = ", ".join(f"{k} = {v:.6g}" for k, v in best["gains"].items() if k in best["tuned"])
     print(
         f"best cost {best['objective']:.6g} at {gains} ({best['nfev']} evaluations, "

@@ -19,13 +19,12 @@ reloaded.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..io import read_json_strict
+from ..io import OutputLock, read_json_strict
 from ..objective import Objective
 from ..provenance import git_revision, version
 from ..references import parse_reference
@@ -48,61 +47,6 @@ from .handlers import HANDLERS
 from .registry import REGISTRY, ExperimentSpec, resolve
 
 __all__ = ["Reproduction", "reproduce", "ultimate_bound", "PAPER_OPTIMUM", "fingerprint"]
-
-
-class OutputLock:
-    """``<out>/.ehss-reproduce.lock`` holding the pid: one reproduction per folder at a time."""
-
-    NAME = ".ehss-reproduce.lock"
-
-    def __init__(self, out: Path):
-        self.path = Path(out) / self.NAME
-        self._held = False
-
-    def __enter__(self):
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                pid = self._owner()
-                if pid is not None and not _pid_alive(pid):
-                    _log(f"removing stale lock {self.path} (pid {pid} is not running)")
-                    self.path.unlink(missing_ok=True)
-                    continue
-                raise ValueError(
-                    f"--out {str(self.path.parent)!r} is in use by another ehss reproduce "
-                    f"(pid {pid if pid is not None else 'unknown'}, lock file "
-                    f"{str(self.path)!r}); wait for it, use another --out, or delete the lock "
-                    "file if that process is gone"
-                ) from None
-            with os.fdopen(fd, "w") as fh:
-                fh.write(f"{os.getpid()}\n")
-            self._held = True
-            return self
-        raise ValueError(f"could not take the lock file {str(self.path)!r}")  # pragma: no cover
-
-    def _owner(self) -> int | None:
-        try:
-            return int(self.path.read_text().strip())
-        except (OSError, ValueError):
-            return None
-
-    def __exit__(self, *exc):
-        if self._held:
-            self.path.unlink(missing_ok=True)
-            self._held = False
-        return False
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def connect_scheduler(address: str, timeout_s: float):

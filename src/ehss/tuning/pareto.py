@@ -582,7 +582,8 @@ def _check_resume(problem: ParetoProblem, saved: Path) -> None:
 
 
 def run_pareto_tuning(problem: ParetoProblem, out, *, resume=False, workers=None,
-                      scheduler=None, progress=False, log=print) -> dict:  # fmt: skip
+                      scheduler=None, progress=False, log=print,
+                      scheduler_from_problem=False) -> dict:  # fmt: skip
     """Run a Pareto problem and write DIR (what ``ehss tune`` does for ``kind = "pareto"``):
 
     ``front.csv``, ``front.json`` (gains and objectives of every point, the knee, the
@@ -595,12 +596,11 @@ def run_pareto_tuning(problem: ParetoProblem, out, *, resume=False, workers=None
     problem's reference point is dominated by no point of it (``hypervolume`` null).
     """
     from ..report import write_report
-    from .run import _provenance
+    from .run import _execution, _provenance
 
     out = Path(out)
     base = problem.base
-    workers = base.workers if workers is None else workers
-    scheduler = base.scheduler if scheduler is None else scheduler
+    workers, scheduler = _execution(base, workers, scheduler, scheduler_from_problem)
     saved = out / "problem.resolved.json"
     if resume and saved.exists():
         _check_resume(problem, saved)
@@ -793,10 +793,11 @@ def simulate_front_point(problem_path, front_path, point: int | None, out, *, re
 
 def tune_command(problem_path, out, *, colony=None, cycles=None, seed=None, resume=False,
                  workers=None, scheduler=None, progress=False, log=print,
-                 echo=print) -> int:  # fmt: skip
+                 echo=print, scheduler_from_problem=False) -> int:  # fmt: skip
     """``ehss tune P --out DIR`` for a pareto problem (``is_pareto_file(P)``): the command
     line's ``--colony``, ``--cycles``, ``--seed``, ``--resume``, ``--workers``,
-    ``--scheduler``; ``log`` gets the progress lines, ``echo`` the one-line result.
+    ``--scheduler``, ``--scheduler-from-problem``; ``log`` gets the progress lines, ``echo``
+    the one-line result.
     Returns the exit code (0: a front was found)."""
     problem = load_pareto_problem(problem_path)
     changes = {k: v for k, v in (("colony", colony), ("max_cycles", cycles), ("seed", seed))
@@ -813,7 +814,8 @@ def tune_command(problem_path, out, *, colony=None, cycles=None, seed=None, resu
     if changes:
         problem = problem.with_optimizer(**changes)
     rec = run_pareto_tuning(problem, out, resume=resume, workers=workers, scheduler=scheduler,
-                            progress=progress, log=log)  # fmt: skip
+                            progress=progress, log=log,
+                            scheduler_from_problem=scheduler_from_problem)  # fmt: skip
     knee = rec["points"][rec["knee"]]
     objs = ", ".join(f"{k} = {v:.6g}" for k, v in knee["objectives"].items())
     echo(f"{len(rec['points'])} points, hypervolume {rec['hypervolume']:.6g}; knee point "

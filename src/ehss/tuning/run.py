@@ -14,14 +14,23 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
+import os
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..io import atomic_path, dumps_strict, loads_strict, write_json_atomic
+from ..io import (
+    OutputLock,
+    atomic_path,
+    dumps_strict,
+    loads_strict,
+    refuse_symlinks,
+    write_json_atomic,
+)
 from .problem import TuningProblem, save_problem
 from .robust import RobustObjective, make_objective
 
@@ -100,6 +109,17 @@ def _de(func, problem: TuningProblem, workers, budget: int | None = None):
     )  # fmt: skip
 
 
+def _abc_kwargs(problem: TuningProblem, workers, scheduler, checkpoint, resume, progress):
+    """The keyword arguments of :func:`ehss.optimize.bee_colony` for the problem's ABC."""
+    o = problem.optimizer
+    return dict(
+        colony_size=o.colony, limit=o.limit, max_cycles=o.max_cycles, max_evals=o.max_evals,
+        max_time=o.max_time, rng=_rng(problem), updating=o.updating, scale=problem.scales,
+        checkpoint=checkpoint, resume=bool(resume and checkpoint and Path(checkpoint).exists()),
+        progress=progress, **_eval_kwargs(workers, scheduler),
+    )  # fmt: skip
+
+
 def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoint=None,
           resume=False, progress=False, budget=None):  # fmt: skip
     """Minimise the problem's cost over ``plants`` with its optimizer.
@@ -132,12 +152,8 @@ def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoi
         w = scheduler or workers
         return _de(func, problem, w, budget)
     t0 = time.perf_counter()
-    res = bee_colony(
-        func, problem.bounds, colony_size=o.colony, limit=o.limit, max_cycles=o.max_cycles,
-        max_evals=o.max_evals, max_time=o.max_time, rng=_rng(problem), updating=o.updating,
-        scale=problem.scales, checkpoint=checkpoint, resume=bool(resume and checkpoint
-        and Path(checkpoint).exists()), progress=progress, **_eval_kwargs(workers, scheduler),
-    )  # fmt: skip
+    kw = _abc_kwargs(problem, workers, scheduler, checkpoint, resume, progress)
+    res = bee_colony(func, problem.bounds, **kw)
     res.wall_time = time.perf_counter() - t0
     return res
 
@@ -193,37 +209,148 @@ def _provenance(problem: TuningProblem) -> dict:
             "stream": o.stream}  # fmt: skip
 
 
-def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=None,
-         progress=False, log=print) -> dict:  # fmt: skip
-    """Run ``problem`` and write DIR (see the module docstring). The problem is validated
-    already; ``out`` is created only now. ``workers``/``scheduler`` override the problem's
-    ``[execution]``. Returns the best record (what ``best.json`` holds)."""
-    from ..report import plot_convergence, plot_response, write_report
-    from ..simulate import simulate
+# Files of one tuning result; a fresh (not resumed) run removes those of an earlier one
+# before it writes its problem, best.json first (see docs/tuning.md, section "Output folder").
+RESULT_FILES = ("best.json", "report.html", "report.md", "convergence.csv", "convergence.png",
+                "out_of_sample.csv", "out_of_sample.json", "out_of_sample_ecdf.png",
+                "optimizer.ckpt.npz", "optimizer_nominal.ckpt.npz")  # fmt: skip
+_STAGE_PREFIX = ".tune-"
 
-    out = Path(out)
+
+def _execution(problem: TuningProblem, workers, scheduler, scheduler_from_problem: bool):
+    """(workers, scheduler) of a run, checked. A problem file's ``[execution] scheduler`` is
+    used only with ``scheduler_from_problem`` (docs/tuning.md, section "Execution")."""
+    if scheduler is None and problem.scheduler:
+        if not scheduler_from_problem:
+            raise ValueError(
+                f"{problem.source}: execution.scheduler = {problem.scheduler!r}: a problem file "
+                "does not choose where ehss connects (Dask's protocol runs pickled code); "
+                f"pass --scheduler {problem.scheduler} or --scheduler-from-problem to use it"
+            )
+        scheduler = problem.scheduler
     workers = problem.workers if workers is None else workers
-    scheduler = problem.scheduler if scheduler is None else scheduler
+    if scheduler is not None and not (isinstance(scheduler, str) and scheduler.strip()):
+        raise ValueError(f"--scheduler must be an address such as 'tcp://host:8786', got "
+                         f"{scheduler!r}")  # fmt: skip
+    if not scheduler and not (isinstance(workers, int) and not isinstance(workers, bool)
+                              and (workers >= 1 or workers == -1)):  # fmt: skip
+        raise ValueError(f"--workers must be an integer >= 1 or -1 (all cores), got {workers!r}")
+    return workers, scheduler
+
+
+def _check_resume(problem: TuningProblem, saved: Path, resolved: dict) -> None:
+    """Refuse ``--resume`` into a folder whose ``problem.resolved.json`` is another problem
+    (a longer budget may resume) or cannot be read."""
+    if not saved.exists():
+        return
+    try:
+        old = loads_strict(saved.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"--resume: {saved} cannot be read ({exc}); use another --out or drop "
+                         "--resume") from None  # fmt: skip
+    budget = ("max_cycles", "max_evals", "max_time")
+    if isinstance(old, dict) and isinstance(old.get("optimizer"), dict):
+        old = {**old, "optimizer": {k: v for k, v in old["optimizer"].items()
+                                    if k not in budget}}  # fmt: skip
+    now = {**resolved, "optimizer": {k: v for k, v in resolved["optimizer"].items()
+                                     if k not in budget}}  # fmt: skip
+    if old != now:
+        raise ValueError(
+            f"--resume: {saved} holds another problem than {problem.source}; use another "
+            "--out or drop --resume"
+        )
+
+
+def _check_solvers(problem, plants, sset, out: Path, workers, scheduler, resume) -> None:
+    """Build (and close, without a run) every optimizer the run will use, so that a bad
+    back-end or a checkpoint of another run is refused before the folder changes."""
+    from ..optimize.bee_colony import BeeColonySolver
+
+    o = problem.optimizer
+    if o.method == "differential_evolution":
+        if resume:
+            raise ValueError("--resume: differential_evolution keeps no checkpoint; rerun "
+                             "without --resume (or use optimizer.method = 'abc')")  # fmt: skip
+        if scheduler or workers != 1:
+            raise ValueError("differential_evolution evaluates in this process only: use "
+                             "--workers 1 and no scheduler (or method 'abc')")  # fmt: skip
+        return
+    runs = [(plants, "optimizer.ckpt.npz")]
+    if sset is not None and problem.aggregate.kind != "nominal":
+        runs.append(([problem.plant], "optimizer_nominal.ckpt.npz"))
+    for run_plants, name in runs:
+        kw = _abc_kwargs(problem, workers, scheduler, out / name, resume, False)
+        try:
+            solver = BeeColonySolver(make_objective(problem, run_plants), problem.bounds, **kw)
+        except ValueError as exc:
+            raise ValueError(f"{out / name}: {exc}" if "state" in str(exc) else str(exc)) from None
+        solver.close()
+
+
+def _clear_result(out: Path) -> None:
+    """Remove an earlier run's result (best.json first) and stale staging folders."""
+    import shutil
+
+    for name in RESULT_FILES:
+        with contextlib.suppress(FileNotFoundError):
+            (out / name).unlink()
+    for png in out.glob("responses_*.png"):
+        png.unlink()
+    for stage in out.glob(f"{_STAGE_PREFIX}*"):
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _staged(out: Path):
+    """A staging folder inside ``out``; on success its files move into ``out``, best.json
+    last, so a folder with a best.json holds one whole result; on any failure it goes."""
+    import shutil
+    import tempfile
+
+    stage = Path(tempfile.mkdtemp(dir=out, prefix=_STAGE_PREFIX))
+    try:
+        yield stage
+        names = sorted(p.name for p in stage.iterdir() if p.name != "best.json")
+        refuse_symlinks(out, [*names, "best.json"])
+        for name in [*names, "best.json"]:
+            os.replace(stage / name, out / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=None,
+         progress=False, log=print, scheduler_from_problem=False) -> dict:  # fmt: skip
+    """Run ``problem`` and write DIR (see the module docstring). The problem is validated
+    already; ``workers``/``scheduler`` override the problem's ``[execution]`` (whose
+    scheduler is used only with ``scheduler_from_problem``). One tune at a time writes into
+    ``out`` (a lock file); every check runs before the folder changes, and the result is
+    staged and moved in with best.json last. Returns the best record (what best.json holds)."""
+    out = Path(out)
+    workers, scheduler = _execution(problem, workers, scheduler, scheduler_from_problem)
+    created = not out.exists()
+    try:
+        with OutputLock(out, "tune"):
+            return _tune_locked(problem, out, resume, workers, scheduler, progress, log)
+    except BaseException:
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # a refused run into a new folder leaves none
+        raise
+
+
+def _tune_locked(problem, out, resume, workers, scheduler, progress, log) -> dict:
     resolved = loads_strict(dumps_strict(problem.to_dict()))
     saved = out / "problem.resolved.json"
-    if resume and saved.exists():
-        try:
-            old = loads_strict(saved.read_text(encoding="utf-8"))
-        except ValueError:
-            old = None
-        budget = ("max_cycles", "max_evals", "max_time")  # a longer budget may resume
-        if isinstance(old, dict) and isinstance(old.get("optimizer"), dict):
-            old = {**old, "optimizer": {k: v for k, v in old["optimizer"].items()
-                                        if k not in budget}}  # fmt: skip
-        now = {**resolved, "optimizer": {k: v for k, v in resolved["optimizer"].items()
-                                         if k not in budget}}  # fmt: skip
-        if old != now:
-            raise ValueError(
-                f"--resume: {saved} holds another problem than {problem.source}; use another "
-                "--out or drop --resume"
-            )
+    refuse_symlinks(out, ["problem.resolved.json", *RESULT_FILES])
+    if resume:
+        _check_resume(problem, saved, resolved)
     sset, plants = _scenarios(problem)
-    out.mkdir(parents=True, exist_ok=True)
+    _check_solvers(problem, plants, sset, out, workers, scheduler, resume)
+    if not resume:
+        _clear_result(out)
+    else:
+        for name in ("best.json", "report.html", "report.md"):
+            with contextlib.suppress(FileNotFoundError):
+                (out / name).unlink()  # replaced by the resumed run's, best.json first
     save_problem(problem, saved)
     agg = problem.aggregate
     log(
@@ -249,6 +376,15 @@ def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=N
                             progress=progress)  # fmt: skip
         runs["nominal-tuned"] = nominal_res
         best["nominal_tuned"] = _best_record(problem, nominal_res, "nominal")
+    with _staged(out) as stage:
+        return _write_result(problem, stage, res, nominal_res, best, runs, sset, len(plants))
+
+
+def _write_result(problem, out, res, nominal_res, best, runs, sset, n_plants) -> dict:
+    """Write every result file of the run into ``out`` (the staging folder)."""
+    from ..report import plot_convergence, plot_response, write_report
+    from ..simulate import simulate
+
     # Convergence
     with atomic_path(out / "convergence.csv") as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -288,7 +424,7 @@ def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=N
                               s.metrics["peak_pressure_ratio"], s.metrics["late_max_abs_e1"],
                               s.message])  # fmt: skip
     sections = [
-        {"title": "Problem and result", "body": _summary_text(problem, best, len(plants)),
+        {"title": "Problem and result", "body": _summary_text(problem, best, n_plants),
          "tables": [{"caption": "Tuned gains", "header": ["gain", "low", "high", "scale",
                      "tuned", *(["nominal-tuned"] if nominal_res is not None else [])],
                      "rows": [[g.name, g.low, g.high, g.scale, best["gains"][g.name],
