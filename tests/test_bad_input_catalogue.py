@@ -10,6 +10,7 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ehss.cli import main
@@ -188,3 +189,48 @@ def test_a_symlink_in_the_tune_folder_is_not_followed(tmp_path, capsys):
     assert main(["tune", str(prob), "--out", str(out)]) == 2
     one_line_error(capsys, "symbolic link")
     assert victim.read_text() == "keep"
+
+
+# --------------------------------------------------------------------- truncated normal far out
+U = np.array([1e-12, 1e-6, 0.01, 0.25, 0.5, 0.75, 0.99, 1 - 1e-9])
+
+
+@pytest.mark.parametrize(
+    ("mean", "std", "low", "high"),
+    [(590.0, 1.0, 700.0, 800.0), (910.0, 1.0, 700.0, 800.0), (0.0, 1.0, 40.0, 1e6)],
+)
+def test_a_truncated_normal_far_from_its_box_follows_the_truncated_density(mean, std, low, high):
+    from scipy.stats import truncnorm
+
+    from ehss.uncertainty.space import TruncatedNormal
+
+    d = TruncatedNormal(mean, std, low, high)
+    want = mean + std * truncnorm.ppf(U, (low - mean) / std, (high - mean) / std)
+    np.testing.assert_allclose(d.ppf(U), want, rtol=1e-12)
+    near = low if mean < low else high  # all the mass sits at the edge next to the mean
+    assert np.all(np.abs(d.ppf(U[1:-1]) - near) < 0.5 * std)
+
+
+def test_truncated_normal_near_its_box_matches_scipy():
+    from scipy.stats import truncnorm
+
+    from ehss.uncertainty.space import TruncatedNormal
+
+    for mean, std, low, high in [(0.0, 1.0, -1.0, 2.0), (0.0, 1.0, 3.0, 9.0), (5.0, 2, -9.0, 1.0)]:
+        want = mean + std * truncnorm.ppf(U, (low - mean) / std, (high - mean) / std)
+        np.testing.assert_allclose(TruncatedNormal(mean, std, low, high).ppf(U), want, rtol=1e-7)
+
+
+def test_a_far_truncated_normal_scenario_set_draws_near_the_edge():
+    from ehss.plant import plant_from_name
+    from ehss.uncertainty.spec import uncertainty_from_dict
+
+    plant = plant_from_name("vibrator-ground")
+    spec = uncertainty_from_dict(
+        {"sampler": "mc", "n": 64, "seed": 3,
+         "parameter": [{"name": "params.mass", "distribution": "truncated-normal",
+                        "mean": 30.0, "std": 0.1, "low": 60.0, "high": 80.0}]},
+        plant,
+    )  # fmt: skip
+    values = spec.sample().values[:, 0]
+    assert values.min() >= 60.0 and values.max() < 60.01

@@ -391,6 +391,10 @@ class LogUniform(Distribution):
         return np.where(u == 0, self.low, np.where(u == 1, self.high, out))
 
 
+# Below this tail mass of the box, Phi's differences lose every digit (see TruncatedNormal.ppf).
+_TAIL_FLOOR = 1e-250
+
+
 @dataclass(frozen=True)
 class TruncatedNormal(Distribution):
     """Normal(mean, std) restricted to [low, high]; std = 0 is the point mass at ``mean``.
@@ -430,9 +434,15 @@ class TruncatedNormal(Distribution):
         if a > 0:
             sa, sb = special.ndtr(-a), special.ndtr(-b)
             z = -special.ndtri(sa - u * (sa - sb))
+            far = sa < _TAIL_FLOOR
         else:
             pa, pb = special.ndtr(a), special.ndtr(b)
             z = special.ndtri(pa + u * (pb - pa))
+            far = pb < _TAIL_FLOOR
+        if far:  # the box lies beyond ~34 std: the tail masses underflow, scipy's log-space
+            from scipy.stats import truncnorm  # inverse keeps the truncated density
+
+            z = truncnorm.ppf(u, a, b)
         x = np.clip(self.mean + self.std * z, self.low, self.high)
         return np.where(u == 0, self.low, np.where(u == 1, self.high, x))
 
