@@ -234,3 +234,148 @@ def test_a_far_truncated_normal_scenario_set_draws_near_the_edge():
     )  # fmt: skip
     values = spec.sample().values[:, 0]
     assert values.min() >= 60.0 and values.max() < 60.01
+
+
+# --------------------------------------------------------------------- identify: units, fits
+RECORD = Path(__file__).resolve().parents[1] / "examples" / "identification_record.csv"
+
+
+def _record_text(scale_t: float = 1.0, scale_u: float = 1.0) -> str:
+    lines = RECORD.read_text().splitlines()
+    head = lines[0].split(",")
+    it, iu = head.index("t_s"), head.index("u_A")
+    rows = []
+    for line in lines[1:]:
+        cells = line.split(",")
+        cells[it] = repr(float(cells[it]) * scale_t)
+        cells[iu] = repr(float(cells[iu]) * scale_u)
+        rows.append(",".join(cells))
+    return "\n".join([lines[0], *rows]) + "\n"
+
+
+@pytest.mark.parametrize(
+    ("scale_t", "scale_u", "needles"),
+    [(1.0, 1e5, ("u_A", "mA", "amperes")), (1000.0, 1.0, ("t_s", "sample period", "ms"))],
+)
+def test_identify_names_a_record_in_the_wrong_units(tmp_path, capsys, scale_t, scale_u, needles):
+    rec = tmp_path / "r.csv"
+    rec.write_text(_record_text(scale_t, scale_u))
+    out = tmp_path / "o"
+    assert main(["identify", str(rec), "--params", "mass", "--out", str(out)]) == 2
+    one_line_error(capsys, *needles)
+    assert not out.exists()
+
+
+def test_identify_on_a_current_in_ma_is_a_failed_fit_with_the_reason(tmp_path, capsys):
+    rec = tmp_path / "r.csv"
+    rec.write_text(_record_text(1.0, 1000.0))  # 0.7 "A": plausible, yet 1000 x too strong
+    out = tmp_path / "o"
+    rc = main(["identify", str(rec), "--params", "mass", "--sources", "2", "--cycles", "1",
+               "--out", str(out)])  # fmt: skip
+    fit = json.loads((out / "fit.json").read_text())
+    assert rc == 1 and fit["success"] is False
+    assert "failed" in fit["message"] and "units" in fit["message"]
+
+
+def test_identify_names_a_gap_in_the_record(tmp_path, capsys):
+    from ehss.analysis.identify import check_record
+
+    t = np.arange(200) * 1e-3
+    t[100:] += 0.5
+    cols = {"t_s": t, "u_A": np.zeros(200), "x_m": np.zeros(200)}
+    with pytest.raises(ValueError, match=r"row 101 .*a gap of 0.501 s in t_s"):
+        check_record(cols, "rec")
+
+
+def test_identify_reads_a_record_with_a_byte_order_mark(tmp_path):
+    from ehss.analysis.identify import load_record
+
+    rec = tmp_path / "bom.csv"
+    rec.write_bytes(b"\xef\xbb\xbf" + RECORD.read_bytes())
+    assert load_record(rec).t.size == load_record(RECORD).t.size
+
+
+def test_a_binary_record_is_named(tmp_path, capsys):
+    rec = tmp_path / "bin.csv"
+    rec.write_bytes(bytes(range(256)) * 8)
+    assert main(["identify", str(rec), "--params", "mass", "--out", str(tmp_path / "o")]) == 2
+    one_line_error(capsys, str(rec), "UTF-8")
+
+
+def test_a_diverged_or_singular_fit_is_a_failure_with_the_reason():
+    from ehss.analysis.identify import _identifiability, _meaningless
+
+    assert "diverged" in _meaningless({"x_m": float("nan")}, float("nan"), np.zeros(1))
+    assert "singular" in _meaningless({"x_m": 1e-3}, 1e-6, np.array([np.nan]))
+    assert _meaningless({"x_m": 1e-3}, 1e-6, np.array([1.0])) == ""
+    corr = np.array([[1.0, 0.99995], [0.99995, 1.0]])
+    note = _identifiability(["a", "b"], np.array([1.0, 2.0]), np.array([0.5, -1.0]),
+                            np.array([1.5, 5.0]), corr)  # fmt: skip
+    assert "a and b correlate +0.9999" in note and "interval of b contains 0" in note
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        (["--bounds", "mass=-10:80"], "cannot be negative"),
+        (["--bounds", "mass=80:10"], "LO < HI"),
+        (["--rel-bounds", "1.5"], "--rel-bounds"),
+        (["--rel-bounds", "-0.5"], "--rel-bounds"),
+        (["--seed", "-1"], "--seed"),
+    ],
+)
+def test_identify_refuses_bad_boxes_and_options(tmp_path, capsys, extra, needle):
+    out = tmp_path / "o"
+    assert main(["identify", str(RECORD), "--params", "mass", *extra, "--out", str(out)]) == 2
+    one_line_error(capsys, needle)
+    assert not out.exists()
+
+
+# --------------------------------------------------------------------- identify / frequency: writes
+IDENTIFY = ["identify", str(RECORD), "--params", "mass", "--sources", "2", "--cycles", "1"]
+FREQ = ["frequency-response", "--controller", "sliding-mode", "--freqs", "20,100",
+        "--settle-periods", "1", "--fit-periods", "1", "--settle-time", "0.1"]  # fmt: skip
+
+
+@pytest.mark.parametrize(("argv", "name"), [(IDENTIFY, "fit.json"), (FREQ, "bode.png")])
+def test_a_symlink_planted_in_out_is_not_written_through(tmp_path, capsys, argv, name):
+    out = tmp_path / "out" / "I"
+    out.mkdir(parents=True)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    (out / name).symlink_to(Path("../../victim.txt"))
+    assert main([*argv, "--out", str(out)]) == 2
+    one_line_error(capsys, "symbolic link", name)
+    assert victim.read_text() == "keep"
+
+
+@pytest.mark.parametrize(
+    ("argv", "module", "plot"),
+    [(IDENTIFY, "ehss.analysis.plots", "plot_fit"), (FREQ, "ehss.analysis.plots", "plot_bode")],
+)
+def test_a_full_disk_on_a_rerun_keeps_the_earlier_files(tmp_path, capsys, monkeypatch, argv,
+                                                       module, plot):  # fmt: skip
+    import importlib
+
+    out = tmp_path / "o"
+    assert main([*argv, "--out", str(out)]) == 0
+    before = snapshot(out)
+    capsys.readouterr()
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(importlib.import_module(module), plot, full)
+    assert main([*argv, "--out", str(out)]) == 2
+    one_line_error(capsys, "No space left")
+    assert snapshot(out) == before
+
+
+def test_frequency_response_with_every_point_failed_is_not_success(tmp_path, capsys):
+    out = tmp_path / "o"
+    rc = main(["frequency-response", "--controller", "sliding-mode", "--freqs", "600,700",
+               "--settle-periods", "1", "--fit-periods", "1", "--settle-time", "0.1",
+               "--out", str(out)])  # fmt: skip
+    assert rc == 1
+    ehss_line(capsys, "every one of the 2 points failed")
+    assert (out / "summary.json").exists()

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import to_jsonable, write_json_atomic
+from ..io import to_jsonable
 from ..plant import PAPER, EHSSParams, Plant
 from .linearize import equilibrium, jacobians
 
@@ -478,6 +478,9 @@ def _finite(v):
     return v if math.isfinite(v) else None
 
 
+FILES = ("summary.json", "frequency_response.csv", "bode.png")
+
+
 def write_frequency_response(
     resp: FrequencyResponse,
     out,
@@ -487,7 +490,9 @@ def write_frequency_response(
     settings: dict | None = None,
     title: str = "",
 ) -> dict:
-    """Write ``frequency_response.csv``, ``summary.json`` and ``bode.png`` into ``out``.
+    """Write ``frequency_response.csv``, ``summary.json`` and ``bode.png`` into ``out``
+    together (temporaries renamed into place, summary.json last; a symbolic link among
+    them is refused).
 
     ``linear`` is the linear loop's T(j omega) on ``resp.omega`` (or None). Returns the
     summary written to JSON (strict: non-finite numbers are null).
@@ -499,8 +504,23 @@ def write_frequency_response(
     if linear is not None:
         lin_db = 20 * np.log10(np.abs(linear))
         lin_ph = np.degrees(np.unwrap(np.angle(linear)))
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "frequency_response.csv", "w", newline="") as fh:
+    from ..io import OutputSet, refuse_symlinks
+
+    refuse_symlinks(out, FILES)
+    with OutputSet(out, last="summary.json") as files:
+        _write_points(files.path("frequency_response.csv"), resp, mdb, ph, linear, lin_db,
+                      lin_ph)  # fmt: skip
+        summary = _summary(resp, mdb, ph, linear, lin_db, lin_ph, phase_at, phase_lags,
+                           settings)  # fmt: skip
+        from .plots import plot_bode
+
+        plot_bode(resp, files.path("bode.png"), linear=linear, title=title)
+        files.write_json("summary.json", summary)
+    return summary
+
+
+def _write_points(path, resp, mdb, ph, linear, lin_db, lin_ph) -> None:
+    with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         head = ["omega_rad_s", "f_Hz", "magnitude_m_per_m", "magnitude_dB", "phase_deg",
                 "success", "wall_time_s", "message"]  # fmt: skip
@@ -514,6 +534,9 @@ def write_frequency_response(
             if linear is not None:
                 row += [_cell(lin_db[i]), _cell(lin_ph[i])]
             w.writerow(row)
+
+
+def _summary(resp, mdb, ph, linear, lin_db, lin_ph, phase_at, phase_lags, settings) -> dict:
     bw = resp.bandwidth()
     ok = resp.success
     top = float(resp.omega[ok].max()) if ok.any() else None
@@ -560,8 +583,4 @@ def write_frequency_response(
                 )
             ],  # fmt: skip
         }
-    write_json_atomic(out / "summary.json", summary)
-    from .plots import plot_bode
-
-    plot_bode(resp, out / "bode.png", linear=linear, title=title)
     return summary

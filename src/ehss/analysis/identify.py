@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -77,6 +76,15 @@ __all__ = [
 REQUIRED = ("t_s", "u_A", "x_m")
 OPTIONAL = ("p_Pa",)
 LIMITS = {"x_m": (10.0, "m"), "u_A": (1e3, "A"), "p_Pa": (1e9, "Pa")}
+# Units that are obviously off (docs/analysis.md, section "Identification"): a servo valve's
+# current stays far below U_PLAUSIBLE [A]; a servo loop sampled slower than PERIOD_PLAUSIBLE
+# [s] says nothing of its hydraulics; a gap of GAP_FACTOR sample periods would make every
+# RK4 interval as fine as the longest one.
+U_PLAUSIBLE = 10.0
+PERIOD_PLAUSIBLE = 0.05
+GAP_FACTOR = 20.0
+
+FILES = ("fit.json", "fit.csv", "fit.png")
 
 # name -> (owner, unit); owner "params" is EHSSParams, "load" a LoadModel field,
 # "theta" an entry of LoadModel.theta
@@ -165,8 +173,33 @@ def check_record(columns: dict, source: str = "record", *, first_line: int = 2) 
                 f"{source}, row {i + 1} (line {i + first_line}): column {c} = "
                 f"{float(data[c][i])!r} exceeds {limit:g} {unit} in magnitude; is it in {unit}?"
             )
+    _check_units(data, dt, source, first_line)
     return Record(t=data["t_s"], u=data["u_A"], x=data["x_m"], p=data.get("p_Pa"),
                   source=source)  # fmt: skip
+
+
+def _check_units(data: dict, dt: np.ndarray, source: str, first_line: int) -> None:
+    """Name a current in mA, a time in ms and a gap in the sampling before any fit."""
+    u_peak = float(np.max(np.abs(data["u_A"])))
+    if u_peak > U_PLAUSIBLE:
+        raise ValueError(
+            f"{source}: column u_A reaches {u_peak:g} A, far beyond a servo valve's current "
+            f"(below {U_PLAUSIBLE:g} A); is it in mA? the column is in amperes"
+        )
+    period = float(np.median(dt))
+    if period > PERIOD_PLAUSIBLE:
+        raise ValueError(
+            f"{source}: column t_s has a sample period of {period:g} s (median), too slow for "
+            f"a servo loop (at most {PERIOD_PLAUSIBLE:g} s); is it in ms? the column is in "
+            "seconds"
+        )
+    i = int(np.argmax(dt))
+    if dt[i] > GAP_FACTOR * period:
+        raise ValueError(
+            f"{source}, row {i + 2} (line {i + 1 + first_line}): a gap of {float(dt[i]):g} s in "
+            f"t_s, {float(dt[i]) / period:.0f} x the sample period {period:g} s; identify "
+            "needs an evenly sampled record: split it at the gap"
+        )
 
 
 def load_record(path) -> Record:
@@ -174,8 +207,14 @@ def load_record(path) -> Record:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"record file not found: {str(path)!r}")
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
+    try:  # utf-8-sig: the byte-order mark spreadsheets write is not part of the header
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"record {str(path)!r} is not a UTF-8 text CSV ({exc.reason} at byte "
+                         f"{exc.start})") from None  # fmt: skip
+    except OSError as exc:
+        raise ValueError(f"record {str(path)!r} cannot be read: {exc.strerror}") from None
     if not rows:
         raise ValueError(f"record {str(path)!r} is empty; expected a header {list(REQUIRED)}")
     header = [h.strip() for h in rows[0]]
@@ -364,8 +403,18 @@ def parse_bounds(items, names) -> dict:
             pair = (float(lo), float(hi))
         except ValueError:
             raise ValueError(f"--bounds {name}: LO and HI must be numbers, got {rng!r}") from None
+        if not (math.isfinite(pair[0]) and math.isfinite(pair[1]) and pair[0] < pair[1]):
+            raise ValueError(f"--bounds {name}: expected finite LO < HI, got {rng!r}")
+        if pair[0] < 0 and _nonnegative(name):
+            raise ValueError(f"--bounds {name}: a {FITTABLE[name][1]} value cannot be negative, "
+                             f"got LO = {pair[0]:g}")  # fmt: skip
         out[name] = pair
     return out
+
+
+def _nonnegative(name: str) -> bool:
+    """EHSSParams and the friction fields are magnitudes; theta entries may take a sign."""
+    return name in FITTABLE and FITTABLE[name][0] != "theta"
 
 
 @dataclass
@@ -522,7 +571,13 @@ def identify(
         raise ValueError("names must list at least one parameter to fit")
     if len(set(names)) != len(names):
         raise ValueError(f"names must not repeat a parameter, got {names}")
+    if not (isinstance(rel_bounds, int | float) and 0 < rel_bounds < 1):
+        raise ValueError(f"--rel-bounds must be a fraction in (0, 1), got {rel_bounds!r}")
     bounds = dict(bounds or {})
+    for n, (b_lo, _b_hi) in bounds.items():
+        if b_lo < 0 and _nonnegative(n):
+            raise ValueError(f"bounds of {n!r}: a {FITTABLE[n][1]} value cannot be negative, "
+                             f"got low = {b_lo:g}")  # fmt: skip
     base = np.array([base_value(plant, n) for n in names])
     lo, hi = np.empty(len(names)), np.empty(len(names))
     for i, n in enumerate(names):
@@ -575,6 +630,10 @@ def identify(
     message = ls.message
     if at_bound:
         message += f"; at a bound (interval not valid): {at_bound}"
+    failed = _meaningless(rms, s2, std)
+    if failed:
+        message = f"{failed}; {message}"
+    message += _identifiability(names, values, values - q * std, values + q * std, corr)
     settings = {
         "record": record.source, "rows": int(record.t.size), "names": names,
         "rel_bounds": rel_bounds, "n_sources": n_sources, "max_cycles": max_cycles,
@@ -588,26 +647,58 @@ def identify(
         bounds=list(zip(lo.tolist(), hi.tolist(), strict=True)), correlation=corr,
         residual_rms=rms, residual_variance=s2, dof=dof, at_bound=at_bound,
         abc_nfev=int(abc.nfev), ls_nfev=int(nfev), abc_value=float(abc.fun),
-        cost=float(ls.cost), success=bool(ls.success) and not at_bound, message=message,
+        cost=float(ls.cost), success=bool(ls.success) and not at_bound and not failed,
+        message=message,
         wall_time=wall, t=record.t, simulated=sim, measured=prob.channels, settings=settings,
     )  # fmt: skip
 
 
+def _meaningless(rms: dict, s2: float, std: np.ndarray) -> str:
+    """Why a fit is no fit (the model diverged, no interval), or ''."""
+    if not (all(math.isfinite(v) for v in rms.values()) and math.isfinite(s2)):
+        return ("failed: the model diverged on the record (residuals not finite); check "
+                "the record's units (t_s in s, u_A in A, x_m in m, p_Pa in Pa) and the "
+                "bounds")  # fmt: skip
+    if not np.isfinite(std).all():
+        return "failed: the Jacobian is singular at the fit (no interval)"
+    return ""
+
+
+def _identifiability(names, values, lo, hi, corr) -> str:
+    """A warning for parameters the record does not pin down (or '')."""
+    notes = []
+    n = len(names)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if math.isfinite(corr[i, j]) and abs(corr[i, j]) > 0.999:
+                notes.append(f"{names[i]} and {names[j]} correlate {corr[i, j]:+.4f}")
+    through = [nm for nm, v, a, b in zip(names, values, lo, hi, strict=True)
+               if v != 0 and a < 0 < b]  # fmt: skip
+    if through:
+        notes.append(f"the 95 % interval of {', '.join(through)} contains 0")
+    return f"; not identifiable from this record: {'; '.join(notes)}" if notes else ""
+
+
 def write_identification(result: IdentificationResult, out, *, title: str = "") -> dict:
-    """Write ``fit.json`` (strict), ``fit.csv`` (measured vs simulated) and ``fit.png``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = result.summary()
-    (out / "fit.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
-    chans = list(result.measured)
-    with open(out / "fit.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["t_s", *[f"{c}_measured" for c in chans], *[f"{c}_simulated" for c in chans]])
-        for i, ti in enumerate(result.t):
-            w.writerow([f"{ti:.9g}", *(f"{result.measured[c][i]:.12g}" for c in chans),
-                        *(f"{result.simulated[c][i]:.12g}" for c in chans)])  # fmt: skip
+    """Write ``fit.json`` (strict), ``fit.csv`` (measured vs simulated) and ``fit.png``
+    together (temporaries renamed into place, fit.json last); a symbolic link among them
+    is refused."""
+    from ..io import OutputSet, refuse_symlinks
     from .plots import plot_fit
 
-    plot_fit(result.t, result.measured, {c: result.simulated[c] for c in chans},
-             out / "fit.png", title=title)  # fmt: skip
+    out = Path(out)
+    refuse_symlinks(out, FILES)
+    summary = result.summary()
+    chans = list(result.measured)
+    with OutputSet(out, last="fit.json") as files:
+        with open(files.path("fit.csv"), "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t_s", *[f"{c}_measured" for c in chans],
+                        *[f"{c}_simulated" for c in chans]])  # fmt: skip
+            for i, ti in enumerate(result.t):
+                w.writerow([f"{ti:.9g}", *(f"{result.measured[c][i]:.12g}" for c in chans),
+                            *(f"{result.simulated[c][i]:.12g}" for c in chans)])  # fmt: skip
+        plot_fit(result.t, result.measured, {c: result.simulated[c] for c in chans},
+                 files.path("fit.png"), title=title)  # fmt: skip
+        files.write_json("fit.json", summary)
     return summary

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from .common import build_controller, check_out_dir, parse_sets
 
 NAME = "frequency-response"
@@ -42,16 +44,18 @@ def run(args) -> int:
     import numpy as np
 
     from ..analysis.frequency import (
+        FILES,
         frequency_response,
         parse_frequencies,
         pid_gains_of,
         pid_loop_response,
         write_frequency_response,
     )
+    from ..io import refuse_symlinks
     from ..plant import Disturbance, plant_from_name
 
     t0 = time.perf_counter()
-    check_out_dir(args.out)
+    refuse_symlinks(check_out_dir(args.out), FILES)  # before the work
     omegas = parse_frequencies(args.freqs)
     phase_at = parse_frequencies(args.phase_at) if args.phase_at else [
         w for w in (1.0, 10.0, 100.0, 1000.0) if omegas[0] <= w <= omegas[-1]
@@ -75,6 +79,11 @@ def run(args) -> int:
     lags = ", ".join(f"{p['lag_deg']:.3g} deg at {p['omega_rad_s']:g} rad/s"
                      for p in summary["phase_lag_deg"])  # fmt: skip
     bw_text = f"{bw:.4g} rad/s" if bw is not None else "not crossed in band"
+    if summary["n_failed"] == len(omegas):
+        first = summary["points"][0]["message"]
+        print(f"ehss: every one of the {len(omegas)} points failed (first: {first}); "
+              f"nothing measured, see {args.out}/summary.json", file=sys.stderr)  # fmt: skip
+        return 1
     print(
         f"{args.controller}: {len(omegas) - summary['n_failed']}/{len(omegas)} points ok; "
         f"bandwidth {bw_text}{'; phase lag ' + lags if lags else ''}; "

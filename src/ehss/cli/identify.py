@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from .common import check_out_dir
+from .common import check_out_dir, int_option
 
 NAME = "identify"
 
@@ -39,17 +39,21 @@ def add_parser(subparsers):
 def run(args) -> int:
     import time
 
-    from ..analysis.identify import identify, load_record, parse_bounds, write_identification
+    from ..analysis.identify import FILES, identify, load_record, parse_bounds, write_identification
+    from ..io import refuse_symlinks
     from ..plant import Disturbance, plant_from_name
 
     t0 = time.perf_counter()
-    check_out_dir(args.out)
+    refuse_symlinks(check_out_dir(args.out), FILES)  # before the work
+    seed = int_option("--seed", args.seed, 0)
+    n_sources = int_option("--sources", args.sources, 2)
+    cycles = int_option("--cycles", args.cycles, 0)
     names = [n.strip() for n in args.params.split(",") if n.strip()]
     bounds = parse_bounds(args.bounds, names)
     record = load_record(args.record)
     plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
     res = identify(record, names, plant=plant, bounds=bounds, rel_bounds=args.rel_bounds,
-                   n_sources=args.sources, max_cycles=args.cycles, rng=args.seed)  # fmt: skip
+                   n_sources=n_sources, max_cycles=cycles, rng=seed)  # fmt: skip
     res.settings["plant"] = args.plant
     res.settings["disturbance_m_s"] = args.disturbance
     write_identification(res, args.out, title=f"identify {', '.join(names)} ({args.record})")

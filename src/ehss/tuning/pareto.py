@@ -541,7 +541,7 @@ def plot_front(fronts: Mapping, labels, path, *, knee=None, title: str = "") -> 
     marked as the knee. ``labels`` name the M axes (with units). An axis whose values are
     all positive and span more than a factor of 100 is logarithmic.
     """
-    from ..report import _COLORS, _figure, _save, _style
+    from ..report.figures import _COLORS, _figure, _save, _style
 
     M = len(labels)
     pairs = [(0, 1)] if M == 2 else [(0, 1), (0, 2), (1, 2)]
