@@ -76,7 +76,7 @@ __all__ = [
 REQUIRED = ("t_s", "u_A", "x_m")
 OPTIONAL = ("p_Pa",)
 LIMITS = {"x_m": (10.0, "m"), "u_A": (1e3, "A"), "p_Pa": (1e9, "Pa")}
-# Units that are obviously off (docs/analysis.md, section "Identification"): a servo valve's
+# Units that are obviously off (docs/analysis.md, section 3): a servo valve's
 # current stays far below U_PLAUSIBLE [A]; a servo loop sampled slower than PERIOD_PLAUSIBLE
 # [s] says nothing of its hydraulics; a gap of GAP_FACTOR sample periods would make every
 # RK4 interval as fine as the longest one.

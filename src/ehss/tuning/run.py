@@ -210,7 +210,7 @@ def _provenance(problem: TuningProblem) -> dict:
 
 
 # Files of one tuning result; a fresh (not resumed) run removes those of an earlier one
-# before it writes its problem, best.json first (see docs/tuning.md, section "Output folder").
+# before it writes its problem, best.json first (docs/tuning.md, "Outputs in DIR").
 RESULT_FILES = ("best.json", "report.html", "report.md", "convergence.csv", "convergence.png",
                 "out_of_sample.csv", "out_of_sample.json", "out_of_sample_ecdf.png",
                 "optimizer.ckpt.npz", "optimizer_nominal.ckpt.npz")  # fmt: skip
@@ -219,7 +219,7 @@ _STAGE_PREFIX = ".tune-"
 
 def _execution(problem: TuningProblem, workers, scheduler, scheduler_from_problem: bool):
     """(workers, scheduler) of a run, checked. A problem file's ``[execution] scheduler`` is
-    used only with ``scheduler_from_problem`` (docs/tuning.md, section "Execution")."""
+    used only with ``scheduler_from_problem`` (docs/tuning.md, "Execution")."""
     if scheduler is None and problem.scheduler:
         if not scheduler_from_problem:
             raise ValueError(
