@@ -103,6 +103,33 @@ def source_hash() -> str:
     return h.hexdigest()
 
 
+def clear() -> int:
+    """Remove the package's numba cache files (``*.nbi``, ``*.nbc``); returns how many."""
+    n = 0
+    for pattern in ("*.nbi", "*.nbc"):
+        for f in _ROOT.rglob(pattern):
+            f.unlink(missing_ok=True)
+            n += 1
+    return n
+
+
+def is_damaged_cache_error(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised while numba loaded a cache file (a truncated or corrupt
+    ``.nbi``/``.nbc``: an UnpicklingError, EOFError or the like from numba's caching)."""
+    import pickle
+
+    if not isinstance(exc, pickle.UnpicklingError | EOFError | ValueError | TypeError
+                      | AttributeError | ImportError):  # fmt: skip
+        return False
+    tb = exc.__traceback__
+    while tb is not None:
+        name = tb.tb_frame.f_code.co_filename.replace(os.sep, "/")
+        if "/numba/core/caching.py" in name or "/numba/core/serialize.py" in name:
+            return True
+        tb = tb.tb_next
+    return False
+
+
 def ensure_consistent() -> None:
     try:
         signature = _signature()
@@ -111,9 +138,7 @@ def ensure_consistent() -> None:
             return
         digest = source_hash()
         if stamp[1:2] != [digest]:
-            for pattern in ("*.nbi", "*.nbc"):
-                for f in _ROOT.rglob(pattern):
-                    f.unlink(missing_ok=True)
+            clear()
         _STAMP.parent.mkdir(exist_ok=True)
         tmp = _STAMP.with_name(f"{_STAMP.name}.{os.getpid()}.tmp")
         tmp.write_text(f"{signature}\n{digest}")

@@ -449,9 +449,10 @@ def simulate(
     objective = objective or Objective()
     integrator = integrator or Integrator()
     reference = _as_reference(reference)
-    refine = int(refine)
-    if refine < 1:
+    if isinstance(refine, bool) or not (isinstance(refine, int | np.integer) or (
+            isinstance(refine, float) and refine.is_integer())) or refine < 1:  # fmt: skip
         raise ValueError(f"refine must be an integer >= 1, got {refine!r}")
+    refine = int(refine)
     pp, rp, cp, dp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
     if isinstance(reference, str):
         from .references import parse_reference

@@ -86,3 +86,13 @@ def run_guarded(command, args) -> int:
     except KeyboardInterrupt:
         print(f"ehss: {_interrupted_message(command, args)}", file=sys.stderr)
         return 130
+    except Exception as exc:
+        from .. import _numba_cache
+
+        if not _numba_cache.is_damaged_cache_error(exc):
+            raise
+        n = _numba_cache.clear()
+        print(f"ehss: error: numba's on-disk cache of the compiled kernels is damaged "
+              f"({type(exc).__name__}: {exc}); its {n} file(s) were removed: rerun the "
+              "command (the kernels compile again, a few minutes)", file=sys.stderr)  # fmt: skip
+        return 2

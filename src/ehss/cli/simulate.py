@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .common import build_controller, check_out_dir, parse_sets
+from .common import build_controller, check_out_dir, int_option, parse_sets
 
 NAME = "simulate"
 
@@ -55,6 +55,13 @@ def add_parser(subparsers):
     s.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance")
     s.add_argument("--t-final", type=float, default=20.0, help="horizon [s] (default 20)")
     s.add_argument(
+        "--max-steps",
+        default=None,
+        metavar="N",
+        help="integrator step budget (default Integrator's 5 000 000; raise it for a long "
+        "--t-final of a chattering loop)",
+    )
+    s.add_argument(
         "--refine",
         type=int,
         default=10,
@@ -90,6 +97,14 @@ def add_parser(subparsers):
     return s
 
 
+def _integrator(Integrator, args):
+    """The Integrator of ``--method``, ``--rtol`` and ``--max-steps``."""
+    extra = {}
+    if getattr(args, "max_steps", None) is not None:
+        extra["max_steps"] = int_option("--max-steps", args.max_steps, 1)
+    return Integrator(method=args.method, rtol=args.rtol, **extra)
+
+
 def run(args) -> int:
     if args.problem is not None:
         from ..tuning.pareto import is_pareto_file, simulate_front_point
@@ -120,7 +135,7 @@ def run(args) -> int:
     reference = parse_reference(args.reference)
     res = simulate(
         plant, controller, reference, objective=Objective(t_final=args.t_final),
-        integrator=Integrator(method=args.method, rtol=args.rtol), refine=args.refine,
+        integrator=_integrator(Integrator, args), refine=args.refine,
     )  # fmt: skip
     summ = res.summary()
     summary = {

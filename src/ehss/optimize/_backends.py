@@ -62,7 +62,7 @@ class SafeObjective:
                 value = self.func(np.array(x[:-1], dtype=float), float(x[-1]), *self.args)
             else:
                 value = self.func(x, *self.args)
-            if isinstance(value, str | bytes):  # float("1.0") would accept it silently
+            if isinstance(value, str | bytes | bool | np.bool_):  # float() would take them
                 return math.inf, f"objective returned a {type(value).__name__}: {value!r}"
             f = float(value)
         except Exception as exc:  # the objective's own failure is recorded, not raised

@@ -26,6 +26,9 @@ from ._backends import SafeObjective, _is_dask_client
 UPDATING = ("immediate", "deferred")
 PROBABILITY = ("karaboga", "paper")
 SCALES = ("linear", "log")
+# The largest colony checked up front: its population, energies and per-evaluation records
+# are held in memory (about 100 bytes per source and dimension and cycle).
+MAX_SOURCES = 1_000_000
 _PKG_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
@@ -74,6 +77,9 @@ def parse_bounds(bounds) -> tuple[np.ndarray, np.ndarray]:
             raise ValueError(f"bounds[{d}] must be finite, got ({low!r}, {high!r})")
         if not low < high:
             raise ValueError(f"bounds[{d}] must satisfy low < high, got ({low!r}, {high!r})")
+        if not math.isfinite(high - low):  # the search steps in multiples of the width
+            raise ValueError(f"bounds[{d}] must have a finite width high - low, got "
+                             f"({low!r}, {high!r})")  # fmt: skip
         lo.append(low)
         hi.append(high)
     return np.array(lo), np.array(hi)
@@ -125,6 +131,9 @@ def _parse_colony(n_sources, colony_size) -> int:
         n_sources = 25
     if not is_int(n_sources) or n_sources < 2:
         raise ValueError(f"n_sources must be an int >= 2, got {n_sources!r}")
+    if n_sources > MAX_SOURCES:
+        raise ValueError(f"n_sources must be <= {MAX_SOURCES} (colony_size <= {2 * MAX_SOURCES}"
+                         f"; the state grows with it), got {n_sources!r}")  # fmt: skip
     return int(n_sources)
 
 

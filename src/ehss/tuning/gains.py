@@ -90,6 +90,12 @@ def read_gains_file(path, controller: str, *, where: str | None = None) -> tuple
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             raise ValueError(f"{where}: gain {k!r} must be a finite number, got {v!r}")
         gains[k] = float(v)
+    missing = [n for n in cls.gains_type.NAMES if n not in gains]
+    if missing:
+        import warnings
+
+        warnings.warn(f"{where}: no gain {', '.join(missing)} in the file: the controller's "
+                      "default is used", stacklevel=2)  # fmt: skip
     settings = data.get("settings") or {}
     if not isinstance(settings, dict):
         raise ValueError(f"{where}: 'settings' must be an object, got {settings!r}")
@@ -103,9 +109,21 @@ def read_gains_file(path, controller: str, *, where: str | None = None) -> tuple
 
 def read_gains(problem, path):
     """The controller of tuning problem ``problem`` with the gains of a gains file (the
-    problem's fixed settings kept; see :func:`read_gains_file`)."""
-    gains, _ = read_gains_file(path, problem.controller_name, where=str(path))
+    problem's fixed settings kept; a file whose settings differ from them, e.g. another
+    ``variant``, is refused; see :func:`read_gains_file`)."""
+    from ..io import to_jsonable
+
+    gains, settings = read_gains_file(path, problem.controller_name, where=str(path))
     names = problem.controller.tunable_names()
+    mine = problem.controller.settings()
+    for key, value in settings.items():
+        if key in names or key == "label" or key not in mine:
+            continue
+        if to_jsonable(value) != to_jsonable(mine[key]):
+            raise ValueError(
+                f"{path}: settings.{key}: the gains were tuned with {key} = {value!r}, the "
+                f"problem's controller has {mine[key]!r}; use gains tuned for this problem"
+            )
     vec = problem.controller.tunable_vector()
     for name, value in gains.items():
         vec[names.index(name)] = value

@@ -41,10 +41,20 @@ def _check_seed(seed) -> int:
     return int(seed)
 
 
+# The largest scenario set drawn: a robustness study keeps each scenario's position and
+# current on the objective grid (2 x 2001 floats per run), about 32 kB.
+MAX_SCENARIOS = 1_000_000
+
+
 def _check_n(n, sampler: str) -> int:
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
         raise ValueError(f"n (number of scenarios) must be an integer >= 1, got {n!r}")
     n = int(n)
+    if n > MAX_SCENARIOS:
+        raise ValueError(
+            f"n (number of scenarios) must be <= {MAX_SCENARIOS:_}, got {n:_}: each scenario "
+            "is a closed-loop run per controller and reference, and its envelope is kept"
+        )
     if sampler in ("sobol", "saltelli") and n & (n - 1):
         lo = 1 << (n.bit_length() - 1)
         raise ValueError(
