@@ -311,7 +311,7 @@ def test_a_diverged_or_singular_fit_is_a_failure_with_the_reason():
     corr = np.array([[1.0, 0.99995], [0.99995, 1.0]])
     note = _identifiability(["a", "b"], np.array([1.0, 2.0]), np.array([0.5, -1.0]),
                             np.array([1.5, 5.0]), corr)  # fmt: skip
-    assert "a and b correlate +0.9999" in note and "interval of b contains 0" in note
+    assert "a and b correlate +1.0000" in note and "interval of b contains 0" in note
 
 
 @pytest.mark.parametrize(
@@ -379,3 +379,106 @@ def test_frequency_response_with_every_point_failed_is_not_success(tmp_path, cap
     assert rc == 1
     ehss_line(capsys, "every one of the 2 points failed")
     assert (out / "summary.json").exists()
+
+
+# --------------------------------------------------------------------- silent acceptance, sizes
+def test_a_gains_file_missing_a_gain_names_it(tmp_path):
+    from ehss.tuning.gains import read_gains_file
+
+    g = tmp_path / "best.json"
+    g.write_text(json.dumps({"controller": "adaptive-backstepping", "gains": {"lam": 12.0}}))
+    with pytest.warns(UserWarning, match="no gain gamma_a"):
+        gains, _ = read_gains_file(g, "adaptive-backstepping")
+    assert gains == {"lam": 12.0}
+    g.write_text(json.dumps({"controller": "adaptive-backstepping", "gains": {}}))
+    with pytest.raises(ValueError, match="no gain of controller"):
+        read_gains_file(g, "adaptive-backstepping")
+
+
+def test_best_json_settings_of_another_variant_are_refused(tmp_path, capsys):
+    prob = _problem(tmp_path)
+    out = tmp_path / "P"
+    assert main(["tune", str(prob), "--out", str(out), "--cycles", "1"]) == 0
+    best = json.loads((out / "best.json").read_text())
+    best["settings"]["variant"] = "paper"
+    (out / "best.json").write_text(json.dumps(best))
+    capsys.readouterr()
+    sim = tmp_path / "S"
+    assert main(["simulate", "--problem", str(prob), "--gains", str(out / "best.json"),
+                 "--out", str(sim)]) == 2  # fmt: skip
+    one_line_error(capsys, "settings.variant", "paper")
+    assert not sim.exists()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"colony_size": 2_000_000_000}, "n_sources must be <= 1000000"),
+        ({"bounds": [(-1e308, 1e308)]}, "finite width"),
+    ],
+)
+def test_the_colony_and_its_box_are_checked_up_front(kwargs, match):
+    from ehss.optimize import bee_colony
+
+    args = {"bounds": [(0.0, 1.0)], "max_cycles": 1, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        bee_colony(lambda x: float(x[0]), **args)
+
+
+def test_an_objective_returning_a_bool_is_a_recorded_failure():
+    from ehss.optimize._backends import SafeObjective
+
+    value, why = SafeObjective(lambda x: True)(np.zeros(1))
+    assert value == float("inf") and "bool" in why
+
+
+def test_refine_must_be_an_integer():
+    from ehss.controllers import AdaptiveBackstepping
+    from ehss.plant import plant_from_name
+    from ehss.simulate import simulate
+
+    with pytest.raises(ValueError, match=r"refine must be an integer >= 1, got 2.5"):
+        simulate(plant_from_name("vibrator-ground"), AdaptiveBackstepping(), "step:0.2",
+                 refine=2.5)  # fmt: skip
+
+
+def test_a_scenario_set_too_large_is_refused_before_any_allocation(tmp_path, capsys):
+    from ehss.uncertainty.samplers import MAX_SCENARIOS, _check_n
+
+    with pytest.raises(ValueError, match="must be <= 1_000_000"):
+        _check_n(10**9, "lhs")
+    assert _check_n(MAX_SCENARIOS, "lhs") == MAX_SCENARIOS
+
+
+def test_simulate_max_steps_is_an_option_and_checked(tmp_path, capsys):
+    out = tmp_path / "S"
+    assert main(["simulate", "--max-steps", "0", "--out", str(out)]) == 2
+    one_line_error(capsys, "--max-steps", "integer >= 1")
+    assert not out.exists()
+    assert main(["simulate", "--t-final", "0.2", "--max-steps", "10", "--out", str(out)]) == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert "step budget" in summary["message"]
+    assert summary["metrics"]["late_max_abs_e1"] is None  # ended before the late window
+
+
+def test_a_damaged_numba_cache_is_cleared_with_a_hint(monkeypatch, capsys):
+    import pickle
+    from types import SimpleNamespace
+
+    from ehss import _numba_cache
+    from ehss.cli.common import run_guarded
+
+    code = compile("def load():\n    raise pickle.UnpicklingError('invalid load key')\n",
+                   "/site-packages/numba/core/caching.py", "exec")  # fmt: skip
+    ns = {"pickle": pickle}
+    exec(code, ns)
+    cleared = []
+    monkeypatch.setattr(_numba_cache, "clear", lambda: cleared.append(1) or 3)
+    command = SimpleNamespace(run=lambda args: ns["load"]())
+    assert run_guarded(command, SimpleNamespace()) == 2
+    one_line_error(capsys, "numba", "damaged", "3 file(s) were removed", "rerun")
+    assert cleared == [1]
+    # any other exception is not taken for a damaged cache
+    other = SimpleNamespace(run=lambda args: (_ for _ in ()).throw(EOFError("x")))
+    with pytest.raises(EOFError):
+        run_guarded(other, SimpleNamespace())

@@ -212,13 +212,21 @@ class SimulationResult:
         """JSON-ready scores; a failed run's metrics cover only [0, failure_time_s].
 
         For a failed run ``objective`` (and the partial sum ``metrics["objective"]``) and
-        ``metrics["steady_state_e1"]`` (there is no t_final) are None, and
-        ``metrics_partial`` is True.
+        ``metrics["steady_state_e1"]`` (there is no t_final) are None, so is
+        ``late_max_abs_e1`` when the run ended before ``t_late``, and ``metrics_partial`` is
+        True; ``max_abs_u`` is None when the current became NaN.
         """
         metrics = dict(self.metrics)
         if not self.success:
             metrics["objective"] = None
             metrics["steady_state_e1"] = None
+            t_fail = self.stats.get("failure_time_s")
+            t_late = (self.settings.get("objective") or {}).get("t_late")
+            if "late_max_abs_e1" in metrics and t_fail is not None and t_late is not None \
+                    and t_fail <= t_late:  # fmt: skip
+                metrics["late_max_abs_e1"] = None  # the late window was never reached
+        if "max_abs_u" in metrics and not np.isfinite(self.u).all():
+            metrics["max_abs_u"] = None  # a NaN current has no peak
         return {
             "success": self.success,
             "status": self.status,

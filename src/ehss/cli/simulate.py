@@ -152,7 +152,7 @@ def run(args) -> int:
         "metrics_partial": summ["metrics_partial"],
         "failure_time_s": summ["failure_time_s"],
         "metrics": summ["metrics"],
-        "peak_valve_current_A": res.metrics["max_abs_u"],
+        "peak_valve_current_A": summ["metrics"].get("max_abs_u"),
         "peak_pressure_ratio": res.metrics["peak_pressure_ratio"],
         "integrator": res.stats,
     }  # fmt: skip
@@ -169,8 +169,10 @@ def run(args) -> int:
 
 def _print_result(args, res, summ: dict, out) -> None:
     head = f"{args.controller} on {args.reference} ({args.plant}): "
+    peak = summ["metrics"].get("max_abs_u")
     tail = (
-        f"peak |u| = {res.metrics['max_abs_u']:.4g} A; {res.stats['steps']} steps "
+        f"peak |u| = {'n/a (u not finite)' if peak is None else f'{peak:.4g} A'}; "
+        f"{res.stats['steps']} steps "
         f"({res.stats['method']}, {res.stats['wall_time_s']:.3f} s) -> {out}"
     )
     if res.success:
