@@ -482,3 +482,47 @@ def test_a_damaged_numba_cache_is_cleared_with_a_hint(monkeypatch, capsys):
     other = SimpleNamespace(run=lambda args: (_ for _ in ()).throw(EOFError("x")))
     with pytest.raises(EOFError):
         run_guarded(other, SimpleNamespace())
+
+
+def test_a_function_from_standard_input_is_refused_for_a_process_pool():
+    import subprocess
+    import sys
+
+    script = ("from ehss.optimize import bee_colony\n"
+              "def f(x):\n    return float(x[0] ** 2)\n"
+              "try:\n    bee_colony(f, [(0.0, 1.0)], max_cycles=1, workers=2, "
+              "updating='deferred')\n"
+              "except ValueError as exc:\n    print('REFUSED', exc)\n")  # fmt: skip
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
+    p = subprocess.run([sys.executable, "-"], input=script, capture_output=True, text=True,
+                       env=env, timeout=300)  # fmt: skip
+    assert "REFUSED" in p.stdout and "standard input" in p.stdout, p.stdout + p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_frequency_response_names_its_own_options_for_a_run_too_long(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["frequency-response", "--freqs", "1e-4,1", "--out", str(out)]) == 2
+    line = one_line_error(capsys, "--freqs", "--settle-periods")
+    assert "--refine" not in line and "--t-final" not in line
+    assert not out.exists()
+
+
+def test_a_binary_uncertainty_file_is_named(tmp_path):
+    from ehss.plant import plant_from_name
+    from ehss.uncertainty.spec import load_uncertainty
+
+    f = tmp_path / "u.toml"
+    f.write_bytes(bytes(range(256)))
+    with pytest.raises(ValueError, match=r"u\.toml: cannot read the uncertainty spec: not UTF-8"):
+        load_uncertainty(f, plant_from_name("vibrator-ground"))
+
+
+def test_caps_with_nan_are_named_as_nan_not_as_a_shape():
+    from ehss.controllers import AdaptiveBackstepping
+    from ehss.plant import plant_from_name
+    from ehss.simulate import simulate_batch
+
+    with pytest.raises(ValueError, match="NaN at row 0"):
+        simulate_batch(plant_from_name("vibrator-ground"), AdaptiveBackstepping(), "step:0.2",
+                       [[12.0, 1e-9]], caps=[float("nan")])  # fmt: skip

@@ -657,10 +657,13 @@ def simulate_batch(
         caps = np.full(n_rows, math.inf)
     else:
         caps = np.asarray(caps, dtype=float).ravel()
-        if caps.shape != (n_rows,) or np.isnan(caps).any():
+        if caps.shape != (n_rows,):
             raise ValueError(
                 f"caps must be {n_rows} numbers (one per row, inf for none), got shape {caps.shape}"
             )
+        if np.isnan(caps).any():
+            i = int(np.flatnonzero(np.isnan(caps))[0])
+            raise ValueError(f"caps must be numbers (inf for no cap), got NaN at row {i}")
     fixed = _fixed_step(controller, integrator, objective, 1)
     if fixed is None:
         code = _k.ADAPTIVE_METHODS[resolve_method(controller, integrator)]

@@ -310,6 +310,9 @@ def frequency_response(
         res = simulate(plant, controller, ref, objective=obj, integrator=integrator)
         return res.t, res.r, res.x[:, 0], res.success, res.message
 
+    _check_run_sizes(omegas, 3 + controller.n_states, settle_periods=settle_periods,
+                     fit_periods=fit_periods, settle_time=settle_time,
+                     samples_per_period=samples_per_period, quantum=quantum)  # fmt: skip
     out = stepped_sine(
         run, omegas, amplitude, settle_periods=settle_periods, fit_periods=fit_periods,
         settle_time=settle_time, samples_per_period=samples_per_period, quantum=quantum,
@@ -317,6 +320,24 @@ def frequency_response(
     out.settings["controller"] = getattr(controller, "name", type(controller).__name__)
     out.settings["integrator"] = asdict(integrator)
     return out
+
+
+def _check_run_sizes(omegas, n_states: int, **grid) -> None:
+    """Refuse, before the first run, a frequency whose run would store more than
+    :data:`ehss.simulate.MAX_OUTPUT_BYTES`, naming this command's own options."""
+    from ..simulate import MAX_OUTPUT_BYTES
+
+    for w in np.atleast_1d(np.asarray(omegas, dtype=float)):
+        if not (math.isfinite(w) and w > 0):
+            continue  # stepped_sine names a bad frequency
+        t_final, dt = sine_grid(float(w), **grid)
+        size = (t_final / dt + 1) * (n_states + 2) * 8
+        if size > MAX_OUTPUT_BYTES:
+            raise ValueError(
+                f"at omega = {w:g} rad/s one run lasts {t_final:g} s and would store "
+                f"{size / 2**30:.3g} GiB (limit {MAX_OUTPUT_BYTES / 2**30:g} GiB); raise the "
+                "lowest of --freqs or lower --settle-periods, --fit-periods or --settle-time"
+            )
 
 
 def linear_stepped_sine(system, omegas, amplitude: float = 1.0, **grid) -> FrequencyResponse:

@@ -221,6 +221,24 @@ def _check_workers(workers, vectorized: bool, func: Callable, args: tuple) -> No
                 f"{exc}). Define the function at module level (not a lambda or a nested "
                 "function) or use workers=1"
             ) from None
+        _check_rebuildable(func, workers)
+
+
+def _check_rebuildable(func: Callable, workers) -> None:
+    """A pool worker (forkserver or spawn, see ``pool_context``) imports ``func`` by name: a
+    function of a ``__main__`` without a file (a script on standard input, ``python -c``,
+    an interactive session) cannot be found there."""
+    target = getattr(func, "func", func)  # functools.partial
+    if getattr(target, "__module__", None) != "__main__":
+        return
+    path = getattr(sys.modules.get("__main__"), "__file__", None)
+    if path is None or not os.path.isfile(path):  # python - sets __file__ = "<stdin>"
+        raise ValueError(
+            f"func {getattr(target, '__qualname__', target)!r} is defined in a __main__ "
+            f"without a file (standard input, python -c or an interactive session): the "
+            f"worker processes of workers={workers!r} cannot import it. Put it in a module or "
+            "a script file, or use workers=1"
+        )
 
 
 def _parse_x0(x0, ext_lo: np.ndarray, ext_hi: np.ndarray) -> np.ndarray | None:

@@ -368,6 +368,9 @@ def load_uncertainty(path, plant) -> UncertaintySpec:
         raise ValueError(f"{path}: cannot read the uncertainty spec: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:  # a binary file: name it, not only the codec
+        raise ValueError(f"{path}: cannot read the uncertainty spec: not UTF-8 text "
+                         f"({exc.reason} at byte {exc.start})") from None  # fmt: skip
     for k in data:
         if k != "uncertainty":
             close = difflib.get_close_matches(k, ["uncertainty"], n=1, cutoff=0.5)
