@@ -526,3 +526,14 @@ def test_caps_with_nan_are_named_as_nan_not_as_a_shape():
     with pytest.raises(ValueError, match="NaN at row 0"):
         simulate_batch(plant_from_name("vibrator-ground"), AdaptiveBackstepping(), "step:0.2",
                        [[12.0, 1e-9]], caps=[float("nan")])  # fmt: skip
+
+
+def test_a_piped_tune_logs_its_progress():
+    from types import SimpleNamespace
+
+    from ehss.tuning.run import cycle_log
+
+    lines = []
+    cb = cycle_log(lines.append, every_s=0.0)
+    assert cb(SimpleNamespace(nit=3, fun=0.25, nfev=60)) is False
+    assert lines == ["cycle 3: best cost 0.25 after 60 evaluations"]

@@ -683,7 +683,10 @@ def write_identification(result: IdentificationResult, out, *, title: str = "") 
     """Write ``fit.json`` (strict), ``fit.csv`` (measured vs simulated) and ``fit.png``
     together (temporaries renamed into place, fit.json last); a symbolic link among them
     is refused."""
-    from ..io import OutputSet, refuse_symlinks
+    # An absolute import: ehss.io holds no compiled code, so it stays out of the kernel
+    # sources whose edits clear numba's cache (ehss._numba_cache, relative imports only).
+    from ehss.io import OutputSet, refuse_symlinks
+
     from .plots import plot_fit
 
     out = Path(out)

@@ -116,6 +116,14 @@ def pool_context():
     )
 
 
+def _ignore_sigint() -> None:
+    """In a pool worker: Ctrl-C reaches the whole process group; the parent handles it (one
+    line, the pool shut down), so a worker does not print a traceback of its own."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class ProcessPoolMap:
     """A process pool created once and fed one contiguous chunk per worker per batch.
 
@@ -136,7 +144,8 @@ class ProcessPoolMap:
 
     def _ensure(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=pool_context())
+            self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=pool_context(),
+                                             initializer=_ignore_sigint)  # fmt: skip
         return self._pool
 
     def __call__(self, func: Callable, iterable: Iterable) -> list:

@@ -109,19 +109,35 @@ def _de(func, problem: TuningProblem, workers, budget: int | None = None):
     )  # fmt: skip
 
 
-def _abc_kwargs(problem: TuningProblem, workers, scheduler, checkpoint, resume, progress):
+def _abc_kwargs(problem: TuningProblem, workers, scheduler, checkpoint, resume, progress,
+                callback=None):  # fmt: skip
     """The keyword arguments of :func:`ehss.optimize.bee_colony` for the problem's ABC."""
     o = problem.optimizer
     return dict(
         colony_size=o.colony, limit=o.limit, max_cycles=o.max_cycles, max_evals=o.max_evals,
         max_time=o.max_time, rng=_rng(problem), updating=o.updating, scale=problem.scales,
         checkpoint=checkpoint, resume=bool(resume and checkpoint and Path(checkpoint).exists()),
-        progress=progress, **_eval_kwargs(workers, scheduler),
+        progress=progress, callback=callback, **_eval_kwargs(workers, scheduler),
     )  # fmt: skip
 
 
+def cycle_log(log, every_s: float = 10.0):
+    """A bee_colony callback that logs the best cost at most every ``every_s`` seconds (the
+    progress of a run whose standard error is not a terminal); it never stops the run."""
+    last = [time.perf_counter()]
+
+    def callback(r) -> bool:
+        now = time.perf_counter()
+        if now - last[0] >= every_s:
+            last[0] = now
+            log(f"cycle {r.nit}: best cost {r.fun:.6g} after {r.nfev} evaluations")
+        return False
+
+    return callback
+
+
 def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoint=None,
-          resume=False, progress=False, budget=None):  # fmt: skip
+          resume=False, progress=False, budget=None, callback=None):  # fmt: skip
     """Minimise the problem's cost over ``plants`` with its optimizer.
 
     Parameters
@@ -137,6 +153,8 @@ def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoi
         As :func:`ehss.optimize.bee_colony` (ABC only).
     budget : int, optional
         Evaluations of differential evolution (default :func:`abc_budget`).
+    callback : callable, optional
+        ABC only: ``bee_colony``'s per-cycle callback (e.g. :func:`cycle_log`).
 
     Returns
     -------
@@ -152,7 +170,7 @@ def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoi
         w = scheduler or workers
         return _de(func, problem, w, budget)
     t0 = time.perf_counter()
-    kw = _abc_kwargs(problem, workers, scheduler, checkpoint, resume, progress)
+    kw = _abc_kwargs(problem, workers, scheduler, checkpoint, resume, progress, callback)
     res = bee_colony(func, problem.bounds, **kw)
     res.wall_time = time.perf_counter() - t0
     return res
@@ -365,6 +383,7 @@ def _tune_locked(problem, out, resume, workers, scheduler, progress, log) -> dic
         checkpoint=out / "optimizer.ckpt.npz",
         resume=resume,
         progress=progress,
+        callback=None if progress else cycle_log(log),
     )
     best = _best_record(problem, res, agg.label())
     runs = {"tuned": res}
@@ -373,7 +392,8 @@ def _tune_locked(problem, out, resume, workers, scheduler, progress, log) -> dic
         log("tuning the nominal plant too (same optimizer) for the out-of-sample comparison")
         nominal_res = solve(problem, [problem.plant], workers=workers, scheduler=scheduler,
                             checkpoint=out / "optimizer_nominal.ckpt.npz", resume=resume,
-                            progress=progress)  # fmt: skip
+                            progress=progress,
+                            callback=None if progress else cycle_log(log))  # fmt: skip
         runs["nominal-tuned"] = nominal_res
         best["nominal_tuned"] = _best_record(problem, nominal_res, "nominal")
     with _staged(out) as stage:
