@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ehss import io
 from ehss.cli import main
 from ehss.io import OutputLock
 from test_bad_input import one_line_error, snapshot
@@ -537,3 +538,25 @@ def test_a_piped_tune_logs_its_progress():
     cb = cycle_log(lines.append, every_s=0.0)
     assert cb(SimpleNamespace(nit=3, fun=0.25, nfev=60)) is False
     assert lines == ["cycle 3: best cost 0.25 after 60 evaluations"]
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    return int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                              capture_output=True, text=True).stdout)  # fmt: skip
+
+
+def test_temporaries_and_staging_folders_of_a_killed_run_are_removed(tmp_path):
+    dead = _dead_pid()
+    (tmp_path / f".timeseries.csv.{dead}.abc123.tmp").write_bytes(b"x" * 100)
+    (tmp_path / f".robustness-{dead}-q1w2").mkdir()
+    mine = tmp_path / f".result.json.{os.getpid()}.zz.tmp"
+    mine.write_text("in progress")
+    with io.OutputSet(tmp_path, last="result.json") as files:
+        files.write_json("result.json", {"ok": True})
+    assert not (tmp_path / f".timeseries.csv.{dead}.abc123.tmp").exists()
+    assert mine.exists()  # a live process's temporary is not touched
+    assert io.clean_stale(tmp_path, (".robustness-*",)) == 1
+    assert not (tmp_path / f".robustness-{dead}-q1w2").exists()

@@ -36,6 +36,7 @@ __all__ = [
     "atomic_path",
     "OutputSet",
     "OutputLock",
+    "clean_stale",
     "check_out_dir",
     "refuse_symlinks",
 ]
@@ -114,10 +115,47 @@ def read_json_strict(path, *, what: str = "the file", where: str | None = None):
 
 
 def _temp_in(folder: Path, name: str) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+    # the pid in the name lets a later run remove what a killed one left (clean_stale)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.{os.getpid()}.", suffix=".tmp")
     os.close(fd)
     os.chmod(tmp, 0o644)  # mkstemp's 0600 would make every output private
     return Path(tmp)
+
+
+def stale_owner(path: Path) -> int | None:
+    """The pid of a temporary ``.NAME.PID.XXXX.tmp`` (or a staging folder ``.KIND-PID-XXXX``)
+    whose process is gone, else None."""
+    name = path.name
+    if name.endswith(".tmp"):
+        parts = name.split(".")
+        pid = parts[-3] if len(parts) >= 5 else ""
+    else:
+        parts = name.split("-")
+        pid = parts[1] if len(parts) >= 3 else ""
+    if not pid.isdigit() or _pid_alive(int(pid)):
+        return None
+    return int(pid)
+
+
+def clean_stale(folder, patterns=(".*.tmp",)) -> int:
+    """Remove what a killed run left in ``folder``: temporaries (and staging folders, with
+    their pattern) whose pid is no longer running. Returns how many were removed."""
+    import shutil
+
+    folder = Path(folder)
+    n = 0
+    if not folder.is_dir():
+        return 0
+    for pattern in patterns:
+        for p in folder.glob(pattern):
+            if p.is_symlink() or stale_owner(p) is None:
+                continue
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                _unlink_quietly(p)
+            n += 1
+    return n
 
 
 def _unlink_quietly(path: Path) -> None:
@@ -174,6 +212,7 @@ class OutputSet:
         self.folder = Path(folder)
         self.last = last
         self._staged: dict[str, Path] = {}
+        clean_stale(self.folder)  # temporaries of a run that was killed (SIGKILL)
 
     def path(self, name: str) -> Path:
         if name not in self._staged:

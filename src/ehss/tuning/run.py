@@ -325,7 +325,7 @@ def _staged(out: Path):
     import shutil
     import tempfile
 
-    stage = Path(tempfile.mkdtemp(dir=out, prefix=_STAGE_PREFIX))
+    stage = Path(tempfile.mkdtemp(dir=out, prefix=f"{_STAGE_PREFIX}{os.getpid()}-"))
     try:
         yield stage
         names = sorted(p.name for p in stage.iterdir() if p.name != "best.json")

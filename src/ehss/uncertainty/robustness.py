@@ -247,11 +247,12 @@ def _controller_objects(controllers, labels) -> dict:
 
 
 def _write(out: Path, res, summary, sens, title, captions, provenance, say, t0) -> dict:
-    from ..io import write_json
+    from ..io import clean_stale, write_json
     from . import plots
 
     out.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(dir=out, prefix=".robustness-"))
+    clean_stale(out, (".robustness-*", "*/.*.tmp"))  # what a killed study left
+    stage = Path(tempfile.mkdtemp(dir=out, prefix=f".robustness-{os.getpid()}-"))
     try:
         rel: dict[str, str] = {}
         saved = res.save(stage)  # scenarios.json, metrics.csv, summary.json, envelopes.json
