@@ -560,3 +560,23 @@ def test_temporaries_and_staging_folders_of_a_killed_run_are_removed(tmp_path):
     assert mine.exists()  # a live process's temporary is not touched
     assert io.clean_stale(tmp_path, (".robustness-*",)) == 1
     assert not (tmp_path / f".robustness-{dead}-q1w2").exists()
+
+
+def test_an_absurd_amplitude_fails_every_point_without_a_nan_range(tmp_path, capsys):
+    out = tmp_path / "o"
+    rc = main(["frequency-response", "--controller", "sliding-mode", "--freqs", "20,100",
+               "--amplitude", "1e6", "--settle-periods", "1", "--fit-periods", "1",
+               "--settle-time", "0.1", "--out", str(out)])  # fmt: skip
+    assert rc == 1
+    line = ehss_line(capsys, "every one of the 2 points failed")
+    assert "nan" not in line.lower()
+    summary = json.loads((out / "summary.json").read_text())
+    assert all(p["lag_deg"] is None for p in summary["phase_lag_deg"])
+
+
+def test_phase_at_outside_the_frequencies_is_refused_before_the_work(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["frequency-response", "--freqs", "20,100", "--phase-at", "500",
+                 "--out", str(out)]) == 2  # fmt: skip
+    one_line_error(capsys, "--phase-at 500", "--freqs")
+    assert not out.exists()

@@ -285,7 +285,8 @@ def refuse_symlinks(folder, names, option: str = "--out") -> None:
 class OutputLock:
     """``<out>/.ehss-<command>.lock`` holding the pid: one such command per folder at a time.
 
-    A lock whose pid is no longer running is taken over (the process was killed).
+    A lock whose pid is no longer running is taken over (the process was killed). A folder
+    the lock created is removed again when the work raised and left it empty.
     """
 
     NAME = ".ehss-reproduce.lock"
@@ -296,6 +297,7 @@ class OutputLock:
         self._held = False
 
     def __enter__(self):
+        self._created = not self.path.parent.exists()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         for _ in range(2):
             try:
@@ -327,10 +329,13 @@ class OutputLock:
         except (OSError, ValueError):
             return None
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type, *exc):
         if self._held:
             self.path.unlink(missing_ok=True)
             self._held = False
+            folder = self.path.parent
+            if exc_type is not None and self._created and not any(folder.iterdir()):
+                folder.rmdir()  # a refused or failed run into a new folder leaves none
         return False
 
 

@@ -164,9 +164,16 @@ class FrequencyResponse:
         return bandwidth(self.omega[ok], self.magnitude_db[ok])
 
     def phase_lag_at(self, omegas) -> list[float]:
-        """Phase lag -arg H [deg] at ``omegas`` [rad/s] (see :func:`phase_lag_at`)."""
+        """Phase lag -arg H [deg] at ``omegas`` [rad/s] (see :func:`phase_lag_at`), NaN where
+        ``omegas`` lies outside the points that succeeded."""
         ok = self.success & np.isfinite(self.gain)
-        return phase_lag_at(self.omega[ok], self.phase_deg[ok], omegas)
+        w_ok = self.omega[ok]
+        out = []
+        for w in np.atleast_1d(np.asarray(omegas, dtype=float)):
+            inside = w_ok.size and w_ok[0] * (1 - 1e-12) <= w <= w_ok[-1] * (1 + 1e-12)
+            # a frequency beyond the points that succeeded has no measured lag (null)
+            out += phase_lag_at(w_ok, self.phase_deg[ok], [w]) if inside else [math.nan]
+        return out
 
 
 def bandwidth(omega, magnitude_db) -> float | None:

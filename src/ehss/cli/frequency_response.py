@@ -60,6 +60,10 @@ def run(args) -> int:
     phase_at = parse_frequencies(args.phase_at) if args.phase_at else [
         w for w in (1.0, 10.0, 100.0, 1000.0) if omegas[0] <= w <= omegas[-1]
     ]  # fmt: skip
+    outside = [w for w in phase_at if not omegas[0] <= w <= omegas[-1]]
+    if outside:
+        raise ValueError(f"--phase-at {outside[0]:g} rad/s lies outside --freqs "
+                         f"[{omegas[0]:g}, {omegas[-1]:g}] rad/s")  # fmt: skip
     controller = build_controller(args.controller, parse_sets(args.controller, args.set))
     plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
     resp = frequency_response(
@@ -76,7 +80,8 @@ def run(args) -> int:
         settings=settings, title=f"{args.controller}, A = {args.amplitude:g} m, {args.plant}",
     )  # fmt: skip
     bw = summary["bandwidth_rad_s"]
-    lags = ", ".join(f"{p['lag_deg']:.3g} deg at {p['omega_rad_s']:g} rad/s"
+    lags = ", ".join(f"{'n/a' if p['lag_deg'] is None else format(p['lag_deg'], '.3g')} deg "
+                     f"at {p['omega_rad_s']:g} rad/s"
                      for p in summary["phase_lag_deg"])  # fmt: skip
     bw_text = f"{bw:.4g} rad/s" if bw is not None else "not crossed in band"
     if summary["n_failed"] == len(omegas):

@@ -595,12 +595,20 @@ def run_pareto_tuning(problem: ParetoProblem, out, *, resume=False, workers=None
     :class:`~ehss.optimize.pareto.ReferencePointError` after writing the front when the
     problem's reference point is dominated by no point of it (``hypervolume`` null).
     """
-    from ..report import write_report
-    from .run import _execution, _provenance
+    from ..io import OutputLock
+    from .run import _execution
 
     out = Path(out)
+    workers, scheduler = _execution(problem.base, workers, scheduler, scheduler_from_problem)
+    with OutputLock(out, "tune"):  # one tune per folder, as for a single-objective problem
+        return _run_pareto_locked(problem, out, resume, workers, scheduler, progress, log)
+
+
+def _run_pareto_locked(problem, out, resume, workers, scheduler, progress, log) -> dict:
+    from ..report import write_report
+    from .run import _provenance
+
     base = problem.base
-    workers, scheduler = _execution(base, workers, scheduler, scheduler_from_problem)
     saved = out / "problem.resolved.json"
     if resume and saved.exists():
         _check_resume(problem, saved)

@@ -345,14 +345,8 @@ def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=N
     staged and moved in with best.json last. Returns the best record (what best.json holds)."""
     out = Path(out)
     workers, scheduler = _execution(problem, workers, scheduler, scheduler_from_problem)
-    created = not out.exists()
-    try:
-        with OutputLock(out, "tune"):
-            return _tune_locked(problem, out, resume, workers, scheduler, progress, log)
-    except BaseException:
-        if created and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()  # a refused run into a new folder leaves none
-        raise
+    with OutputLock(out, "tune"):  # a refused run into a new folder leaves none
+        return _tune_locked(problem, out, resume, workers, scheduler, progress, log)
 
 
 def _tune_locked(problem, out, resume, workers, scheduler, progress, log) -> dict:
