@@ -1,6 +1,7 @@
-"""Bad input and faults of the second catalogue (docs/tuning.md, docs/identification.md):
-one named error and exit status 2 or a recorded failure; nothing half-written, nothing
-outside ``--out``; a folder keeps one whole result.
+"""Bad input and faults of ehss tune, identify, frequency-response, the truncated normal,
+the optimizer's and the simulator's checks (docs/tuning.md, docs/analysis.md): one named
+error and exit status 2 or a recorded failure; nothing half-written, nothing outside
+``--out``; a folder keeps one whole result.
 """
 
 from __future__ import annotations
@@ -579,4 +580,25 @@ def test_phase_at_outside_the_frequencies_is_refused_before_the_work(tmp_path, c
     assert main(["frequency-response", "--freqs", "20,100", "--phase-at", "500",
                  "--out", str(out)]) == 2  # fmt: skip
     one_line_error(capsys, "--phase-at 500", "--freqs")
+    assert not out.exists()
+
+
+def test_pool_workers_leave_ctrl_c_to_the_parent():
+    import signal
+
+    from ehss.optimize._backends import _ignore_sigint
+
+    old = signal.getsignal(signal.SIGINT)
+    try:
+        _ignore_sigint()
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def test_a_huge_colony_is_refused_before_the_tune_folder_changes(tmp_path, capsys):
+    prob = _problem(tmp_path)
+    out = tmp_path / "P"
+    assert main(["tune", str(prob), "--out", str(out), "--colony", "2000000000"]) == 2
+    one_line_error(capsys, "n_sources must be <= 1000000")
     assert not out.exists()
