@@ -65,9 +65,7 @@ def test_a_refused_tune_rerun_leaves_the_folder_resumable(tmp_path, capsys, extr
     assert main(["tune", str(prob), "--out", str(out), "--cycles", "2", "--resume"]) == 0
 
 
-def test_a_checkpoint_of_another_run_is_refused_before_the_problem_is_rewritten(
-    tmp_path, capsys
-):
+def test_a_checkpoint_of_another_run_is_refused_before_the_problem_is_rewritten(tmp_path, capsys):
     prob, out, before = _tuned(tmp_path, capsys)
     # the folder's problem matches, its checkpoint was written for another colony
     other = tmp_path / "o"

@@ -64,7 +64,8 @@ def read_gains_file(path, controller: str, *, where: str | None = None) -> tuple
     names = cls.tunable_names()
     named = data.get("controller")
     if isinstance(named, str) and named != controller:
-        raise ValueError(f"{where}: controller: the gains are for {named!r}, not {controller!r}")
+        raise ValueError(f"{where}: controller: the gains are for {named!r}, not {controller!r} "
+                         f"(the file holds gains of controller {named!r})")  # fmt: skip
     if isinstance(data.get("gains"), dict):
         raw = data["gains"]
         unknown = sorted(set(raw) - set(names))
