@@ -212,13 +212,21 @@ class SimulationResult:
         """JSON-ready scores; a failed run's metrics cover only [0, failure_time_s].
 
         For a failed run ``objective`` (and the partial sum ``metrics["objective"]``) and
-        ``metrics["steady_state_e1"]`` (there is no t_final) are None, and
-        ``metrics_partial`` is True.
+        ``metrics["steady_state_e1"]`` (there is no t_final) are None, so is
+        ``late_max_abs_e1`` when the run ended before ``t_late``, and ``metrics_partial`` is
+        True; ``max_abs_u`` is None when the current became NaN.
         """
         metrics = dict(self.metrics)
         if not self.success:
             metrics["objective"] = None
             metrics["steady_state_e1"] = None
+            t_fail = self.stats.get("failure_time_s")
+            t_late = (self.settings.get("objective") or {}).get("t_late")
+            if "late_max_abs_e1" in metrics and t_fail is not None and t_late is not None \
+                    and t_fail <= t_late:  # fmt: skip
+                metrics["late_max_abs_e1"] = None  # the late window was never reached
+        if "max_abs_u" in metrics and not np.isfinite(self.u).all():
+            metrics["max_abs_u"] = None  # a NaN current has no peak
         return {
             "success": self.success,
             "status": self.status,
@@ -449,9 +457,10 @@ def simulate(
     objective = objective or Objective()
     integrator = integrator or Integrator()
     reference = _as_reference(reference)
-    refine = int(refine)
-    if refine < 1:
+    if isinstance(refine, bool) or not (isinstance(refine, int | np.integer) or (
+            isinstance(refine, float) and refine.is_integer())) or refine < 1:  # fmt: skip
         raise ValueError(f"refine must be an integer >= 1, got {refine!r}")
+    refine = int(refine)
     pp, rp, cp, dp, x0, atol = _prepare(plant, controller, reference, objective, integrator)
     if isinstance(reference, str):
         from .references import parse_reference
@@ -648,10 +657,13 @@ def simulate_batch(
         caps = np.full(n_rows, math.inf)
     else:
         caps = np.asarray(caps, dtype=float).ravel()
-        if caps.shape != (n_rows,) or np.isnan(caps).any():
+        if caps.shape != (n_rows,):
             raise ValueError(
                 f"caps must be {n_rows} numbers (one per row, inf for none), got shape {caps.shape}"
             )
+        if np.isnan(caps).any():
+            i = int(np.flatnonzero(np.isnan(caps))[0])
+            raise ValueError(f"caps must be numbers (inf for no cap), got NaN at row {i}")
     fixed = _fixed_step(controller, integrator, objective, 1)
     if fixed is None:
         code = _k.ADAPTIVE_METHODS[resolve_method(controller, integrator)]

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import to_jsonable, write_json_atomic
+from ..io import to_jsonable
 from ..plant import PAPER, EHSSParams, Plant
 from .linearize import equilibrium, jacobians
 
@@ -164,9 +164,16 @@ class FrequencyResponse:
         return bandwidth(self.omega[ok], self.magnitude_db[ok])
 
     def phase_lag_at(self, omegas) -> list[float]:
-        """Phase lag -arg H [deg] at ``omegas`` [rad/s] (see :func:`phase_lag_at`)."""
+        """Phase lag -arg H [deg] at ``omegas`` [rad/s] (see :func:`phase_lag_at`), NaN where
+        ``omegas`` lies outside the points that succeeded."""
         ok = self.success & np.isfinite(self.gain)
-        return phase_lag_at(self.omega[ok], self.phase_deg[ok], omegas)
+        w_ok = self.omega[ok]
+        out = []
+        for w in np.atleast_1d(np.asarray(omegas, dtype=float)):
+            inside = w_ok.size and w_ok[0] * (1 - 1e-12) <= w <= w_ok[-1] * (1 + 1e-12)
+            # a frequency beyond the points that succeeded has no measured lag (null)
+            out += phase_lag_at(w_ok, self.phase_deg[ok], [w]) if inside else [math.nan]
+        return out
 
 
 def bandwidth(omega, magnitude_db) -> float | None:
@@ -310,6 +317,9 @@ def frequency_response(
         res = simulate(plant, controller, ref, objective=obj, integrator=integrator)
         return res.t, res.r, res.x[:, 0], res.success, res.message
 
+    _check_run_sizes(omegas, 3 + controller.n_states, settle_periods=settle_periods,
+                     fit_periods=fit_periods, settle_time=settle_time,
+                     samples_per_period=samples_per_period, quantum=quantum)  # fmt: skip
     out = stepped_sine(
         run, omegas, amplitude, settle_periods=settle_periods, fit_periods=fit_periods,
         settle_time=settle_time, samples_per_period=samples_per_period, quantum=quantum,
@@ -317,6 +327,24 @@ def frequency_response(
     out.settings["controller"] = getattr(controller, "name", type(controller).__name__)
     out.settings["integrator"] = asdict(integrator)
     return out
+
+
+def _check_run_sizes(omegas, n_states: int, **grid) -> None:
+    """Refuse, before the first run, a frequency whose run would store more than
+    :data:`ehss.simulate.MAX_OUTPUT_BYTES`, naming this command's own options."""
+    from ..simulate import MAX_OUTPUT_BYTES
+
+    for w in np.atleast_1d(np.asarray(omegas, dtype=float)):
+        if not (math.isfinite(w) and w > 0):
+            continue  # stepped_sine names a bad frequency
+        t_final, dt = sine_grid(float(w), **grid)
+        size = (t_final / dt + 1) * (n_states + 2) * 8
+        if size > MAX_OUTPUT_BYTES:
+            raise ValueError(
+                f"at omega = {w:g} rad/s one run lasts {t_final:g} s and would store "
+                f"{size / 2**30:.3g} GiB (limit {MAX_OUTPUT_BYTES / 2**30:g} GiB); raise the "
+                "lowest of --freqs or lower --settle-periods, --fit-periods or --settle-time"
+            )
 
 
 def linear_stepped_sine(system, omegas, amplitude: float = 1.0, **grid) -> FrequencyResponse:
@@ -478,6 +506,9 @@ def _finite(v):
     return v if math.isfinite(v) else None
 
 
+FILES = ("summary.json", "frequency_response.csv", "bode.png")
+
+
 def write_frequency_response(
     resp: FrequencyResponse,
     out,
@@ -487,7 +518,9 @@ def write_frequency_response(
     settings: dict | None = None,
     title: str = "",
 ) -> dict:
-    """Write ``frequency_response.csv``, ``summary.json`` and ``bode.png`` into ``out``.
+    """Write ``frequency_response.csv``, ``summary.json`` and ``bode.png`` into ``out``
+    together (temporaries renamed into place, summary.json last; a symbolic link among
+    them is refused).
 
     ``linear`` is the linear loop's T(j omega) on ``resp.omega`` (or None). Returns the
     summary written to JSON (strict: non-finite numbers are null).
@@ -499,8 +532,23 @@ def write_frequency_response(
     if linear is not None:
         lin_db = 20 * np.log10(np.abs(linear))
         lin_ph = np.degrees(np.unwrap(np.angle(linear)))
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "frequency_response.csv", "w", newline="") as fh:
+    from ..io import OutputSet, refuse_symlinks
+
+    refuse_symlinks(out, FILES)
+    with OutputSet(out, last="summary.json") as files:
+        _write_points(files.path("frequency_response.csv"), resp, mdb, ph, linear, lin_db,
+                      lin_ph)  # fmt: skip
+        summary = _summary(resp, mdb, ph, linear, lin_db, lin_ph, phase_at, phase_lags,
+                           settings)  # fmt: skip
+        from .plots import plot_bode
+
+        plot_bode(resp, files.path("bode.png"), linear=linear, title=title)
+        files.write_json("summary.json", summary)
+    return summary
+
+
+def _write_points(path, resp, mdb, ph, linear, lin_db, lin_ph) -> None:
+    with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         head = ["omega_rad_s", "f_Hz", "magnitude_m_per_m", "magnitude_dB", "phase_deg",
                 "success", "wall_time_s", "message"]  # fmt: skip
@@ -514,6 +562,9 @@ def write_frequency_response(
             if linear is not None:
                 row += [_cell(lin_db[i]), _cell(lin_ph[i])]
             w.writerow(row)
+
+
+def _summary(resp, mdb, ph, linear, lin_db, lin_ph, phase_at, phase_lags, settings) -> dict:
     bw = resp.bandwidth()
     ok = resp.success
     top = float(resp.omega[ok].max()) if ok.any() else None
@@ -560,8 +611,4 @@ def write_frequency_response(
                 )
             ],  # fmt: skip
         }
-    write_json_atomic(out / "summary.json", summary)
-    from .plots import plot_bode
-
-    plot_bode(resp, out / "bode.png", linear=linear, title=title)
     return summary

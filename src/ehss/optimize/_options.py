@@ -26,6 +26,9 @@ from ._backends import SafeObjective, _is_dask_client
 UPDATING = ("immediate", "deferred")
 PROBABILITY = ("karaboga", "paper")
 SCALES = ("linear", "log")
+# The largest colony checked up front: its population, energies and per-evaluation records
+# are held in memory (about 100 bytes per source and dimension and cycle).
+MAX_SOURCES = 1_000_000
 _PKG_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
@@ -74,6 +77,9 @@ def parse_bounds(bounds) -> tuple[np.ndarray, np.ndarray]:
             raise ValueError(f"bounds[{d}] must be finite, got ({low!r}, {high!r})")
         if not low < high:
             raise ValueError(f"bounds[{d}] must satisfy low < high, got ({low!r}, {high!r})")
+        if not math.isfinite(high - low):  # the search steps in multiples of the width
+            raise ValueError(f"bounds[{d}] must have a finite width high - low, got "
+                             f"({low!r}, {high!r})")  # fmt: skip
         lo.append(low)
         hi.append(high)
     return np.array(lo), np.array(hi)
@@ -125,6 +131,9 @@ def _parse_colony(n_sources, colony_size) -> int:
         n_sources = 25
     if not is_int(n_sources) or n_sources < 2:
         raise ValueError(f"n_sources must be an int >= 2, got {n_sources!r}")
+    if n_sources > MAX_SOURCES:
+        raise ValueError(f"n_sources must be <= {MAX_SOURCES} (colony_size <= {2 * MAX_SOURCES}"
+                         f"; the state grows with it), got {n_sources!r}")  # fmt: skip
     return int(n_sources)
 
 
@@ -212,6 +221,24 @@ def _check_workers(workers, vectorized: bool, func: Callable, args: tuple) -> No
                 f"{exc}). Define the function at module level (not a lambda or a nested "
                 "function) or use workers=1"
             ) from None
+        _check_rebuildable(func, workers)
+
+
+def _check_rebuildable(func: Callable, workers) -> None:
+    """A pool worker (forkserver or spawn, see ``pool_context``) imports ``func`` by name: a
+    function of a ``__main__`` without a file (a script on standard input, ``python -c``,
+    an interactive session) cannot be found there."""
+    target = getattr(func, "func", func)  # functools.partial
+    if getattr(target, "__module__", None) != "__main__":
+        return
+    path = getattr(sys.modules.get("__main__"), "__file__", None)
+    if path is None or not os.path.isfile(path):  # python - sets __file__ = "<stdin>"
+        raise ValueError(
+            f"func {getattr(target, '__qualname__', target)!r} is defined in a __main__ "
+            f"without a file (standard input, python -c or an interactive session): the "
+            f"worker processes of workers={workers!r} cannot import it. Put it in a module or "
+            "a script file, or use workers=1"
+        )
 
 
 def _parse_x0(x0, ext_lo: np.ndarray, ext_hi: np.ndarray) -> np.ndarray | None:
