@@ -408,3 +408,38 @@ def test_names_fmu_recognises_a_plant_fmu_problem(tmp_path):
     assert names_fmu(tmp_path / "a.toml")
     assert not names_fmu(tmp_path / "b.toml")
     assert not names_fmu(tmp_path / "c.toml") and not names_fmu(tmp_path / "missing.toml")
+
+
+def test_ehss_tune_and_ehss_robustness_run_a_problem_with_a_plant_fmu(tmp_path):
+    """The main commands take a problem whose ``[plant] fmu`` names a plant FMU: ``ehss
+    tune`` lands on the native plant's gains, ``ehss robustness --problem`` writes the same
+    scenario costs as ``ehss export robustness``."""
+    import json
+
+    from ehss.export.fmu import plant_fmu
+    from ehss.tuning import solve
+
+    problem = _pid_problem()
+    plant_fmu(problem.plant, tmp_path / "axis.fmu")
+    (tmp_path / "p.toml").write_text(PID_TOML.format(fmu="axis.fmu", extra=""))
+    ehss = [sys.executable, "-m", "ehss"]
+    proc = subprocess.run(ehss + ["tune", str(tmp_path / "p.toml"), "--out",
+                                  str(tmp_path / "t")], capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    best = json.loads((tmp_path / "t" / "best.json").read_text())
+    native = solve(problem, [problem.plant])
+    assert [best["gains"]["kp"], best["gains"]["ki"]] == pytest.approx(list(native.x), rel=1e-9)
+    vary = ["--vary", "mass=60:80", "--n", "3", "--seed", "4"]
+    gains = ["--gains", str(tmp_path / "t" / "best.json")]
+    a = subprocess.run(ehss + ["robustness", "--problem", str(tmp_path / "p.toml"), *gains,
+                               *vary, "--out", str(tmp_path / "r")],
+                       capture_output=True, text=True)  # fmt: skip
+    b = subprocess.run(ehss + ["export", "robustness", str(tmp_path / "p.toml"), *gains, *vary,
+                               "--out", str(tmp_path / "e")], capture_output=True, text=True)
+    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    ra = json.loads((tmp_path / "r" / "robustness.json").read_text())
+    rb = json.loads((tmp_path / "e" / "robustness.json").read_text())
+    assert ra["costs"] == rb["costs"] and len(ra["costs"]) == 3
+    bad = subprocess.run(ehss + ["robustness", "--problem", str(tmp_path / "p.toml"), *gains,
+                                 "--out", str(tmp_path / "bad")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--vary" in bad.stderr and not (tmp_path / "bad").exists()

@@ -89,6 +89,13 @@ def add_parser(subparsers):
     rb.add_argument("--variant", action=_ControllerGroup, metavar="VARIANT",
                     help=f"Table 2 variant for --from-reproduce: {variants[0]} (default) or "
                     f"{' or '.join(variants[1:])}")  # fmt: skip
+    rb.add_argument("--problem", default=None, metavar="FILE.toml",
+                    help="a problem whose [plant] fmu names an external plant FMU: its "
+                    "controller with --gains over the FMU's parameters given by --vary "
+                    "(docs/export.md, 'An FMU as the plant')")  # fmt: skip
+    rb.add_argument("--vary", action="append", default=None, metavar="NAME=LOW:HIGH",
+                    help="with --problem: an FMU parameter and its range, in its unit "
+                    "(repeatable)")  # fmt: skip
     rb.add_argument("--uncertainty", default=None, metavar="FILE.toml",
                     help="uncertainty spec (docs/uncertainty.md; default: the shipped "
                     "examples/uncertainty.toml)")  # fmt: skip
@@ -201,7 +208,34 @@ def _scenarios(args, plant):
     return path, spec.sample()  # n, power-of-2 and corner checks, before any run
 
 
+def _run_fmu(args) -> int:
+    """``--problem`` with a plant FMU: the cost over Latin-hypercube scenarios of the FMU's
+    parameters (the loop through FMPy, docs/export.md), written to ``--out``."""
+    from ..export.command import run as export_run
+    from ..export.fmu_plant import names_fmu
+
+    if not names_fmu(args.problem):
+        raise ValueError(f"--problem {args.problem!r} names no plant FMU ([plant] fmu = ...); "
+                         "for the package's own plant use --controller and --uncertainty")
+    groups = getattr(args, "groups", None) or []
+    gains = [g["gains"] for g in groups if g["gains"] is not None]
+    if len(gains) != 1 or any(g["controller"] for g in groups):
+        raise ValueError("--problem takes exactly one --gains FILE.json (the problem's "
+                         "controller) and no --controller")  # fmt: skip
+    if not args.vary:
+        raise ValueError("--problem needs at least one --vary NAME=LOW:HIGH (an FMU parameter)")
+    n = 16 if args.n is None else int_option("--n", args.n, 1)
+    seed = 0 if args.seed is None else int_option("--seed", args.seed, 0)
+    ns = argparse.Namespace(export_what="robustness", problem=args.problem, gains=gains[0],
+                            vary=args.vary, n=n, seed=seed, out=str(check_out_dir(args.out)))
+    return export_run(ns)
+
+
 def run(args) -> int:
+    if args.problem is not None:
+        return _run_fmu(args)
+    if args.vary:
+        raise ValueError("--vary needs --problem (a problem with a plant FMU)")
     from ..experiments.common import _log
     from ..objective import Objective
     from ..plant import Disturbance, plant_from_name
