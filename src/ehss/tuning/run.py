@@ -237,7 +237,7 @@ _STAGE_PREFIX = ".tune-"
 
 def _execution(problem: TuningProblem, workers, scheduler, scheduler_from_problem: bool):
     """(workers, scheduler) of a run, checked. A problem file's ``[execution] scheduler`` is
-    used only with ``scheduler_from_problem`` (docs/tuning.md, "Execution")."""
+    used only with ``scheduler_from_problem`` (docs/tuning.md, "The problem file", on Execution)."""
     if scheduler is None and problem.scheduler:
         if not scheduler_from_problem:
             raise ValueError(
