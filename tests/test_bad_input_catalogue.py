@@ -600,3 +600,56 @@ def test_a_huge_colony_is_refused_before_the_tune_folder_changes(tmp_path, capsy
     assert main(["tune", str(prob), "--out", str(out), "--colony", "2000000000"]) == 2
     one_line_error(capsys, "n_sources must be <= 1000000")
     assert not out.exists()
+
+
+def test_simulate_batch_records_gains_the_controller_refuses():
+    """A negative gamma_a in a batch is a recorded failure (Status.INVALID, Obj inf), not a
+    run scored as ok; the other rows are the same as without it."""
+    from ehss.controllers import controller_from_name
+    from ehss.kernels import Status
+    from ehss.plant import plant_from_name
+    from ehss.simulate import simulate_batch
+
+    c = controller_from_name("adaptive-backstepping")
+    plant = plant_from_name("vibrator-ground")
+    good = np.array([[13.5585, 1e-10], [16.0, 1e-9]])
+    mixed = np.array([[13.5585, 1e-10], [13.5585, -1e-9], [16.0, 1e-9]])
+    a = simulate_batch(plant, c, "step:0.2", good)
+    b = simulate_batch(plant, c, "step:0.2", mixed)
+    assert b.status[1] == int(Status.INVALID) and not b.success[1]
+    assert b.objective[1] == np.inf
+    assert np.array_equal(b.objective[[0, 2]], a.objective)
+    assert "refuses" in b.messages()[1]
+
+
+def test_resuming_a_checkpoint_under_another_seed_is_refused(tmp_path):
+    """A bee colony checkpoint resumed with another integer seed would continue the old
+    random stream: refused, naming the seed; the same seed resumes."""
+    from ehss.optimize import bee_colony
+
+    def f(x):
+        return float(np.sum(x**2))
+
+    ck = tmp_path / "c.npz"
+    bee_colony(f, [(-1, 1), (-1, 1)], n_sources=4, max_cycles=3, rng=1, checkpoint=ck)
+    with pytest.raises(ValueError, match="seed=1"):
+        bee_colony(f, [(-1, 1), (-1, 1)], n_sources=4, max_cycles=5, rng=2, checkpoint=ck,
+                   resume=True)  # fmt: skip
+    r = bee_colony(f, [(-1, 1), (-1, 1)], n_sources=4, max_cycles=5, rng=1, checkpoint=ck,
+                   resume=True)  # fmt: skip
+    assert r.nit == 5
+
+
+def test_sliding_mode_past_its_step_budget_says_how_many_steps_it_needs(tmp_path):
+    """The continuous sliding mode runs fixed RK4 steps; a horizon past the step budget is
+    refused before the first step, and the line says how many steps it needs and which
+    option raises the budget (no made-up peak current)."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "ehss", "simulate", "--controller",
+                           "sliding-mode", "--t-final", "60", "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True)  # fmt: skip
+    assert "FAILED at t = 0 s" in proc.stdout, proc.stdout + proc.stderr
+    assert "6000000 steps" in proc.stdout and "--max-steps" in proc.stdout
+    assert "peak |u| = n/a" in proc.stdout

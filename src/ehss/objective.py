@@ -33,7 +33,7 @@ METRICS = (
         "1",
         "ehss.kernels.Status: 0 ok, 1 pressure limit, 2 non-finite, 3 underflow, "
         "4 step budget, 5 scipy solver failed, 6 abandoned at its cap, 7 chattering (step "
-        "rate above Integrator.max_step_rate)",
+        "rate above Integrator.max_step_rate), 8 gains the controller refuses (not run)",
     ),
     ("failure_time", "s", "time of failure (NaN if none)"),
     ("last_u", "A", "u at the last accepted step"),

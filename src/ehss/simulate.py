@@ -584,6 +584,24 @@ def _radau(x0, objective, pp, rp, cp, dp, integrator, atol, refine, X, U, m):
     m[_k.M_NRHS] = solver.nfev
 
 
+def _refused_rows(controller, gains: np.ndarray, names) -> np.ndarray:
+    """Rows of ``gains`` whose gain values the controller's gains type refuses (a negative
+    gain, a zero lambda): such a row is a recorded failure (``Status.INVALID``), not a run.
+    Only checked when the columns are the controller's gains."""
+    gtype = controller.gains_type
+    out = np.zeros(gains.shape[0], dtype=bool)
+    if tuple(names) != tuple(gtype.NAMES):
+        return out
+    for i, row in enumerate(gains):
+        if not np.isfinite(row).all():
+            continue
+        try:
+            gtype.from_vector(row)
+        except ValueError:
+            out[i] = True
+    return out
+
+
 def simulate_batch(
     plant: Plant,
     controller,
@@ -678,7 +696,8 @@ def simulate_batch(
     XG = np.full((n_rows, n_grid), np.nan)
     UG = np.full((n_rows, n_grid), np.nan)
     bad = ~np.isfinite(np.repeat(gains, n_p, axis=0)).all(axis=1)
-    run = np.where(~bad)[0]
+    refused = np.repeat(_refused_rows(controller, gains, names), n_p) & ~bad
+    run = np.where(~(bad | refused))[0]
     t0 = time.perf_counter()
     if run.size:
         sub = np.empty((run.size, _k.N_METRICS))
@@ -694,6 +713,7 @@ def simulate_batch(
         out[run] = sub
         XG[run], UG[run] = xg, ug
     out[bad, _k.M_STATUS] = int(Status.NONFINITE)
+    out[refused, _k.M_STATUS] = int(Status.INVALID)
     wall = time.perf_counter() - t0
     status = out[:, _k.M_STATUS].astype(int)
     success = status == int(Status.OK)

@@ -18,6 +18,7 @@ class Status(IntEnum):
     SOLVER = 5
     ABANDONED = 6
     CHATTER = 7
+    INVALID = 8
 
 
 MESSAGES = {
@@ -31,6 +32,7 @@ MESSAGES = {
     Status.CHATTER: (
         "chattering: the step rate after the start-up exceeded Integrator.max_step_rate"
     ),
+    Status.INVALID: "gains the controller refuses (e.g. a negative gain): not run",
 }
 
 # Plain ints for the compiled kernels.

@@ -140,6 +140,9 @@ class BeeColonySolver(CheckpointMixin, EvaluationMixin):
         self._bar = None
 
         self._rng = np.random.default_rng(rng)
+        # an integer seed is part of a checkpoint's identity: resuming under another seed
+        # would continue the old random stream (checkpoint.CheckpointMixin._config)
+        self._seed = int(rng) if isinstance(rng, int | np.integer) else None
         self._reset_state()
         if opts.resume and self._checkpoint.exists():
             self.load(self._checkpoint)

@@ -149,6 +149,7 @@ class CheckpointMixin:
             "limit": self._limit,
             "updating": self._updating,
             "probability": self._probability,
+            "seed": getattr(self, "_seed", None),
         }
 
     def state_dict(self) -> dict:
@@ -191,6 +192,8 @@ class CheckpointMixin:
             )
         mine, theirs = self._config(), state["config"]
         for key, value in mine.items():
+            if key == "seed" and (value is None or theirs.get(key) is None):
+                continue  # a Generator, not a seed, on one side: nothing to compare
             if theirs.get(key) != value:
                 raise ValueError(
                     f"state was written for {key}={theirs.get(key)!r}, but this solver has "
