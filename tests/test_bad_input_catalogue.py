@@ -653,3 +653,19 @@ def test_sliding_mode_past_its_step_budget_says_how_many_steps_it_needs(tmp_path
     assert "FAILED at t = 0 s" in proc.stdout, proc.stdout + proc.stderr
     assert "6000000 steps" in proc.stdout and "--max-steps" in proc.stdout
     assert "peak |u| = n/a" in proc.stdout
+
+
+def test_identify_reports_its_progress(tmp_path):
+    """identify says what it fits before the work starts and when the ABC stage ends, so a
+    long record is not mistaken for a hang."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    record = Path(__file__).resolve().parents[1] / "examples" / "identification_record.csv"
+    proc = subprocess.run([sys.executable, "-m", "ehss", "identify", str(record), "--params",
+                           "bulk_modulus", "--sources", "4", "--cycles", "2", "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode in (0, 1), proc.stderr
+    assert "identify: 600 samples" in proc.stderr or "samples over" in proc.stderr
+    assert "ABC done" in proc.stderr

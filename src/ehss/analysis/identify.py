@@ -541,6 +541,7 @@ def identify(
     max_cycles: int = 20,
     rng=0,
     substeps: int | None = None,
+    log=None,
 ) -> IdentificationResult:
     """Fit the named :data:`FITTABLE` parameters of ``plant`` to ``record``.
 
@@ -597,8 +598,21 @@ def identify(
     prob = _Problem(plant, record, names, lo, hi, substeps, x0)
     t0 = time.perf_counter()
     z_base = np.clip((base - prob.centre) / prob.half, -1.0, 1.0)
+    say = log or (lambda message: None)
+    last = [time.perf_counter()]
+
+    def progress(intermediate_result):  # a line every 10 s: a long record is not a hang
+        now = time.perf_counter()
+        if now - last[0] >= 10.0:
+            last[0] = now
+            say(f"identify: ABC cycle {intermediate_result.nit}, best sum of squares "
+                f"{intermediate_result.fun:.6g} ({now - t0:.0f} s)")  # fmt: skip
+
+    say(f"identify: {record.t.size} samples over {record.t[-1] - record.t[0]:.6g} s; "
+        f"ABC ({n_sources} sources x {max_cycles} cycles), then least squares")
     abc = bee_colony(prob.sum_of_squares, [(-1.0, 1.0)] * len(names), n_sources=n_sources,
-                     max_cycles=max_cycles, rng=rng, x0=z_base)  # fmt: skip
+                     max_cycles=max_cycles, rng=rng, x0=z_base, callback=progress)  # fmt: skip
+    say(f"identify: ABC done ({time.perf_counter() - t0:.0f} s); least squares")
     # stage 1: channel scales = signal std; stage 2: scales = residual RMS per channel
     ls = least_squares(prob.residuals, abc.x, bounds=(-1.0, 1.0), method="trf", x_scale=1.0)
     nfev = ls.nfev

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from .common import check_out_dir, int_option
 
 NAME = "identify"
@@ -53,7 +55,8 @@ def run(args) -> int:
     record = load_record(args.record)
     plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
     res = identify(record, names, plant=plant, bounds=bounds, rel_bounds=args.rel_bounds,
-                   n_sources=n_sources, max_cycles=cycles, rng=seed)  # fmt: skip
+                   n_sources=n_sources, max_cycles=cycles, rng=seed,
+                   log=lambda m: print(m, file=sys.stderr))  # fmt: skip
     res.settings["plant"] = args.plant
     res.settings["disturbance_m_s"] = args.disturbance
     write_identification(res, args.out, title=f"identify {', '.join(names)} ({args.record})")
