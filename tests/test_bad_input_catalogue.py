@@ -669,3 +669,33 @@ def test_identify_reports_its_progress(tmp_path):
     assert proc.returncode in (0, 1), proc.stderr
     assert "identify: 600 samples" in proc.stderr or "samples over" in proc.stderr
     assert "ABC done" in proc.stderr
+
+
+def test_scenario_batches_in_chunks_equal_one_call(monkeypatch):
+    """A scenario study runs its batch in chunks of scenarios (so Ctrl-C acts between
+    compiled calls); the metrics, statuses and envelopes are those of one call."""
+    import dataclasses
+    from pathlib import Path
+
+    from ehss.controllers import controller_from_name
+    from ehss.plant import plant_from_name
+    from ehss.references import parse_reference
+    from ehss.uncertainty import run as R
+    from ehss.uncertainty.spec import load_uncertainty
+
+    plant = plant_from_name("vibrator-ground")
+    root = Path(__file__).resolve().parents[1]
+    ss = load_uncertainty(root / "examples" / "uncertainty.toml", plant).sample()
+    ctrl = {"pid": controller_from_name("pid")}
+    refs = {"step": parse_reference("step:0.2")}
+    monkeypatch.setattr(R, "CHUNK", 7)
+    a = R.run_scenarios(ctrl, plant, ss, refs, envelopes=True)
+    monkeypatch.setattr(R, "CHUNK", 10**9)
+    b = R.run_scenarios(ctrl, plant, ss, refs, envelopes=True)
+    assert np.array_equal(a.metrics, b.metrics, equal_nan=True)
+    assert np.array_equal(a.status, b.status)
+    ea, eb = a.envelopes[("pid", "step")]["e1"], b.envelopes[("pid", "step")]["e1"]
+    for f in dataclasses.fields(ea):
+        va, vb = getattr(ea, f.name), getattr(eb, f.name)
+        if isinstance(va, np.ndarray):
+            assert np.array_equal(va, vb, equal_nan=True), f.name

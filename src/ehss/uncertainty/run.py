@@ -15,6 +15,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -165,6 +166,27 @@ def _reference_label(ref, i) -> str:
     return str(getattr(ref, "label", "") or i)
 
 
+CHUNK = 32  # scenarios per compiled call: Ctrl-C acts between calls, within about a second
+
+
+def _batch_in_chunks(simulate_batch, plant, ctrl, ref, gains, plants, objective, integrator,
+                     grid):  # fmt: skip
+    """``simulate_batch`` over ``plants`` in calls of :data:`CHUNK` scenarios (each row is an
+    independent run, so the rows are those of one call), so that an interrupt is acted on
+    between calls instead of after the whole set."""
+    parts = [
+        simulate_batch(plant, ctrl, ref, gains, plants=plants[i : i + CHUNK],
+                       objective=objective, integrator=integrator, grid=grid)  # fmt: skip
+        for i in range(0, len(plants), CHUNK)
+    ]
+    def join(name):
+        return (None if getattr(parts[0], name) is None
+                else np.concatenate([getattr(r, name) for r in parts]))  # fmt: skip
+    return SimpleNamespace(metrics=join("metrics"), status=join("status"),
+                           t_grid=parts[0].t_grid, x_grid=join("x_grid"),
+                           u_grid=join("u_grid"))  # fmt: skip
+
+
 def run_scenarios(
     controllers,
     plant,
@@ -230,9 +252,9 @@ def run_scenarios(
         for ci, (clabel, ctrl) in enumerate(ctrls.items()):
             gains = ctrl.gains.to_vector()[None, :]
             for ri, (rlabel, ref) in enumerate(refs.items()):
-                res = simulate_batch(
-                    plant, ctrl, ref, gains, plants=plants, objective=objective,
-                    integrator=integrator, grid=envelopes,
+                res = _batch_in_chunks(
+                    simulate_batch, plant, ctrl, ref, gains, plants, objective, integrator,
+                    envelopes,
                 )  # fmt: skip
                 metrics[ci, ri] = res.metrics
                 status[ci, ri] = res.status
