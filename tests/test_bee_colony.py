@@ -372,11 +372,15 @@ def test_resumed_equals_uninterrupted(tmp_path, updating):
     part = bee_colony(rastrigin, BOX3, max_cycles=12, checkpoint=ck, **kw)
     assert part.nit == 12 and ck.exists()
     assert not list(tmp_path.glob("*.tmp"))
-    # a different seed on resume must not matter: the generator state comes from the file
-    resumed = bee_colony(
-        rastrigin, BOX3, max_cycles=30, checkpoint=ck, resume=True, **{**kw, "rng": 1}
-    )
+    # the generator state comes from the file; another integer seed is refused (it would
+    # continue this stream under a name that says otherwise), a Generator is not compared
+    with pytest.raises(ValueError, match="seed=77"):
+        bee_colony(rastrigin, BOX3, max_cycles=30, checkpoint=ck, resume=True, **{**kw, "rng": 1})
+    resumed = bee_colony(rastrigin, BOX3, max_cycles=30, checkpoint=ck, resume=True, **kw)
     same_result(full, resumed)
+    again = bee_colony(rastrigin, BOX3, max_cycles=30, checkpoint=ck, resume=True,
+                       **{**kw, "rng": np.random.default_rng(1)})  # fmt: skip
+    same_result(full, again)
 
 
 def test_resume_after_a_mid_cycle_stop_repeats_that_cycle(tmp_path):

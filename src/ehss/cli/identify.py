@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import sys
-
 from .common import check_out_dir, int_option
 
 NAME = "identify"
@@ -42,6 +40,7 @@ def run(args) -> int:
     import time
 
     from ..analysis.identify import FILES, identify, load_record, parse_bounds, write_identification
+    from ..experiments.common import _log
     from ..io import refuse_symlinks
     from ..plant import Disturbance, plant_from_name
 
@@ -56,7 +55,7 @@ def run(args) -> int:
     plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
     res = identify(record, names, plant=plant, bounds=bounds, rel_bounds=args.rel_bounds,
                    n_sources=n_sources, max_cycles=cycles, rng=seed,
-                   log=lambda m: print(m, file=sys.stderr))  # fmt: skip
+                   log=_log)  # fmt: skip
     res.settings["plant"] = args.plant
     res.settings["disturbance_m_s"] = args.disturbance
     write_identification(res, args.out, title=f"identify {', '.join(names)} ({args.record})")
