@@ -385,8 +385,8 @@ def _nsga2(func, problem: ParetoProblem, budget: int):
         from pymoo.algorithms.moo.nsga2 import NSGA2
         from pymoo.core.problem import Problem
     except ImportError as exc:
-        raise ImportError("optimizer.method = 'nsga2' needs pymoo: pip install "
-                          "'ehss[pareto]'") from exc  # fmt: skip
+        raise ValueError("optimizer.method = 'nsga2' needs pymoo: pip install "
+                         "'ehss[pareto]'") from exc  # fmt: skip
     from scipy.optimize import OptimizeResult
 
     base = problem.base
