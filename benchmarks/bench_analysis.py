@@ -1,4 +1,4 @@
-"""Benchmark the python-control face of the plant against ehss.simulate (issue 12).
+"""Benchmark the python-control face of the plant against ehss.simulate.
 
 Run: python benchmarks/bench_analysis.py [--t-final 1.0]
 

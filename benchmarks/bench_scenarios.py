@@ -1,4 +1,4 @@
-"""Benchmark scenario batches (issue 9). Run: python benchmarks/bench_scenarios.py [--n 256]
+"""Benchmark scenario batches. Run: python benchmarks/bench_scenarios.py [--n 256]
 
 Prints, from one run on this machine: the wall time per run of ABC-BSC (Table 2 gains,
 0.2 m step, 20 s) on the nominal plant alone (one-row batch), and per run inside

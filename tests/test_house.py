@@ -23,7 +23,8 @@ NARRATION = re.compile(
     r"\b20\d\d-\d\d-\d\d\b"
     r"|\b(first|second|third|fourth|fifth|sixth|seventh|eighth|this|that|the day's|last|"
     r"previous|earlier) session\b"
-    r"|\bsession of\b|PAPER-SPEC|shared/spec|shared/seed",
+    r"|\bsession of\b|PAPER-SPEC|shared/spec|shared/seed"
+    r"|\bissue \d+|\bafter the change\b",
     re.IGNORECASE,
 )
 TEXT_SUFFIXES = {".py", ".md", ".toml", ".txt", ".cfg", ".yml", ".yaml", ".sh", ""}
@@ -69,6 +70,7 @@ def test_narration_pattern_catches_what_it_should():
     assert NARRATION.search("measured on 2026-12-21")
     assert NARRATION.search("since the fifth session")
     assert NARRATION.search("as PAPER-SPEC says")
+    assert NARRATION.search("the benchmark of issue 12")
     assert not NARRATION.search("a session-scoped pytest fixture")
 
 

@@ -1,4 +1,4 @@
-"""``ehss robustness`` and ``ehss.uncertainty.robustness_study`` (issue 9, item 4).
+"""``ehss robustness`` and ``ehss.uncertainty.robustness_study``.
 
 Tiny sets (4-8 scenarios) and a 0.3 s horizon keep every case under a few seconds.
 """

@@ -555,7 +555,7 @@ def test_bdf_box_constrained_newton_on_the_former_outliers(lam, gamma_a):
     """Certainty-equivalence points where BDF's Obj was off by 5.6e-6, 2.5e-4 (at a nearby
     seed's point) and 2e-3 (with a Newton shortcut since removed) before its Newton
     corrections were kept inside the estimate box; ``auto`` runs BDF here now. Reference:
-    SDIRK at rtol 1e-9 (measured after the change: 2.0e-8, 2.2e-8, 3.5e-8)."""
+    SDIRK at rtol 1e-9 (measured: 2.0e-8, 2.2e-8, 3.5e-8)."""
     ctrl = ce(lam, gamma_a)
     ref = simulate(PLANT, ctrl, STEP, integrator=Integrator("sdirk", rtol=1e-9))
     a = simulate(PLANT, ctrl, STEP)

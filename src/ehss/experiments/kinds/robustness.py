@@ -1,4 +1,4 @@
-"""Robustness: the paper's titular claim tested (issue "parameter uncertainty, tested").
+"""Robustness: the paper's titular claim tested.
 
 Three studies, every compared controller with its tuned gains, on one scenario set
 (common random numbers):
