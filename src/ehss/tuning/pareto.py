@@ -46,6 +46,7 @@ from ..io import atomic_path, dumps_strict, write_json_atomic
 from ..objective import METRIC_INDEX
 from ..optimize.pareto import ReferencePointError, hypervolume, knee_point
 from .problem import TuningProblem, problem_from_dict, read_problem_file
+from .robust import TunedGains, run_costs
 
 __all__ = [
     "PARETO_METRICS",
@@ -285,7 +286,7 @@ def _plants(problem: ParetoProblem):
     return [base.plant, *plants], 0, slice(1, 1 + len(plants))
 
 
-class ParetoObjective:
+class ParetoObjective(TunedGains):
     """``f(X) -> (n, M)``: the objectives of a Pareto problem over its plants.
 
     Rows of ``X`` hold the tuned gains (``problem.base.names`` order). One
@@ -301,23 +302,13 @@ class ParetoObjective:
             self.plants, self._nominal, self._scen = _plants(problem)
         else:
             self.plants, self._nominal, self._scen = list(plants), 0, slice(0, len(plants))
-        base = problem.base
-        names = base.controller.tunable_names()
-        self._cols = [names.index(n) for n in base.names]
-        self._base_vec = base.controller.tunable_vector()
+        TunedGains.__init__(self, problem.base)
         self.n_calls = 0
-
-    def full_gains(self, X) -> np.ndarray:
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        G = np.tile(self._base_vec, (X.shape[0], 1))
-        G[:, self._cols] = X
-        return G
 
     def run_values(self, X) -> np.ndarray:
         """(n, n_plants, M): each objective's metric per candidate and plant (references
         combined, penalties added; +inf for a failed run or a rejected one)."""
         from ..simulate import simulate_batch
-        from .robust import run_costs
 
         p = self.problem.base
         G = self.full_gains(X)

@@ -91,7 +91,25 @@ def run_costs(problem, res, reference) -> tuple[np.ndarray, dict]:
     return cost, values
 
 
-class RobustObjective:
+class TunedGains:
+    """Rows of tuned values (``problem.names`` order) as full gain-and-setting vectors of
+    the problem's controller (``tunable_names()`` order); the other entries keep the
+    controller's fixed values. Shared by the scalar and the Pareto objectives."""
+
+    def __init__(self, problem):
+        names = problem.controller.tunable_names()
+        self._cols = [names.index(n) for n in problem.names]
+        self._base = problem.controller.tunable_vector()
+
+    def full_gains(self, X) -> np.ndarray:
+        """Every gain and tunable setting (``tunable_names()`` order) for each row of ``X``."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        G = np.tile(self._base, (X.shape[0], 1))
+        G[:, self._cols] = X
+        return G
+
+
+class RobustObjective(TunedGains):
     """``f(X) -> cost`` of a tuning problem over a list of plants (scenarios).
 
     Parameters
@@ -111,21 +129,12 @@ class RobustObjective:
     deterministic = True
 
     def __init__(self, problem, plants):
+        super().__init__(problem)
         self.problem = problem
         self.plants = list(plants)
-        names = problem.controller.tunable_names()
-        self._cols = [names.index(n) for n in problem.names]
-        self._base = problem.controller.tunable_vector()
         self.n_calls = 0
         self.n_runs = 0
         self.n_failed_runs = 0
-
-    def full_gains(self, X) -> np.ndarray:
-        """Every gain and tunable setting (``tunable_names()`` order) for each row of ``X``."""
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        G = np.tile(self._base, (X.shape[0], 1))
-        G[:, self._cols] = X
-        return G
 
     def scenario_costs(self, X) -> np.ndarray:
         """(n_candidates, n_scenarios): the reference-weighted cost of each run."""
