@@ -11,60 +11,29 @@ import pytest
 import ehss._numba_cache as nc
 
 ROOT = Path(nc.__file__).resolve().parent
-_NUMBA = ("njit", "jit", "cfunc", "vectorize", "guvectorize")
-
-
-def _module(path: Path) -> str:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-
-
-def _compiles(tree) -> bool:
-    """Does the module decorate or wrap a function with numba?"""
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Call) and ast.unparse(node.func).split(".")[-1] in _NUMBA:
-            return True
-        if isinstance(node, ast.FunctionDef):
-            for d in node.decorator_list:
-                if ast.unparse(d.func if isinstance(d, ast.Call) else d).split(".")[-1] in _NUMBA:
-                    return True
-    return False
-
-
-def _imports(mod: str, path: Path, tree, modules: dict) -> set:
-    """Package modules that ``mod`` imports names from (relative imports)."""
-    pkg = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
-    out = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level > 0:
-            base = pkg.split(".") if pkg else []
-            if node.level > 1:
-                base = base[: len(base) - (node.level - 1)]
-            target = ".".join(base + (node.module.split(".") if node.module else []))
-            for alias in node.names:
-                sub = f"{target}.{alias.name}".strip(".")
-                if sub in modules:
-                    out.add(sub)
-                elif target in modules:
-                    out.add(target)
-    return out
-
-
 @pytest.mark.slow
 def test_kernel_sources_are_the_import_closure_of_every_compiling_module():
-    modules = {_module(p): p for p in ROOT.rglob("*.py")}
+    """The list holds every module that compiles with numba, is closed under the package
+    imports of its members, holds nothing else, and leaves out the layers above the
+    kernels (properties checked here; the closure itself is computed by the package)."""
+    modules = {nc._module(p, ROOT): p for p in ROOT.rglob("*.py")}
     trees = {m: ast.parse(p.read_text()) for m, p in modules.items()}
-    seeds = {m for m, t in trees.items() if _compiles(t)}
+    seeds = {m for m, t in trees.items() if nc._compiles(t)}
     assert {"plant", "kernels.sdirk", "controllers.backstepping", "analysis.identify"} <= seeds
-    closure, stack = set(), sorted(seeds)
-    while stack:
-        m = stack.pop()
-        if m not in closure:
-            closure.add(m)
-            stack.extend(_imports(m, modules[m], trees[m], modules))
-    listed = {modules[m].relative_to(ROOT).as_posix() for m in closure}
-    assert listed == set(nc.kernel_sources()) == set(nc.KERNEL_SOURCES)
-    assert all((ROOT / name).is_file() for name in nc.kernel_sources())
+    listed = set(nc.kernel_sources())
+    assert listed == set(nc.KERNEL_SOURCES)
+    assert all((ROOT / name).is_file() for name in listed)
+    rel = {m: modules[m].relative_to(ROOT).as_posix() for m in modules}
+    members = {m for m in modules if rel[m] in listed}
+    assert {rel[m] for m in seeds} <= listed
+    imported = set()
+    for m in members:
+        deps = nc._imports(m, modules[m], trees[m], modules)
+        assert deps <= members, (m, sorted(deps - members))
+        imported |= deps
+    assert members <= seeds | imported  # nothing beyond the closure
+    for upper in ("cli/__init__.py", "report/figures.py", "experiments/runner.py", "io.py"):
+        assert upper not in listed
 
 
 def test_a_new_kernel_module_is_a_kernel_source(tmp_path):
