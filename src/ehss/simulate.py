@@ -513,9 +513,15 @@ def simulate(
         "sample_period": controller.sample_period,
         "refine": refine,
     }
+    message = STATUS_MESSAGES[status]
+    if method == "rk4" and status == int(Status.MAX_STEPS) and stats["steps"] == 0:
+        # the fixed step knows its cost before the run and refuses the horizon whole
+        message += (f" (the fixed RK4 step dt = {dt:g} s needs t_final / dt = "
+                    f"{objective.t_final / dt:.0f} steps: raise Integrator.max_steps "
+                    "(--max-steps) above that, or give the law a boundary layer)")  # fmt: skip
     return SimulationResult(
         t=t, x=X, u=U, r=r, state_labels=labels, metrics=_metrics_dict(m),
-        success=status == int(Status.OK), status=status, message=STATUS_MESSAGES[status],
+        success=status == int(Status.OK), status=status, message=message,
         stats=stats, settings=settings,
     )  # fmt: skip
 

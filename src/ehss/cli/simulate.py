@@ -183,16 +183,7 @@ def _print_result(args, res, summ: dict, out) -> None:
     else:
         t_fail = summ["failure_time_s"]
         when = f" at t = {t_fail:.6g} s" if t_fail is not None else ""
-        hint = ""
-        if res.stats["steps"] == 0 and res.stats["method"] == "rk4" and t_fail == 0:
-            # a fixed step knows its cost before the run and refuses it whole
-            from ..simulate import Integrator
-
-            dt = Integrator().dt
-            hint = (f" (the fixed RK4 step needs t_final / dt = {args.t_final / dt:.0f} steps: "
-                    "raise --max-steps above that, or give the law a boundary layer)")
-        print(f"{head}FAILED{when}: {res.message}{hint}; no Obj (metrics up to the failure); "
-              f"{tail}")  # fmt: skip
+        print(f"{head}FAILED{when}: {res.message}; no Obj (metrics up to the failure); {tail}")
 
 
 def _run_problem(args) -> int:
