@@ -214,7 +214,7 @@ class SimulationResult:
         For a failed run ``objective`` (and the partial sum ``metrics["objective"]``) and
         ``metrics["steady_state_e1"]`` (there is no t_final) are None, so is
         ``late_max_abs_e1`` when the run ended before ``t_late``, and ``metrics_partial`` is
-        True; ``max_abs_u`` is None when the current became NaN.
+        True; ``max_abs_u`` is None when the current became NaN or no step was taken.
         """
         metrics = dict(self.metrics)
         if not self.success:
@@ -225,8 +225,9 @@ class SimulationResult:
             if "late_max_abs_e1" in metrics and t_fail is not None and t_late is not None \
                     and t_fail <= t_late:  # fmt: skip
                 metrics["late_max_abs_e1"] = None  # the late window was never reached
-        if "max_abs_u" in metrics and not np.isfinite(self.u).all():
-            metrics["max_abs_u"] = None  # a NaN current has no peak
+        no_step = not self.success and self.stats.get("steps") == 0
+        if "max_abs_u" in metrics and (no_step or not np.isfinite(self.u).all()):
+            metrics["max_abs_u"] = None  # a NaN current, or a run refused whole, has no peak
         return {
             "success": self.success,
             "status": self.status,

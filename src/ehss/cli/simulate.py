@@ -169,7 +169,7 @@ def run(args) -> int:
 
 def _print_result(args, res, summ: dict, out) -> None:
     head = f"{args.controller} on {args.reference} ({args.plant}): "
-    peak = summ["metrics"].get("max_abs_u") if res.stats["steps"] else None
+    peak = summ["metrics"].get("max_abs_u")
     tail = (
         f"peak |u| = {'n/a' if peak is None else f'{peak:.4g} A'}; "
         f"{res.stats['steps']} steps "
