@@ -813,6 +813,16 @@ def _floored(rate, pressure, floor):
     return rate * max(w, 0.0)
 
 
+@nb.njit(**LEAF, inline="always")
+def _motion(vel, p, f):
+    """(piston acceleration [m/s^2], p_A' [Pa/s], p_B' [Pa/s]) from the flows and forces of
+    :func:`vc_flows` in ``f``, before the cavitation floor."""
+    acc = (f[15] - f[5] - f[6] - f[7]) / p[V_MASS]
+    dpa = f[10] / f[8] * (f[0] - p[V_AA] * vel)
+    dpb = f[11] / f[9] * (f[1] + p[V_AB] * vel)
+    return acc, dpa, dpb
+
+
 @nb.njit(**LEAF)
 def vc_rhs(t, x, u, p, f, out):
     """Write the state rates of ``x`` under the valve current ``u`` [A] into ``out``
@@ -822,9 +832,8 @@ def vc_rhs(t, x, u, p, f, out):
     vc_flows(x, u, p, f)
     vel = x[1]
     out[0] = vel
-    out[1] = (f[15] - f[5] - f[6] - f[7]) / p[V_MASS]
-    dpa = f[10] / f[8] * (f[0] - p[V_AA] * vel)
-    dpb = f[11] / f[9] * (f[1] + p[V_AB] * vel)
+    acc, dpa, dpb = _motion(vel, p, f)
+    out[1] = acc
     out[2] = _floored(dpa, x[2], p[V_PFLOOR])
     out[3] = _floored(dpb, x[3], p[V_PFLOOR])
     ns = int(p[V_SPOOL])
@@ -849,9 +858,7 @@ def vc_power(x, u, p, f, out):
     except where the cavitation floor holds a pressure (which this model does not meter)."""
     vc_flows(x, u, p, f)
     vel, pa, pb = x[1], x[2], x[3]
-    acc = (f[15] - f[5] - f[6] - f[7]) / p[V_MASS]
-    dpa = f[10] / f[8] * (f[0] - p[V_AA] * vel)
-    dpb = f[11] / f[9] * (f[1] + p[V_AB] * vel)
+    acc, dpa, dpb = _motion(vel, p, f)
     out[0] = p[V_PS] * f[2] - p[V_PT] * f[3]
     out[1] = f[4] + f[14]
     out[2] = f[5] * vel
