@@ -621,6 +621,7 @@ def simulate_batch(
     caps=None,
     grid: bool = False,
     columns=None,
+    rows=None,
 ) -> BatchResult:
     """Score many gain vectors, on one plant or on each of many, in one compiled call.
 
@@ -647,6 +648,10 @@ def simulate_batch(
     columns : sequence of str, optional
         What the columns of ``gains`` are: gains or tunable settings of the controller
         (``controller.tunable_names()``, e.g. ``k_o``, ``epsilon``); default its gains.
+    rows : array of int, optional
+        Run only these rows of the gains x plants product (row-major indices
+        ``g * n_plants + p``), in this order; the result has one row per entry (``caps``
+        too), ``n_gains`` and ``n_plants`` still describe the product. Default: every row.
 
     Candidates that fail score +inf; nothing raises for a candidate. The ``"radau"``
     method is not available here.
@@ -678,6 +683,14 @@ def simulate_batch(
     CP = np.tile(cp, (n_rows, 1))
     CP[:, slots] = np.repeat(gains, n_p, axis=0)
     DP = np.tile(dp, (n_rows, 1))
+    bad = ~np.isfinite(np.repeat(gains, n_p, axis=0)).all(axis=1)
+    refused = np.repeat(_refused_rows(controller, gains, names), n_p) & ~bad
+    if rows is not None:
+        rows = np.asarray(rows, dtype=np.intp).ravel()
+        if rows.size and not (0 <= rows.min() and rows.max() < n_rows):
+            raise ValueError(f"rows must be indices in [0, {n_rows}), got {rows.tolist()}")
+        PP, X0, CP, DP, bad, refused = (a[rows] for a in (PP, X0, CP, DP, bad, refused))
+        n_rows = rows.size
     if caps is None:
         caps = np.full(n_rows, math.inf)
     else:
@@ -702,8 +715,6 @@ def simulate_batch(
     out = np.zeros((n_rows, _k.N_METRICS))
     XG = np.full((n_rows, n_grid), np.nan)
     UG = np.full((n_rows, n_grid), np.nan)
-    bad = ~np.isfinite(np.repeat(gains, n_p, axis=0)).all(axis=1)
-    refused = np.repeat(_refused_rows(controller, gains, names), n_p) & ~bad
     run = np.where(~(bad | refused))[0]
     t0 = time.perf_counter()
     if run.size:

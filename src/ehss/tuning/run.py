@@ -110,14 +110,14 @@ def _de(func, problem: TuningProblem, workers, budget: int | None = None):
 
 
 def _abc_kwargs(problem: TuningProblem, workers, scheduler, checkpoint, resume, progress,
-                callback=None):  # fmt: skip
+                callback=None, abandon=True):  # fmt: skip
     """The keyword arguments of :func:`ehss.optimize.bee_colony` for the problem's ABC."""
     o = problem.optimizer
     return dict(
         colony_size=o.colony, limit=o.limit, max_cycles=o.max_cycles, max_evals=o.max_evals,
         max_time=o.max_time, rng=_rng(problem), updating=o.updating, scale=problem.scales,
         checkpoint=checkpoint, resume=bool(resume and checkpoint and Path(checkpoint).exists()),
-        progress=progress, callback=callback, **_eval_kwargs(workers, scheduler),
+        progress=progress, callback=callback, abandon=abandon, **_eval_kwargs(workers, scheduler),
     )  # fmt: skip
 
 
@@ -137,7 +137,7 @@ def cycle_log(log, every_s: float = 10.0):
 
 
 def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoint=None,
-          resume=False, progress=False, budget=None, callback=None):  # fmt: skip
+          resume=False, progress=False, budget=None, callback=None, abandon=True):  # fmt: skip
     """Minimise the problem's cost over ``plants`` with its optimizer.
 
     Parameters
@@ -155,6 +155,10 @@ def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoi
         Evaluations of differential evolution (default :func:`abc_budget`).
     callback : callable, optional
         ABC only: ``bee_colony``'s per-cycle callback (e.g. :func:`cycle_log`).
+    abandon : bool
+        ABC only: exact early abandonment (``bee_colony``'s ``abandon``; default True): a
+        trial stops once a lower bound of its cost reaches its source's (docs/tuning.md,
+        section "Exact early abandonment over scenarios"). The result is the same.
 
     Returns
     -------
@@ -170,7 +174,8 @@ def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoi
         w = scheduler or workers
         return _de(func, problem, w, budget)
     t0 = time.perf_counter()
-    kw = _abc_kwargs(problem, workers, scheduler, checkpoint, resume, progress, callback)
+    kw = _abc_kwargs(problem, workers, scheduler, checkpoint, resume, progress, callback,
+                     abandon)  # fmt: skip
     res = bee_colony(func, problem.bounds, **kw)
     res.wall_time = time.perf_counter() - t0
     return res
