@@ -127,7 +127,8 @@ def same_trajectory_and_bounds(full, cut) -> None:
                 "history_evals"):  # fmt: skip
         np.testing.assert_array_equal(full[key], cut[key])
     assert (full.fun, full.nfev, full.nit, full.scouts) == (cut.fun, cut.nfev, cut.nit, cut.scouts)
-    assert (full.n_failed, full.stop_reason) == (cut.n_failed, cut.stop_reason)
+    assert full.stop_reason == cut.stop_reason
+    assert cut.n_failed <= full.n_failed  # a trial stopped before it would fail is a loss
     assert full.n_abandoned == 0 and not full.history_is_lower_bound.any()
     low = cut.history_is_lower_bound
     assert cut.n_abandoned == int(low.sum()) > 0
@@ -176,11 +177,11 @@ def test_abc_on_the_general_cost_is_the_same_with_and_without_abandonment():
 def test_abandonment_saves_runs_and_simulated_time():
     p, plants = problem({"kind": "cvar", "alpha": 0.75}, n=8)
     o = p.optimizer
-    kw = dict(colony_size=o.colony, max_cycles=o.max_cycles, rng=_rng(p), scale=p.scales,
+    kw = dict(colony_size=o.colony, max_cycles=o.max_cycles, scale=p.scales,
               updating="deferred", vectorized=True, memoize=False)  # fmt: skip
     fa, fb = RobustObjective(p, plants), RobustObjective(p, plants)
-    a = bee_colony(fa, p.bounds, abandon=False, **kw)
-    b = bee_colony(fb, p.bounds, **kw)
+    a = bee_colony(fa, p.bounds, abandon=False, rng=_rng(p), **kw)
+    b = bee_colony(fb, p.bounds, rng=_rng(p), **kw)
     same_trajectory_and_bounds(a, b)
     assert fa.n_runs == a.nfev * len(plants) and fa.n_abandoned == fa.n_abandoned_runs == 0
     assert fb.n_runs < fa.n_runs and fb.simulated_time < fa.simulated_time

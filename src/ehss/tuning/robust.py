@@ -121,7 +121,8 @@ class RobustObjective(TunedGains):
         The scenarios (the nominal plant alone for a nominal tuning). The controller keeps its
         design model on every one of them.
     chunk : int
-        Scenarios per candidate in each compiled batch of :meth:`bounded` (>= 1).
+        Scenarios per candidate in the first compiled batch of :meth:`bounded` (>= 1); each
+        later batch runs as many more as are done (``chunk``, then doubling).
 
     Rows of ``X`` hold the tuned gains (``problem.names`` order); the other gains keep the
     controller's fixed values. Picklable, so it runs on process pools and Dask workers.
@@ -363,11 +364,14 @@ class _CappedEvaluation:
             for j in np.flatnonzero(self.lower[i]).tolist():
                 rows.append(i * self.n_s + j)
                 caps.append(math.inf)
-            order = self.order[i]
-            for j in order[self.next[i] : self.next[i] + self.f.chunk].tolist():
+            # chunk, then twice what is done: most losers stop after their first chunk,
+            # and a candidate that survives it is likely to need every scenario (a winner)
+            order, at = self.order[i], self.next[i]
+            stop = min(len(order), at + max(self.f.chunk, at))
+            for j in order[at:stop].tolist():
                 rows.append(i * self.n_s + j)
                 caps.append(math.inf if not scale else max(0.0, room[a] + slack[a]) * scale)
-            self.next[i] = min(len(order), self.next[i] + self.f.chunk)
+            self.next[i] = stop
         return np.array(rows, dtype=np.intp), np.array(caps)
 
     def run(self) -> np.ndarray:
