@@ -11,8 +11,10 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
+from ehss.kernels.status import Status
 from ehss.optimize import bee_colony
 from ehss.optimize._backends import pool_context
+from ehss.simulate import simulate_batch
 from ehss.tuning import RobustObjective, problem_from_dict, solve
 from ehss.tuning.robust import _CappedEvaluation
 from ehss.tuning.run import _rng, _scenarios
@@ -186,6 +188,25 @@ def test_abandonment_saves_runs_and_simulated_time():
     assert fa.n_runs == a.nfev * len(plants) and fa.n_abandoned == fa.n_abandoned_runs == 0
     assert fb.n_runs < fa.n_runs and fb.simulated_time < fa.simulated_time
     assert 0 < fb.n_abandoned <= b.n_abandoned
+
+
+def test_batch_rows_are_those_of_the_whole_product_bit_for_bit():
+    p, plants = problem({"kind": "mean"}, n=3)
+    f = RobustObjective(p, plants)
+    G = f.full_gains(GAINS[:4])
+    G[1, 0] = np.nan  # a non-finite row and a refused one keep their status
+    G[2, 0] = 0.0
+    kw = dict(plants=plants, objective=p.objective, integrator=p.integrator, grid=True,
+              columns=p.controller.tunable_names())  # fmt: skip
+    ref = p.references[0].signal
+    whole = simulate_batch(p.plant, p.controller, ref, G, **kw)
+    rows = np.array([11, 0, 4, 7, 5, 9])
+    part = simulate_batch(p.plant, p.controller, ref, G, rows=rows, caps=np.full(6, 1e3), **kw)
+    for key in ("objective", "metrics", "status", "x_grid", "u_grid"):
+        np.testing.assert_array_equal(getattr(part, key), getattr(whole, key)[rows])
+    assert set(part.status.tolist()) >= {int(Status.NONFINITE), int(Status.INVALID), 0}
+    with pytest.raises(ValueError, match=r"rows must be indices in \[0, 12\)"):
+        simulate_batch(p.plant, p.controller, ref, G, rows=[12], **kw)
 
 
 def test_chunk_must_be_a_positive_integer():
