@@ -192,12 +192,10 @@ def test_abandonment_saves_runs_and_simulated_time():
 
 def test_batch_rows_are_those_of_the_whole_product_bit_for_bit():
     p, plants = problem({"kind": "mean"}, n=3)
-    f = RobustObjective(p, plants)
-    G = f.full_gains(GAINS[:4])
+    G = GAINS[:4].copy()  # (lam, gamma_a): the controller's gains
     G[1, 0] = np.nan  # a non-finite row and a refused one keep their status
     G[2, 0] = 0.0
-    kw = dict(plants=plants, objective=p.objective, integrator=p.integrator, grid=True,
-              columns=p.controller.tunable_names())  # fmt: skip
+    kw = dict(plants=plants, objective=p.objective, integrator=p.integrator, grid=True)
     ref = p.references[0].signal
     whole = simulate_batch(p.plant, p.controller, ref, G, **kw)
     rows = np.array([11, 0, 4, 7, 5, 9])
