@@ -4,7 +4,8 @@ python benchmarks/bench_robust_abandon.py abandon [--cycles 100] [--other-cycles
     Robust tuning of examples/robust.toml (32 LHS scenarios, colony 50) with
     ``abandon=False`` and ``abandon=True`` in one process, for the file's aggregate (CVaR
     0.9) at --cycles cycles and for mean and worst at --other-cycles (the output says which
-    budget each used). Per aggregate: wall times and their ratio, closed-loop runs and
+    budget each used). Per aggregate: wall and CPU times (all threads of the process; less
+    sensitive to other load on the machine) and their ratios, closed-loop runs and
     simulated seconds with and without (and the fraction saved), the evaluations flagged as
     lower bounds, and whether the two ABC runs follow the same trajectory (bee_colony's
     abandonment contract: sources, their values, trial counters, best point and value, cycle
@@ -52,8 +53,9 @@ def tune(problem, plants, abandon: bool, chunk: int):
     """``ehss.tuning.solve``'s ABC run, with the objective kept for its counters."""
     func = RobustObjective(problem, plants, chunk=chunk)
     kw = _abc_kwargs(problem, 1, None, None, False, False, abandon=abandon)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = bee_colony(func, problem.bounds, **kw)
+    func.cpu_time = time.process_time() - c0  # every thread of this process [s]
     return res, time.perf_counter() - t0, func
 
 
@@ -75,7 +77,8 @@ def abandon(cycles: int, other_cycles: int, kinds, chunk: int) -> None:
               f"evaluations ({b.n_cached} from the memo), {b.n_abandoned} flagged lower "
               f"bounds, failed {a.n_failed} -> {b.n_failed}; same trajectory: "
               f"{same_run(a, b)}")  # fmt: skip
-        print(f"  wall {wa:.1f} s -> {wb:.1f} s ({wa / wb:.2f}x); runs {fa.n_runs} -> "
+        print(f"  wall {wa:.1f} s -> {wb:.1f} s ({wa / wb:.2f}x); CPU {fa.cpu_time:.1f} s -> "
+              f"{fb.cpu_time:.1f} s ({fa.cpu_time / fb.cpu_time:.2f}x); runs {fa.n_runs} -> "
               f"{fb.n_runs} ({1 - fb.n_runs / fa.n_runs:.1%} saved; {fb.n_abandoned_runs} "
               f"stopped at a run cap); simulated {fa.simulated_time:.0f} s -> "
               f"{fb.simulated_time:.0f} s ({1 - fb.simulated_time / fa.simulated_time:.1%} "
