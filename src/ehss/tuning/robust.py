@@ -4,7 +4,10 @@ For each reference, :class:`RobustObjective` makes ONE :func:`ehss.simulate.simu
 call with ``plants=`` (rows = candidates x scenarios), scores every run with the problem's
 cost (weighted terms plus constraint penalties; a failed run or a violated hard constraint
 is +inf), sums the references with their weights per scenario and reduces the scenarios
-with the problem's :class:`ehss.uncertainty.stats.Aggregate`.
+with the problem's :class:`ehss.uncertainty.stats.Aggregate`. Its bounded evaluation (the
+optimizer's cap) runs the scenarios in chunks, one such call per chunk on the rows still
+open, and stops a candidate once a lower bound of its aggregate reaches its cap
+(docs/tuning.md, section "Exact early abandonment over scenarios").
 """
 
 from __future__ import annotations
