@@ -300,15 +300,18 @@ class _CappedEvaluation:
         self.value = np.full(n_c, np.nan)
 
     def _order(self, cap: float) -> np.ndarray:
-        """Scenarios worst first by the parent's costs (the point whose value is the cap),
-        the given order where it is unknown (docs/tuning.md: the order changes no value)."""
+        """Scenarios worst first by the parent's costs (the point whose value is the cap);
+        where that point is unknown, by the costs of the last point evaluated in full (the
+        hard scenarios are much the same for nearby gains), else in the given order
+        (docs/tuning.md: the order changes no value)."""
+        seen = self.f._parents
         if self.needed == 1:
             return np.zeros(1, dtype=int)
-        parent = self.f._parents.get(cap)
-        if parent is None:
+        if cap in seen:
+            seen[cap] = seen.pop(cap)  # recently used
+        elif not seen:
             return np.arange(self.n_s)
-        self.f._parents[cap] = self.f._parents.pop(cap)  # recently used
-        return np.argsort(-parent, kind="stable")
+        return np.argsort(-seen[next(reversed(seen))], kind="stable")
 
     def bound(self, idx) -> np.ndarray:
         """Lower bounds of the aggregate of candidates ``idx`` from ``known``. mean + k std
