@@ -11,6 +11,8 @@ python benchmarks/bench_robust_abandon.py abandon [--cycles 100] [--other-cycles
     abandonment contract: sources, their values, trial counters, best point and value, cycle
     and per-evaluation histories, scouts, nfev, every exact evaluation value; n_failed may
     be smaller with abandonment, a trial stopped before it would fail is a loss).
+    --fresh-copies evaluates one candidate at a time on a fresh copy of the objective per
+    half batch, as a process pool of 2 gets it, in this process (so the counters add up).
 python benchmarks/bench_robust_abandon.py layout [--repeat 3]
     One compiled batch of candidates x scenarios against one batch of scenarios per
     candidate, for the full evaluation (``scenario_costs``) and for the bounded one, on 50
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import pickle
 import time
 from pathlib import Path
 
@@ -49,17 +52,42 @@ def same_run(a, b) -> bool:
     )
 
 
-def tune(problem, plants, abandon: bool, chunk: int):
+class FreshCopies:
+    """A map-like that evaluates each half of a batch on a fresh pickled copy of the
+    objective, as a process pool of 2 gets it, in this process; sums the copies' counters
+    into ``func``."""
+
+    def __init__(self, func):
+        self.func = func
+
+    def __call__(self, safe, items):
+        items = list(items)
+        out, h = [], (len(items) + 1) // 2
+        for part in (items[:h], items[h:]):
+            copy = pickle.loads(pickle.dumps(safe))
+            f = getattr(copy.func, "__self__", copy.func)  # bounded or the objective
+            f.n_runs = f.n_abandoned_runs = 0
+            f.simulated_time = 0.0
+            out += [copy(x) for x in part]
+            self.func.n_runs += f.n_runs
+            self.func.n_abandoned_runs += f.n_abandoned_runs
+            self.func.simulated_time += f.simulated_time
+        return out
+
+
+def tune(problem, plants, abandon: bool, chunk: int, copies: bool = False):
     """``ehss.tuning.solve``'s ABC run, with the objective kept for its counters."""
     func = RobustObjective(problem, plants, chunk=chunk)
     kw = _abc_kwargs(problem, 1, None, None, False, False, abandon=abandon)
+    if copies:
+        kw.update(workers=FreshCopies(func), vectorized=False)
     t0, c0 = time.perf_counter(), time.process_time()
     res = bee_colony(func, problem.bounds, **kw)
     func.cpu_time = time.process_time() - c0  # every thread of this process [s]
     return res, time.perf_counter() - t0, func
 
 
-def abandon(cycles: int, other_cycles: int, kinds, chunk: int) -> None:
+def abandon(cycles: int, other_cycles: int, kinds, chunk: int, copies: bool) -> None:
     base = load_problem(ROBUST)
     _, plants = _scenarios(base)
     tune(base.with_optimizer(colony=4, max_cycles=0), plants[:2], True, chunk)  # compile
@@ -69,10 +97,11 @@ def abandon(cycles: int, other_cycles: int, kinds, chunk: int) -> None:
         p = dataclasses.replace(base, uncertainty=dataclasses.replace(base.uncertainty,
                                                                       aggregate=agg))  # fmt: skip
         p = p.with_optimizer(max_cycles=n_cyc)
-        (a, wa, fa), (b, wb, fb) = (tune(p, plants, ab, chunk) for ab in (False, True))
+        (a, wa, fa), (b, wb, fb) = (tune(p, plants, ab, chunk, copies) for ab in (False, True))
         budget = "the file's budget" if n_cyc == base.optimizer.max_cycles else "reduced"
+        where = "fresh copies per half batch" if copies else "vectorized, in process"
         print(f"{agg.label()}: {len(plants)} scenarios, colony {p.optimizer.colony}, {n_cyc} "
-              f"cycles ({budget}), chunk {chunk}")  # fmt: skip
+              f"cycles ({budget}), chunk {chunk}, {where}")  # fmt: skip
         print(f"  best {b.fun:.6g} at lam {b.x[0]:.6g}, gamma_a {b.x[1]:.6g}; {b.nfev} "
               f"evaluations ({b.n_cached} from the memo), {b.n_abandoned} flagged lower "
               f"bounds, failed {a.n_failed} -> {b.n_failed}; same trajectory: "
@@ -131,11 +160,14 @@ def main(argv=None):
     a.add_argument("--aggregates", nargs="+", default=["cvar", "mean", "worst"],
                    choices=["cvar", "mean", "worst", "mean+kstd"])  # fmt: skip
     a.add_argument("--chunk", type=int, default=4, help="scenarios per candidate per batch")
+    a.add_argument("--fresh-copies", action="store_true",
+                   help="evaluate as a process pool of 2 would (a fresh copy of the objective "
+                        "per half batch), in this process")  # fmt: skip
     lay = sub.add_parser("layout")
     lay.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     if args.cmd == "abandon":
-        abandon(args.cycles, args.other_cycles, args.aggregates, args.chunk)
+        abandon(args.cycles, args.other_cycles, args.aggregates, args.chunk, args.fresh_copies)
     else:
         layout(args.repeat)
 
