@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numba as nb
 import numpy as np
@@ -43,6 +44,7 @@ from ._jit import LEAF
 
 __all__ = [
     "Disturbance",
+    "Spool",
     "EHSSParams",
     "LoadModel",
     "Plant",
@@ -71,7 +73,13 @@ P_SQX, P_SDELAY, P_SSEED = 38, 39, 40  # position quantum [m], one-sample delay,
 # Valve flow branch: 0 = the sign of u (the model); +1 / -1 = that branch's law extended across
 # u = 0 (set only by an integrator that locates the switch, kernels/sdirk.py).
 P_UMODE = 41
-N_PLANT = 42
+# The plant seam (ehss.plants.registry): the model's code, and how many of its states follow
+# the controller's states in the kernels' state vector (docs/plants.md, "The plant seam").
+P_MODEL, P_NTAIL = 42, 43
+# Spool dynamics of the servo valve (Spool): natural frequency [rad/s] (0 = none, the
+# paper's Assumption 3) and damping ratio [1].
+P_SPW, P_SPZ = 44, 45
+N_PLANT = 46
 
 # The plant's states, named once: (xi1 [m], xi2 [m/s], xi3 [Pa]); controller states follow.
 STATE_LABELS = ("xi1", "xi2", "xi3")
@@ -353,6 +361,35 @@ class Sensors:
         )
 
 
+@dataclass(frozen=True)
+class Spool:
+    """Second-order dynamics of the valve spool, which the paper neglects (Assumption 3).
+
+    The flow of MyEq4 follows the spool's current-equivalent position u_v [A] instead of
+    the commanded current u: ``u_v'' = w^2 (u - u_v) - 2 zeta w u_v'`` with w = 2 pi
+    ``bandwidth_hz``, the frequency at which the valve's phase lag is 90 degrees (for a
+    second-order spool its natural frequency; docs/plants.md, "Spool dynamics").
+
+    Parameters
+    ----------
+    bandwidth_hz : float
+        -90 degree frequency of the spool [Hz], > 0.
+    damping : float
+        Damping ratio zeta [1], > 0.
+    """
+
+    bandwidth_hz: float = 100.0
+    damping: float = 0.7
+
+    def __post_init__(self):
+        _check_positive(self, {"bandwidth_hz": "Hz", "damping": "1"})
+
+    @property
+    def omega(self) -> float:
+        """Natural frequency [rad/s]."""
+        return 2.0 * math.pi * self.bandwidth_hz
+
+
 def _zero3() -> tuple[float, float, float]:
     return (0.0, 0.0, 0.0)
 
@@ -375,8 +412,15 @@ class Plant:
     current_limit: float | None = None  # [A]
     variation: Variation = field(default_factory=Variation)
     sensors: Sensors = field(default_factory=Sensors)
+    spool: Spool | None = None
+
+    # The plant seam (ehss.plants.registry): the registry name and code of this model.
+    model: ClassVar[str] = "paper"
+    MODEL_CODE: ClassVar[int] = 0
 
     def __post_init__(self):
+        if self.spool is not None and not isinstance(self.spool, Spool):
+            raise ValueError(f"Plant.spool must be None or an ehss.plant.Spool, got {self.spool!r}")
         x0 = tuple(float(v) for v in self.x0)
         if len(x0) != 3 or not all(math.isfinite(v) for v in x0):
             raise ValueError(
@@ -437,7 +481,41 @@ class Plant:
         v[P_SNX], v[P_SNV] = se.position_noise, se.velocity_noise
         v[P_SNP], v[P_SNA] = se.pressure_noise, se.acceleration_noise
         v[P_SQX], v[P_SDELAY], v[P_SSEED] = se.position_resolution, float(se.delay), se.seed
+        v[P_MODEL] = self.MODEL_CODE
+        if self.spool is not None:
+            v[P_NTAIL] = 2
+            v[P_SPW], v[P_SPZ] = self.spool.omega, self.spool.damping
         return v
+
+    # ------------------------------------------------------------ the plant seam
+    def kernel_vector(self) -> np.ndarray:
+        """The vector the compiled kernels read (:meth:`to_vector`)."""
+        return self.to_vector()
+
+    def initial_signals(self) -> tuple[float, float, float]:
+        """The measured block at t = 0: (xi1 [m], xi2 [m/s], xi3 [Pa])."""
+        return self.x0
+
+    def initial_tail(self) -> np.ndarray:
+        """The states after the controller's at t = 0: the spool's (u_v [A], u_v' [A/s]) at
+        rest, or none."""
+        return np.zeros(0 if self.spool is None else 2)
+
+    @property
+    def tail_labels(self) -> tuple[str, ...]:
+        return () if self.spool is None else ("u_v", "u_v_dot")
+
+    def tail_scale(self) -> np.ndarray:
+        """Typical magnitudes of the tail states (the absolute tolerance is rtol times
+        these): 0.01 A for u_v and 0.01 A times the spool's natural frequency for u_v'."""
+        if self.spool is None:
+            return np.zeros(0)
+        return np.array([1e-2, 1e-2 * self.spool.omega])
+
+    @property
+    def design_params(self) -> EHSSParams:
+        """The constants a controller's design model takes by default: Table 1 or ``params``."""
+        return self.params
 
     def rhs(self, t: float, x, u: float) -> np.ndarray:
         """xi' at time t [s], state x, valve current u [A] (MyEq4)."""
@@ -606,6 +684,13 @@ def pressure_rate(xi2, xi3, u, p, pd):
         s = mode
     else:
         s = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
+    return branch_pressure_rate(xi2, xi3, u, s, p, pd)
+
+
+@nb.njit(**LEAF, inline="always")
+def branch_pressure_rate(xi2, xi3, u, s, p, pd):
+    """:func:`pressure_rate` on the branch ``s`` (+1, -1 or 0: the sign the valve opens
+    with) at valve current ``u`` [A]."""
     flow = p[P_K] * u * orifice_root(pd - s * xi3, p[P_PLAM])
     leak = p[P_ALPHA] * xi3 / (1.0 + p[P_GAMMA] * (s * u))
     return 4.0 * p[P_B] / p[P_VT] * (flow - leak - p[P_S] * xi2)
@@ -638,3 +723,36 @@ def plant_rhs_acc(t, x, u, acc, p, out):
     out[X_POS] = x[X_VEL] + disturbance(t, p)
     out[X_VEL] = acc
     out[X_PRESS] = pressure_rate(x[X_VEL], x[X_PRESS], u, p, pressure_difference_at(t, p))
+
+
+# ----------------------------------------------------------------------------------------
+# The plant seam (ehss.plants.registry): what the closed loop reads of this model.
+
+
+@nb.njit(**LEAF, inline="always")
+def signals(t, x, p):
+    """The measured block (xi1 [m], xi2 [m/s], xi3 [Pa], xi2' [m/s^2]) at state ``x``."""
+    return x[X_POS], x[X_VEL], x[X_PRESS], acceleration_at(t, x[X_POS], x[X_VEL], x[X_PRESS], p)
+
+
+@nb.njit(**LEAF, inline="always")
+def rates(t, x, u, acc, p, out):
+    """The plant's rates into ``out``: xi' (MyEq4) in out[0:3] given the acceleration
+    ``acc`` of :func:`signals`, and with a spool (:class:`Spool`) its two states, the last
+    two of ``x``, whose position u_v [A] then drives the flow instead of ``u``.
+
+    With a spool the flow's branch is the sign of u_v (the integrators' frozen branch,
+    ``P_UMODE``, is that of u and does not apply)."""
+    if p[P_SPW] == 0.0:
+        plant_rhs_acc(t, x, u, acc, p, out)
+        return
+    k = x.shape[0] - 2
+    uv = x[k]
+    s = 1.0 if uv > 0.0 else (-1.0 if uv < 0.0 else 0.0)
+    out[X_POS] = x[X_VEL] + disturbance(t, p)
+    out[X_VEL] = acc
+    out[X_PRESS] = branch_pressure_rate(x[X_VEL], x[X_PRESS], uv, s, p,
+                                        pressure_difference_at(t, p))  # fmt: skip
+    w = p[P_SPW]
+    out[k] = x[k + 1]
+    out[k + 1] = w * w * (u - uv) - 2.0 * p[P_SPZ] * w * x[k + 1]

@@ -47,6 +47,8 @@ from .io import OutputSet, atomic_path, dumps_strict
 from .kernels.status import MESSAGES, Status
 from .objective import METRICS, Objective
 from .plant import N_PLANT_STATES, P_PD, STATE_LABELS, Plant
+from .plants.registry import REGISTRY as PLANTS
+from .plants.registry import is_plant
 
 __all__ = [
     "Integrator",
@@ -192,6 +194,7 @@ class SimulationResult:
     message: str
     stats: dict
     settings: dict = field(default_factory=dict)
+    n_tail: int = 0  # the plant's states after the controller's (ehss.plants.registry)
 
     @property
     def e1(self) -> np.ndarray:
@@ -205,8 +208,9 @@ class SimulationResult:
 
     @property
     def estimates(self) -> np.ndarray:
-        """The controller's internal states (columns after the plant's)."""
-        return self.x[:, N_PLANT_STATES:]
+        """The controller's internal states (the columns between the measured block and the
+        plant's tail states)."""
+        return self.x[:, N_PLANT_STATES : self.x.shape[1] - self.n_tail]
 
     def summary(self) -> dict:
         """JSON-ready scores; a failed run's metrics cover only [0, failure_time_s].
@@ -256,7 +260,8 @@ class SimulationResult:
         return path
 
     def _meta_json(self) -> str:
-        return dumps_strict(dict(self.summary(), state_labels=list(self.state_labels)))
+        return dumps_strict(dict(self.summary(), state_labels=list(self.state_labels),
+                                 plant_tail_states=self.n_tail))  # fmt: skip
 
     def write_files(self, files: OutputSet) -> None:
         """Stage ``timeseries.csv`` and ``result.json`` into ``files`` (an OutputSet)."""
@@ -288,6 +293,7 @@ class SimulationResult:
             t=t, x=x, u=u, r=r, state_labels=tuple(meta["state_labels"]),
             metrics=metrics, success=meta["success"], status=meta["status"],
             message=meta["message"], stats=meta["stats"], settings=meta["settings"],
+            n_tail=int(meta.get("plant_tail_states", 0)),
         )  # fmt: skip
 
 
@@ -330,8 +336,11 @@ def _prepare(plant, controller, reference, objective, integrator):
     from .controllers import Controller
     from .references import parse_reference
 
-    if not isinstance(plant, Plant):
-        raise ValueError(f"plant must be an ehss.plant.Plant, got {type(plant).__name__}")
+    if not is_plant(plant):
+        raise ValueError(
+            f"plant must be a registered plant model ({', '.join(PLANTS)}), got "
+            f"{type(plant).__name__}"
+        )
     if not isinstance(controller, Controller):
         raise ValueError(
             f"controller must be a registered ehss controller, got {type(controller).__name__}"
@@ -348,12 +357,14 @@ def _prepare(plant, controller, reference, objective, integrator):
             "Plant.sensors adds noise, quantisation or delay, which needs a digital controller: "
             f"set the controller's sample_period [s], got None for {controller.name!r}"
         )
-    pp = plant.to_vector()
+    pp = plant.kernel_vector()
     rp = reference.to_vector()
     cp = controller.to_vector()
     dp = controller.design_vector()
-    x0 = np.concatenate([np.array(plant.x0), controller.initial_state(plant)])
-    atol = default_atol(controller, integrator)
+    x0 = np.concatenate([np.array(plant.initial_signals()), controller.initial_state(plant),
+                         plant.initial_tail()])  # fmt: skip
+    atol = np.concatenate([default_atol(controller, integrator),
+                           integrator.rtol * plant.tail_scale()])  # fmt: skip
     n_obj = int(round(objective.t_final / objective.sample_dt))
     if abs(n_obj * objective.sample_dt - objective.t_final) > 1e-9 * objective.t_final:
         raise ValueError(
@@ -499,7 +510,7 @@ def simulate(
     if status != int(Status.OK):
         t, X, U = _until_failure(t, X, U, m[_k.M_TFAIL])
     r = reference(t)[0]
-    labels = (*STATE_LABELS, *controller.state_labels())
+    labels = (*STATE_LABELS, *controller.state_labels(), *plant.tail_labels)
     stats = {
         "method": method,
         "steps": int(m[_k.M_NSTEP]),
@@ -513,6 +524,7 @@ def simulate(
         "objective": _fields(objective),
         "sample_period": controller.sample_period,
         "refine": refine,
+        "plant": plant.model,
     }
     message = STATUS_MESSAGES[status]
     if method == "rk4" and status == int(Status.MAX_STEPS) and stats["steps"] == 0:
@@ -522,6 +534,7 @@ def simulate(
                     "(--max-steps) above that, or give the law a boundary layer)")  # fmt: skip
     return SimulationResult(
         t=t, x=X, u=U, r=r, state_labels=labels, metrics=_metrics_dict(m),
+        n_tail=len(plant.tail_labels),
         success=status == int(Status.OK), status=status, message=message,
         stats=stats, settings=settings,
     )  # fmt: skip

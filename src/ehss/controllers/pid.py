@@ -136,7 +136,7 @@ class PID(Controller):
         return 2
 
     def initial_state(self, plant) -> np.ndarray:
-        return np.array([0.0, plant.x0[0]])
+        return np.array([0.0, plant.initial_signals()[0]])
 
     def state_labels(self) -> tuple[str, ...]:
         return ("pid_integral", "pid_filtered_position")

@@ -64,7 +64,11 @@ PLANT_SLOTS = {
     "P_DNHOLD": ("noise_hold", "s", "hold interval of the noise"),
     "P_DNSEED": ("noise_seed", "1", "seed of the noise"),
 }
-_NOT_DYNAMICS = ("P_SNX", "P_SNV", "P_SNP", "P_SNA", "P_SQX", "P_SDELAY", "P_SSEED", "P_UMODE")
+# Slots the exported rates do not read: the sensors (the loop's, not the plant's), the
+# integrators' frozen branch, the plant seam's model code and tail size, and the spool
+# (a plant with a spool is refused by plant_sources).
+_NOT_DYNAMICS = ("P_SNX", "P_SNV", "P_SNP", "P_SNA", "P_SQX", "P_SDELAY", "P_SSEED", "P_UMODE",
+                 "P_MODEL", "P_NTAIL", "P_SPW", "P_SPZ")  # fmt: skip
 
 _HELPERS = """\
 /* numba's max(a, b) and min(a, b): the second argument where it compares greater (less) */
@@ -316,6 +320,11 @@ def plant_sources(plant: Plant, real: str = "double", prefix: str = "ehss_plant"
     and the measured signals (:func:`ehss.export.outputs.ehss_outputs`)."""
     from . import outputs
 
+    if plant.spool is not None:
+        raise ValueError(
+            "plant.spool: a paper plant with spool dynamics cannot be exported (its rates "
+            "are MyEq4's three states); export the valve-cylinder model with its spool instead"
+        )
     tr = Translator(real)
     tr.add(outputs.ehss_rhs, [REAL, PTR, REAL, PTR, PTR])
     tr.add(outputs.ehss_outputs, [REAL, PTR, REAL, PTR, PTR])

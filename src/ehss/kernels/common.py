@@ -22,11 +22,10 @@ from ..plant import (
     P_SSEED,
     P_UMODE,
     X_PRESS,
-    acceleration_at,
     hash_normal,
-    plant_rhs_acc,
     saturate_current,
 )
+from ..plants.registry import plant_rates, plant_signals
 from ..references import reference_eval
 from .linalg import _size
 from .settings import S_CAP, S_DT_OBJ, S_G1, S_G2, S_REFINE, S_STORE, S_T_FINAL, S_T_LATE
@@ -66,14 +65,15 @@ PRESSURE_MARGIN = 1e-4
 def closed_loop(t, x, pp, rp, cp, dp, out):
     """Write x' of plant + controller states into ``out``; return the applied u [A].
 
-    The continuous law measures the true states and acceleration exactly; the plant gets
-    the commanded current limited to its ``current_limit``.
+    The continuous law measures the plant's signals (the measured block and the
+    acceleration, ehss.plants.registry) exactly; the plant gets the commanded current
+    limited to its ``current_limit``.
     """
     r, r1, r2, r3 = reference_eval(t, rp)
-    acc = acceleration_at(t, x[0], x[1], x[2], pp)
-    u = control_law(t, x[0], x[1], x[2], acc, x[NP:], cp, dp, r, r1, r2, r3, out[NP:])
+    y1, y2, y3, acc = plant_signals(t, x, pp)
+    u = control_law(t, y1, y2, y3, acc, x[NP:], cp, dp, r, r1, r2, r3, out[NP:])
     u = saturate_current(u, pp)
-    plant_rhs_acc(t, x, u, acc, pp, out)
+    plant_rates(t, x, u, acc, pp, out)
     return u
 
 
@@ -160,8 +160,8 @@ def fd_jacobian(t, y, f0, loop, atol, rtol, J, yt, fp, dim=None):
 def control_only(t, x, pp, rp, cp, dp, scratch):
     """The applied u [A] at (t, x) without the plant's rates (scratch receives z')."""
     r, r1, r2, r3 = reference_eval(t, rp)
-    acc = acceleration_at(t, x[0], x[1], x[2], pp)
-    u = control_law(t, x[0], x[1], x[2], acc, x[NP:], cp, dp, r, r1, r2, r3, scratch[NP:])
+    y1, y2, y3, acc = plant_signals(t, x, pp)
+    u = control_law(t, y1, y2, y3, acc, x[NP:], cp, dp, r, r1, r2, r3, scratch[NP:])
     return saturate_current(u, pp)
 
 
@@ -173,8 +173,7 @@ def sampled_control(k, t, x, pp, rp, cp, dp, zdot, held):
     rates of the controller states (from the measured signals) go into ``zdot[NP:]``.
     Every sensor term is skipped when 0, so the ideal sensor is the exact continuous law.
     """
-    y1, y2, y3 = x[0], x[1], x[2]
-    acc = acceleration_at(t, y1, y2, y3, pp)
+    y1, y2, y3, acc = plant_signals(t, x, pp)
     seed = int(pp[P_SSEED])
     if pp[P_SNX] != 0.0:
         y1 += pp[P_SNX] * hash_normal(seed, k, 0)

@@ -11,8 +11,10 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .._jit import LEAF
 from ..controllers.registry import project_states
-from ..plant import P_PD, plant_rhs
+from ..plant import P_NTAIL, P_PD
+from ..plants.registry import plant_only_rates
 from .common import (
     M_NRHS,
     M_NSTEP,
@@ -30,6 +32,16 @@ from .settings import S_CAP, S_DT, S_DT_OBJ, S_HOLD, S_MAX_STEPS, S_NSUB, S_REFI
 from .status import ST_MAXSTEPS
 
 
+@nb.njit(**LEAF, inline="always")
+def _plant_axpy(yt, y, a, k, tail):
+    """yt = y + a k on the plant's states: the measured block and the tail from ``tail``
+    (the controller's states stay held under the zero-order hold)."""
+    for i in range(NP):
+        yt[i] = y[i] + a * k[i]
+    for i in range(tail, yt.shape[0]):
+        yt[i] = y[i] + a * k[i]
+
+
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
 def fixed_run(x0, pp, rp, cp, dp, s, X, U, m):
     """Fixed-step RK4 (continuous law) or zero-order hold (``s[S_HOLD]``) of period
@@ -38,6 +50,7 @@ def fixed_run(x0, pp, rp, cp, dp, s, X, U, m):
     The step must divide the storage step dt_obj / refine (checked by the caller).
     """
     n = x0.shape[0]
+    tail = n - int(pp[P_NTAIL])  # the plant's states after the controller's start here
     pd = pp[P_PD]
     rec = (X, U, m)
     dt = s[S_DT]
@@ -82,20 +95,19 @@ def fixed_run(x0, pp, rp, cp, dp, s, X, U, m):
             hs = dt / nsub
             for _ in range(nsub):
                 ts = t
-                plant_rhs(ts, y, u, pp, k1)
-                for i in range(NP):
-                    yt[i] = y[i] + 0.5 * hs * k1[i]
-                plant_rhs(ts + 0.5 * hs, yt, u, pp, k2)
-                for i in range(NP):
-                    yt[i] = y[i] + 0.5 * hs * k2[i]
-                plant_rhs(ts + 0.5 * hs, yt, u, pp, k3)
-                for i in range(NP):
-                    yt[i] = y[i] + hs * k3[i]
-                plant_rhs(ts + hs, yt, u, pp, k4)
+                plant_only_rates(ts, y, u, pp, k1)
+                _plant_axpy(yt, y, 0.5 * hs, k1, tail)
+                plant_only_rates(ts + 0.5 * hs, yt, u, pp, k2)
+                _plant_axpy(yt, y, 0.5 * hs, k2, tail)
+                plant_only_rates(ts + 0.5 * hs, yt, u, pp, k3)
+                _plant_axpy(yt, y, hs, k3, tail)
+                plant_only_rates(ts + hs, yt, u, pp, k4)
                 for i in range(NP):
                     y[i] += hs / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                for i in range(tail, n):
+                    y[i] += hs / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
                 t = ts + hs
-            for i in range(NP, n):
+            for i in range(NP, tail):
                 y[i] += dt * zd[i]
             project_states(y[NP:], cp)
             nrhs += 4 * nsub

@@ -30,12 +30,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import ClassVar
 
 import numba as nb
 import numpy as np
 
 from .._jit import LEAF
-from ..plant import orifice_root
+from ..plant import (
+    N_PLANT,
+    P_MODEL,
+    P_NTAIL,
+    P_PD,
+    P_SDELAY,
+    P_SNA,
+    P_SNP,
+    P_SNV,
+    P_SNX,
+    P_SQX,
+    P_SSEED,
+    P_UMAX,
+    Sensors,
+    orifice_root,
+)
 
 __all__ = [
     "ATMOSPHERE",
@@ -59,6 +75,9 @@ FRICTION_MODELS = ("stribeck", "lugre")
 RATINGS = ("per-land", "valve")
 VOLUME_MODELS = ("position-dependent", "mid-stroke")
 DESIGN_DAMPING_FLOOR = 1e-6  # [kg/s] smallest viscous friction of a design model
+# A closed-loop run fails once its load pressure exceeds this multiple of the relief
+# pressure: the model keeps its pressures physical, so only a diverging run gets there.
+PRESSURE_LIMIT = 2.0
 
 # Layout of the flat parameter vector the compiled right-hand side reads (named once).
 _SLOTS = (
@@ -476,6 +495,11 @@ class ValveCylinder:
         the valve's rated flow passes at 5 % above cracking.
     initial_position : float
         Piston position at t = 0 [m].
+    current_limit : float
+        Limit of the valve current the controller commands [A]; None (default): none.
+    sensors : ehss.plant.Sensors
+        What a digital controller measures of the block (xi1, v, xi3, v') of the closed
+        loop (docs/plants.md, "The plant seam").
     """
 
     supply_pressure: float = 210e5
@@ -489,9 +513,18 @@ class ValveCylinder:
     friction: Friction = field(default_factory=Friction)
     end_stops: EndStops = field(default_factory=EndStops)
     load: Load = field(default_factory=Load)
+    current_limit: float | None = None
+    sensors: Sensors = field(default_factory=Sensors)
+
+    # The plant seam (ehss.plants.registry): the registry name and code of this model.
+    model: ClassVar[str] = "valve-cylinder"
+    MODEL_CODE: ClassVar[int] = 1
 
     def __post_init__(self):
         o = "plant"
+        lim = self.current_limit
+        if lim is not None:
+            _number(o, "current_limit", lim, low=0.0, low_open=True, unit="A")
         ps = _number(o, "supply_pressure", self.supply_pressure, low=0.0, low_open=True,
                      unit="Pa")  # fmt: skip
         _number(o, "tank_pressure", self.tank_pressure, low=-ATMOSPHERE, high=ps,
@@ -503,7 +536,7 @@ class ValveCylinder:
         if self.initial_position is not None:
             _number(o, "initial_position", self.initial_position, low=0.0,
                     high=self.cylinder.stroke, unit="m")  # fmt: skip
-        for name, cls in _PARTS.items():
+        for name, cls in {**_PARTS, "sensors": Sensors}.items():
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"plant.{name} must be a {cls.__name__}")
 
@@ -518,8 +551,8 @@ class ValveCylinder:
         top = {f.name for f in fields(cls)} - set(_PARTS)
         kw = {}
         for key, value in data.items():
-            if key in _PARTS:
-                sub = _PARTS[key]
+            if key in _PARTS or key == "sensors":
+                sub = _PARTS.get(key, Sensors)
                 if not isinstance(value, dict):
                     raise ValueError(f"plant.{key} must be a table, got {value!r}")
                 known = {f.name for f in fields(sub)}
@@ -533,7 +566,7 @@ class ValveCylinder:
                 kw[key] = value
             else:
                 raise ValueError(
-                    f"plant: unknown key {key!r}; known: {sorted(top | set(_PARTS))}"
+                    f"plant: unknown key {key!r}; known: {sorted(top | set(_PARTS) | {'sensors'})}"
                 )
         return cls(**kw)
 
@@ -604,6 +637,56 @@ class ValveCylinder:
         p[V_MASS], p[V_KSPRING], p[V_XSPRING] = ld.mass, ld.spring, ld.spring_position
         p[V_FEXT] = ld.external_force
         return p
+
+    # ------------------------------------------------------------ the plant seam
+    def kernel_vector(self) -> np.ndarray:
+        """The vector the compiled kernels read: ehss.plant's header (this model's code,
+        the tail size, the current limit, the sensors, the pressure limit), this model's
+        vector (:meth:`to_vector`) and the start position [m] (docs/plants.md, "The plant
+        seam")."""
+        v = np.zeros(N_KERNEL)
+        v[P_MODEL] = self.MODEL_CODE
+        v[P_NTAIL] = self.n_states - 3
+        v[P_UMAX] = math.inf if self.current_limit is None else float(self.current_limit)
+        v[P_PD] = PRESSURE_LIMIT * self.to_vector()[V_PRELIEF]
+        se = self.sensors
+        v[P_SNX], v[P_SNV] = se.position_noise, se.velocity_noise
+        v[P_SNP], v[P_SNA] = se.pressure_noise, se.acceleration_noise
+        v[P_SQX], v[P_SDELAY], v[P_SSEED] = se.position_resolution, float(se.delay), se.seed
+        v[K_BASE:K_XSTART] = self.to_vector()
+        v[K_XSTART] = self.x0
+        return v
+
+    def initial_signals(self) -> tuple[float, float, float]:
+        """The measured block at t = 0: (xi1 = 0 [m], v = 0 [m/s], xi3 [Pa]) at the rest
+        pressures."""
+        pa, pb = self.rest_pressures()
+        return 0.0, 0.0, pa - self.cylinder.area_b / self.cylinder.area_a * pb
+
+    def initial_tail(self) -> np.ndarray:
+        """The states after the controller's at t = 0: p_B [Pa] at rest, then the spool and
+        LuGre states at 0."""
+        y = np.zeros(self.n_states - 3)
+        y[0] = self.rest_pressures()[1]
+        return y
+
+    @property
+    def tail_labels(self) -> tuple[str, ...]:
+        return self.state_labels[3:]
+
+    def tail_scale(self) -> np.ndarray:
+        """Typical magnitudes of the tail states (the absolute tolerance is rtol times
+        these): 1e6 Pa for p_B, 1 for the spool position, the spool's natural frequency
+        [1/s] for its velocity, 1e-5 m for the LuGre deflection."""
+        scale = {"p_b": 1e6, "s": 1.0, "s_dot": 2.0 * math.pi * self.valve.bandwidth_hz,
+                 "z": 1e-5}  # fmt: skip
+        return np.array([scale[name] for name in self.tail_labels])
+
+    @property
+    def design_params(self):
+        """The constants a controller's design model takes by default: :meth:`design_model`
+        at the start position."""
+        return self.design_model()
 
     # ------------------------------------------------------------ derived quantities
     def natural_frequency(self, x) -> np.ndarray:
@@ -736,18 +819,12 @@ def _root(dp, p_lam):
     return -orifice_root(-dp, p_lam)
 
 
-@nb.njit(**LEAF)
-def vc_flows(x, u, p, f):
-    """Flows and forces of the model at state ``x`` and current ``u`` [A] into ``f`` (16):
-    0 Q into A [m^3/s], 1 Q into B, 2 supply flow, 3 tank flow, 4 orifice losses [W],
-    5 friction force [N], 6 end-stop force [N], 7 load force [N] (spring + external),
-    8 V_A [m^3], 9 V_B, 10 beta_e(p_A) [Pa], 11 beta_e(p_B), 12 spool position [1],
-    13 LuGre z rate [m/s], 14 leakage and relief losses [W], 15 hydraulic force [N]."""
-    pos, vel, pa, pb = x[0], x[1], x[2], x[3]
+@nb.njit(**LEAF, inline="always")
+def _flows(pa, pb, s, p):
+    """(net flow into A, net flow into B [m^3/s], supply flow, tank flow [m^3/s], orifice
+    losses, leakage and relief losses [W]) at chamber pressures ``pa``, ``pb`` [Pa] and
+    spool position ``s`` [1]."""
     ps, pt, plam = p[V_PS], p[V_PT], p[V_PLAM]
-    ns = int(p[V_SPOOL])
-    cmd = u / p[V_IRATED]
-    s = cmd if ns == 0 else x[4]
     kv, kl, ov = p[V_KV], p[V_KLEAK], p[V_OVERLAP]
     a_pa = kv * _opening(s, ov) + kl  # P -> A and B -> T open together
     a_at = kv * _opening(-s, ov) + kl
@@ -761,38 +838,80 @@ def vc_flows(x, u, p, f):
     q_eb = p[V_CEPB] * (pb - pt)
     q_ra = p[V_KRELIEF] * max(pa - p[V_PRELIEF], 0.0)
     q_rb = p[V_KRELIEF] * max(pb - p[V_PRELIEF], 0.0)
-    f[0] = q_pa - q_at - q_ip - q_ea - q_ra
-    f[1] = q_pb - q_bt + q_ip - q_eb - q_rb
-    f[2] = q_pa + q_pb
-    f[3] = q_at + q_bt + q_ea + q_eb + q_ra + q_rb
-    f[4] = (q_pa * (ps - pa) + q_at * (pa - pt) + q_pb * (ps - pb) + q_bt * (pb - pt))
-    f[14] = (q_ip * (pa - pb) + q_ea * (pa - pt) + q_eb * (pb - pt) + q_ra * (pa - pt)
-             + q_rb * (pb - pt))  # fmt: skip
-    # friction
+    loss = q_pa * (ps - pa) + q_at * (pa - pt) + q_pb * (ps - pb) + q_bt * (pb - pt)
+    leak = (q_ip * (pa - pb) + q_ea * (pa - pt) + q_eb * (pb - pt) + q_ra * (pa - pt)
+            + q_rb * (pb - pt))  # fmt: skip
+    return (q_pa - q_at - q_ip - q_ea - q_ra, q_pb - q_bt + q_ip - q_eb - q_rb, q_pa + q_pb,
+            q_at + q_bt + q_ea + q_eb + q_ra + q_rb, loss, leak)  # fmt: skip
+
+
+@nb.njit(**LEAF, inline="always")
+def _friction(vel, z, p):
+    """(friction force [N], LuGre z' [m/s]; 0 for the Stribeck model) at velocity ``vel``
+    [m/s] and bristle deflection ``z`` [m]."""
     vs = p[V_VSTRI]
     g = p[V_FCOUL] + (p[V_FSTRI] - p[V_FCOUL]) * math.exp(-(vel / vs) * (vel / vs))
     if int(p[V_FRIC]) == 0:
-        f[5] = p[V_FVISC] * vel + g * math.tanh(vel / p[V_VSMOOTH])
-        f[13] = 0.0
-    else:
-        z = x[4 + ns]
-        zdot = vel - p[V_SIGMA0] * abs(vel) * z / max(g, 1e-300) if g > 0.0 else 0.0
-        f[5] = p[V_SIGMA0] * z + p[V_SIGMA1] * zdot + p[V_FVISC] * vel
-        f[13] = zdot
-    # end stops: a spring-damper beyond each end, the damper only while penetrating
-    stop = 0.0
+        return p[V_FVISC] * vel + g * math.tanh(vel / p[V_VSMOOTH]), 0.0
+    zdot = vel - p[V_SIGMA0] * abs(vel) * z / max(g, 1e-300) if g > 0.0 else 0.0
+    return p[V_SIGMA0] * z + p[V_SIGMA1] * zdot + p[V_FVISC] * vel, zdot
+
+
+@nb.njit(**LEAF, inline="always")
+def _stop_force(pos, vel, p):
+    """End-stop force [N]: a spring-damper beyond each end, the damper only while
+    penetrating."""
     if pos < 0.0:
-        stop = p[V_KSTOP] * pos + p[V_CSTOP] * vel
-    elif pos > p[V_STROKE]:
-        stop = p[V_KSTOP] * (pos - p[V_STROKE]) + p[V_CSTOP] * vel
-    f[6] = stop
-    f[7] = p[V_KSPRING] * (pos - p[V_XSPRING]) - p[V_FEXT]
+        return p[V_KSTOP] * pos + p[V_CSTOP] * vel
+    if pos > p[V_STROKE]:
+        return p[V_KSTOP] * (pos - p[V_STROKE]) + p[V_CSTOP] * vel
+    return 0.0
+
+
+@nb.njit(**LEAF, inline="always")
+def _volumes(pos, p):
+    """Chamber volumes (V_A, V_B) [m^3] at position ``pos`` [m]."""
     xm = 0.5 * p[V_STROKE] if p[V_VOLMODE] == 1.0 else pos
-    f[8] = p[V_V0A] + p[V_AA] * xm
-    f[9] = p[V_V0B] + p[V_AB] * (p[V_STROKE] - xm)
+    return p[V_V0A] + p[V_AA] * xm, p[V_V0B] + p[V_AB] * (p[V_STROKE] - xm)
+
+
+@nb.njit(**LEAF, inline="always")
+def _moduli(pa, pb, p):
+    """Effective bulk moduli (beta_e(p_A), beta_e(p_B)) [Pa]."""
     pcav = p[V_PFLOOR] + ATMOSPHERE
-    f[10] = _beta_eff_scalar(pa, p[V_BETA], p[V_AIR], p[V_POLY], pcav)
-    f[11] = _beta_eff_scalar(pb, p[V_BETA], p[V_AIR], p[V_POLY], pcav)
+    return (_beta_eff_scalar(pa, p[V_BETA], p[V_AIR], p[V_POLY], pcav),
+            _beta_eff_scalar(pb, p[V_BETA], p[V_AIR], p[V_POLY], pcav))  # fmt: skip
+
+
+@nb.njit(**LEAF)
+def vc_flows(x, u, p, f):
+    """Flows and forces of the model at state ``x`` and current ``u`` [A] into ``f`` (16):
+    0 Q into A [m^3/s], 1 Q into B, 2 supply flow, 3 tank flow, 4 orifice losses [W],
+    5 friction force [N], 6 end-stop force [N], 7 load force [N] (spring + external),
+    8 V_A [m^3], 9 V_B, 10 beta_e(p_A) [Pa], 11 beta_e(p_B), 12 spool position [1],
+    13 LuGre z rate [m/s], 14 leakage and relief losses [W], 15 hydraulic force [N]."""
+    pos, vel, pa, pb = x[0], x[1], x[2], x[3]
+    ns = int(p[V_SPOOL])
+    s = u / p[V_IRATED] if ns == 0 else x[4]
+    z = x[4 + ns] if int(p[V_FRIC]) == 1 else 0.0
+    q_a, q_b, q_s, q_t, loss, leak = _flows(pa, pb, s, p)
+    f[0] = q_a
+    f[1] = q_b
+    f[2] = q_s
+    f[3] = q_t
+    f[4] = loss
+    f[14] = leak
+    ff, zdot = _friction(vel, z, p)
+    f[5] = ff
+    f[13] = zdot
+    f[6] = _stop_force(pos, vel, p)
+    f[7] = p[V_KSPRING] * (pos - p[V_XSPRING]) - p[V_FEXT]
+    va, vb = _volumes(pos, p)
+    f[8] = va
+    f[9] = vb
+    ba, bb = _moduli(pa, pb, p)
+    f[10] = ba
+    f[11] = bb
     f[12] = s
     f[15] = p[V_AA] * pa - p[V_AB] * pb
 
@@ -865,3 +984,68 @@ def vc_power(x, u, p, f, out):
     out[3] = p[V_MASS] * vel * acc
     out[4] = (f[6] + f[7]) * vel
     out[5] = pa * f[8] / f[10] * dpa + pb * f[9] / f[11] * dpb
+
+
+# ------------------------------------------------------------------ the plant seam
+# In the kernels' state vector (docs/plants.md, "The plant seam") this model's first three
+# states are the measured block: xi1 = x - x_start [m] (the position from the start
+# position, so that references start at 0), the velocity [m/s] and the load pressure
+# xi3 = p_A - (A_B / A_A) p_B [Pa] (the hydraulic force per cap area, the design model's
+# S = A_A); p_B [Pa] and the spool and LuGre states follow the controller's states. The
+# kernel vector is ehss.plant's header (model code, tail size, current limit, sensors,
+# pressure limit) followed by this model's vector (``V_*``) and the start position [m].
+K_BASE = N_PLANT
+K_XSTART = N_PLANT + N_VC
+N_KERNEL = K_XSTART + 1
+
+
+@nb.njit(**LEAF, inline="always")
+def _kernel_state(x, pp):
+    """(model vector view, index of p_B, position [m], p_A [Pa], p_B [Pa]) of a kernel
+    state ``x``."""
+    p = pp[K_BASE:]
+    k = x.shape[0] - int(pp[P_NTAIL])
+    pb = x[k]
+    return p, k, x[0] + pp[K_XSTART], x[2] + p[V_AB] / p[V_AA] * pb, pb
+
+
+@nb.njit(**LEAF, inline="always")
+def signals(t, x, pp):
+    """The measured block (xi1 [m], v [m/s], xi3 [Pa], v' [m/s^2]) of a kernel state."""
+    p, k, pos, pa, pb = _kernel_state(x, pp)
+    ns = int(p[V_SPOOL])
+    z = x[k + 1 + ns] if int(p[V_FRIC]) == 1 else 0.0
+    ff, _ = _friction(x[1], z, p)
+    force = p[V_AA] * pa - p[V_AB] * pb - ff - _stop_force(pos, x[1], p)
+    force -= p[V_KSPRING] * (pos - p[V_XSPRING]) - p[V_FEXT]
+    return x[0], x[1], x[2], force / p[V_MASS]
+
+
+@nb.njit(**LEAF, inline="always")
+def rates(t, x, u, acc, pp, out):
+    """The rates of a kernel state under the valve current ``u`` [A], given the
+    acceleration ``acc`` [m/s^2] of :func:`signals`: the same equations as
+    :func:`vc_rhs`, in the kernels' order."""
+    p, k, pos, pa, pb = _kernel_state(x, pp)
+    vel = x[1]
+    ns = int(p[V_SPOOL])
+    s = u / p[V_IRATED] if ns == 0 else x[k + 1]
+    q_a, q_b, _, _, _, _ = _flows(pa, pb, s, p)
+    va, vb = _volumes(pos, p)
+    ba, bb = _moduli(pa, pb, p)
+    dpa = _floored(ba / va * (q_a - p[V_AA] * vel), pa, p[V_PFLOOR])
+    dpb = _floored(bb / vb * (q_b + p[V_AB] * vel), pb, p[V_PFLOOR])
+    out[0] = vel
+    out[1] = acc
+    out[2] = dpa - p[V_AB] / p[V_AA] * dpb
+    out[k] = dpb
+    cmd = min(max(u / p[V_IRATED], -1.0), 1.0)
+    if ns == 1:
+        out[k + 1] = (cmd - x[k + 1]) / p[V_TAU]
+    elif ns == 2:
+        w = p[V_OMEGA]
+        out[k + 1] = x[k + 2]
+        out[k + 2] = w * w * (cmd - x[k + 1]) - 2.0 * p[V_ZETA] * w * x[k + 2]
+    if int(p[V_FRIC]) == 1:
+        _, zdot = _friction(vel, x[k + 1 + ns], p)
+        out[k + 1 + ns] = zdot
