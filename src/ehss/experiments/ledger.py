@@ -16,6 +16,8 @@ Evidence (all optional; built by :func:`evidence_from` from a reproduction)::
     robustness: {reference: {label: {"failure_rate", "q95_objective", "nominal_objective",
                  "q95_late", "nominal_late"}}}
     varying:    {case: {label: {"success", "late_max_abs_e1", "nominal_late"}}}
+    spool:      {label: {"nominal_objective", "keeps_down_to_hz", "loses_at_hz",
+                 "rows": [(bandwidth [Hz], success, objective)]}}
     rechecks:   [{"setting": str, "variant": str | None, "responses": ..., "bound": ...}]
 
 A late metric of ``None`` was not measured (the run ends before the late window, t > 10 s):
@@ -286,10 +288,42 @@ def time_varying(ev, variant):
     return Verdict(claim, variant, criterion, _tally(checks), "; ".join(nums))
 
 
+def spool_negligible(ev, variant):
+    # the real valves' band and the loss factor, as the experiment applies them
+    from .kinds.spool_dynamics import LOSS_FACTOR as SPOOL_LOSS
+    from .kinds.spool_dynamics import REAL_VALVES_HZ
+
+    abc = _abc(variant)
+    s = ev.get("spool", {}).get(abc)
+    if s is None:
+        return None
+    lo, hi = REAL_VALVES_HZ
+    claim = "(10) the spool dynamics can be neglected (Assumption 3)"
+    criterion = (f"with a second-order spool at every swept bandwidth down to {lo:g} Hz (real "
+                 f"servo valves: {lo:g}-{hi:g} Hz) the run does not fail and Obj stays within "
+                 f"{SPOOL_LOSS:g}x its value without a spool")  # fmt: skip
+    nominal = s["nominal_objective"]
+
+    def kept(down_to):
+        rows = [r for r in s["rows"] if r[0] >= down_to]
+        return bool(rows) and all(ok and obj <= SPOOL_LOSS * nominal for _, ok, obj in rows)
+
+    verdict = HOLDS if kept(lo) else (PARTLY if kept(hi) else FAILS)
+    at = {r[0]: r for r in s["rows"]}
+    where = "; ".join(
+        f"at {b:g} Hz " + (f"Obj {_f(at[b][2])}" if at[b][1] else "failed")
+        for b in (hi, lo) if b in at
+    )
+    keeps, loses = s["keeps_down_to_hz"], s["loses_at_hz"]
+    numbers = (f"Obj without spool {_f(nominal)}; keeps it down to {_f(keeps)} Hz, loses "
+               f"{SPOOL_LOSS:g}x at {_f(loses)} Hz; {where}")  # fmt: skip
+    return Verdict(claim, variant, criterion, verdict, numbers)
+
+
 CLAIMS: tuple[Callable, ...] = (
     smoother_control, smc_smaller_error_but_chatters, step03_better, smc_unstable_on_sines,
     sines_better_than_bsc, table2_agreement, ultimate_bound, robust_to_uncertainty,
-    time_varying,
+    time_varying, spool_negligible,
 )  # fmt: skip
 
 # The evidence groups each claim reads: a recheck that repeats none of them leaves the
@@ -298,6 +332,7 @@ READS = {
     smoother_control: ("responses",), smc_smaller_error_but_chatters: ("responses",),
     step03_better: ("responses",), smc_unstable_on_sines: ("responses",),
     sines_better_than_bsc: ("responses",), ultimate_bound: ("bound",),
+    spool_negligible: ("spool",),
 }  # fmt: skip
 
 
@@ -308,6 +343,7 @@ def _merged(ev: dict, recheck: dict) -> dict:
     out["responses"] = {ref: {**runs, **rep.get(ref, {})}
                         for ref, runs in ev.get("responses", {}).items()}  # fmt: skip
     out["bound"] = {**ev.get("bound", {}), **recheck.get("bound", {})}
+    out["spool"] = {**ev.get("spool", {}), **recheck.get("spool", {})}
     return out
 
 
@@ -442,6 +478,12 @@ def evidence_from(rep, produced: dict) -> dict:
         elif spec.kind == "robustness":
             for name, part in value.get("evidence", {}).items():
                 ev.setdefault(name, {}).update(_unmeasured_late(rep, spec, part))
+        elif spec.kind == "spool-dynamics":
+            from .kinds.spool_dynamics import RECHECK_RTOL_FACTOR, evidence
+
+            ev["spool"] = evidence(value, "sweep")
+            ev["spool_rechecks"] = [{"setting": f"spool sweep at rtol x {RECHECK_RTOL_FACTOR:g}",
+                                     "variant": None, "spool": evidence(value, "recheck")}]
         if spec.kind in ("response", "robustness"):
             objective = rep.objective(spec)
             if objective.t_late >= spec.t_final:
@@ -675,7 +717,7 @@ def section(rep, produced: dict, checks: dict | None = None) -> dict | None:
         return None
     if checks is None and ev.get("responses"):
         checks = rechecks(rep, produced)
-    ev["rechecks"] = (checks or {}).get("rechecks", [])
+    ev["rechecks"] = (checks or {}).get("rechecks", []) + ev.pop("spool_rechecks", [])
     verdicts = judge(ev, spec_variants)
     if not verdicts:
         return None
@@ -704,7 +746,8 @@ def section(rep, produced: dict, checks: dict | None = None) -> dict | None:
             "numbers measured in this reproduction (nothing here is fixed text: different "
             "results give different verdicts). The runs that decide claims (1)-(5) and (7) "
             "are repeated under a second numerical setting and at neighbouring gains of the "
-            "flat valley; a verdict that changes under one of them is **fragile** and counts "
+            "flat valley (claim (10): its spool sweep at a tenth of the tolerance); a verdict "
+            "that changes under one of them is **fragile** and counts "
             "neither as holding nor as failing. " + "; ".join(summary) + "."
             + (f" The rechecks took {cost:.1f} s ({len(checks['runs'])} runs)." if cost else "")
         ),

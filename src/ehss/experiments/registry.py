@@ -143,6 +143,15 @@ class ExperimentSpec:
     # Robust tuning: sample period [s] of the tuned digital loop, out-of-sample set size.
     robust_sample_period: float = 1e-4
     oos_scenarios: int = 64
+    # Spool dynamics (the paper's Assumption 3 tested): the swept -90 degree frequencies of
+    # a second-order spool [Hz], its damping ratio [1], the bandwidth of the real valve the
+    # controllers are re-tuned for [Hz] (inside the sweep), and the step budget of a run (a
+    # limit cycle takes many steps; a run past it is a recorded failure).
+    spool_bandwidths_hz: tuple[float, ...] = (30000.0, 10000.0, 3000.0, 1000.0, 500.0, 300.0,
+                                              200.0, 100.0, 50.0, 30.0, 20.0, 10.0)
+    spool_damping: float = 0.7
+    spool_retune_hz: float = 100.0
+    spool_max_steps: int = 200000
     t_final: float = 20.0
     paper_values: dict = field(default_factory=dict)
     expected_time_s: float = 10.0
@@ -190,6 +199,20 @@ class ExperimentSpec:
             raise ValueError(
                 f"{self.key}.tuning_atol_scale must be 3 finite magnitudes > 0 (xi1 [m], xi2 "
                 f"[m/s], xi3 [Pa]), got {sc!r}"
+            )
+        bws = self.spool_bandwidths_hz
+        if not bws or not all(math.isfinite(b) and b > 0 for b in bws):
+            raise ValueError(
+                f"{self.key}.spool_bandwidths_hz must be frequencies > 0 [Hz], got {bws!r}"
+            )
+        if self.spool_retune_hz not in bws:
+            raise ValueError(
+                f"{self.key}.spool_retune_hz must be one of spool_bandwidths_hz {list(bws)} "
+                f"[Hz], got {self.spool_retune_hz!r}"
+            )
+        if not (math.isfinite(self.spool_damping) and self.spool_damping > 0):
+            raise ValueError(
+                f"{self.key}.spool_damping must be a ratio > 0 [1], got {self.spool_damping!r}"
             )
         if self.panel not in ("output", "control"):
             raise ValueError(f"{self.key}.panel must be output|control, got {self.panel!r}")
@@ -291,6 +314,12 @@ REGISTRY: dict[str, ExperimentSpec] = {
             key="pareto", kind="pareto", paper_ref="(beyond the paper)",
             title="Tracking against effort: Pareto fronts of ABC-BSC, PID and ARC",
             colony_size=40, max_cycles=30, expected_time_s=150.0,
+        ),
+        ExperimentSpec(
+            key="spool-dynamics", kind="spool-dynamics",
+            paper_ref="(Assumption 3; docs/interpretations.md, section 1)",
+            title="Spool dynamics: every controller against the valve's bandwidth",
+            colony_size=20, max_cycles=20, expected_time_s=120.0,
         ),
         ExperimentSpec(
             key="landscape", kind="landscape", paper_ref="(not in the paper)",

@@ -28,6 +28,7 @@ use absolute pressure p + ``ATMOSPHERE``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field, fields
 from typing import ClassVar
@@ -569,6 +570,16 @@ class ValveCylinder:
                     f"plant: unknown key {key!r}; known: {sorted(top | set(_PARTS) | {'sensors'})}"
                 )
         return cls(**kw)
+
+    def to_dict(self) -> dict:
+        """The ``[plant]`` table of this plant (every field; :meth:`from_dict` reads it back)."""
+        d = {"model": self.model}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None:
+                continue  # TOML has no null: an absent key is the default
+            d[f.name] = dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
+        return d
 
     @property
     def n_states(self) -> int:

@@ -39,7 +39,8 @@ quantity is SI and the unit is given beside each key. Only ``[controller]`` with
     :data:`CONSTRAINT_METRICS`), ``max`` (in the metric's unit), ``mode`` ("penalty" |
     "reject"), ``weight`` (penalty per unit of excess, default 1); ``[objective.integrator]``
     ``method``, ``rtol``, ``max_steps``, ``max_step_rate``, ``bdf_startup`` [s], ``h_max``
-    [s], ``atol_scale`` (3 magnitudes: xi1 [m], xi2 [m/s], xi3 [Pa]) of
+    [s], ``atol_scale`` (3 magnitudes: xi1 [m], xi2 [m/s], xi3 [Pa]), ``zoh_substeps``
+    (RK4 substeps of the plant per sample period of a digital controller) of
     :class:`~ehss.simulate.Integrator`.
 ``[uncertainty]``
     The table of :mod:`ehss.uncertainty.spec` (sampler, n, seed, parameters, ``aggregate``:
@@ -72,7 +73,16 @@ import numpy as np
 
 from ..io import loads_strict
 from ..objective import Objective
-from ..plant import Disturbance, EHSSParams, LoadModel, Plant, Sensors, Variation, nominal_load
+from ..plant import (
+    Disturbance,
+    EHSSParams,
+    LoadModel,
+    Plant,
+    Sensors,
+    Spool,
+    Variation,
+    nominal_load,
+)
 from .settings import SettingTypeError, parse_setting
 
 __all__ = [
@@ -92,8 +102,8 @@ SECTIONS = (
     "plant", "disturbance", "references", "controller", "objective", "uncertainty",
     "optimizer", "execution",
 )  # fmt: skip
-PLANT_KEYS = ("load", "current_limit", "x0", "params", "load_coefficients", "variation",
-              "sensors")  # fmt: skip
+PLANT_KEYS = ("model", "load", "current_limit", "x0", "params", "load_coefficients",
+              "variation", "sensors", "spool")  # fmt: skip
 #: Terms of the cost of one run: name -> unit of the metric.
 TERMS = {
     "obj": "m^2 + A^2",
@@ -283,6 +293,8 @@ class TuningProblem:
     def to_dict(self) -> dict:
         """The resolved problem (every default filled in), readable by :func:`problem_from_dict`."""
         p = self.plant
+        if p.model != "paper":
+            return self._to_dict(p.to_dict(), None)
         plant = {
             "load": self.load_name,
             "x0": list(p.x0),
@@ -298,6 +310,11 @@ class TuningProblem:
         }
         if p.current_limit is not None:
             plant["current_limit"] = p.current_limit
+        if p.spool is not None:
+            plant["spool"] = dataclasses.asdict(p.spool)
+        return self._to_dict(plant, dataclasses.asdict(p.disturbance))
+
+    def _to_dict(self, plant: dict, disturbance: dict | None) -> dict:
         settings = self.controller.settings()
         design = settings.pop("design")
         settings.update(self.controller.gains.as_dict())
@@ -305,7 +322,7 @@ class TuningProblem:
                     if v is not None}  # fmt: skip
         d = {
             "plant": plant,
-            "disturbance": dataclasses.asdict(p.disturbance),
+            **({} if disturbance is None else {"disturbance": disturbance}),
             "references": [{"r": r.r, "weight": r.weight} for r in self.references],
             "controller": {
                 "name": self.controller_name,
@@ -326,6 +343,7 @@ class TuningProblem:
                     "bdf_startup": self.integrator.bdf_startup,
                     "h_max": self.integrator.h_max,
                     "atol_scale": list(self.integrator.atol_scale),
+                    "zoh_substeps": self.integrator.zoh_substeps,
                     **(
                         {"max_step_rate": self.integrator.max_step_rate}
                         if math.isfinite(self.integrator.max_step_rate)
@@ -349,6 +367,11 @@ class TuningProblem:
 
 # ------------------------------------------------------------------------------------------
 def _plant(ctx: _Ctx, data: Mapping, dist: Mapping) -> tuple[Plant, str]:
+    from ..plants.registry import REGISTRY as PLANTS
+
+    model = ctx.choice("plant.model", data.get("model", "paper"), tuple(PLANTS))
+    if model == "valve-cylinder":
+        return _valve_cylinder(ctx, data, dist), model
     ctx.keys("plant", data, PLANT_KEYS)
     load_name = ctx.choice("plant.load", data.get("load", "vibrator-ground"),
                            ("vibrator-ground", "nominal"))  # fmt: skip
@@ -373,7 +396,9 @@ def _plant(ctx: _Ctx, data: Mapping, dist: Mapping) -> tuple[Plant, str]:
             lvals[k] = ctx.number(key, v)
     load = ctx.build("plant.load_coefficients", lambda **kw: dataclasses.replace(base, **kw), lvals)
     sub = {}
-    for name, cls in (("variation", Variation), ("sensors", Sensors)):
+    for name, cls in (("variation", Variation), ("sensors", Sensors), ("spool", Spool)):
+        if name == "spool" and name not in data:
+            continue  # no spool: the paper's Assumption 3
         raw = data.get(name, {})
         names = [f.name for f in dataclasses.fields(cls)]
         ctx.keys(f"plant.{name}", raw, names)
@@ -394,6 +419,20 @@ def _plant(ctx: _Ctx, data: Mapping, dist: Mapping) -> tuple[Plant, str]:
     plant = ctx.build("plant", Plant, {"params": params, "load": load,
                                        "disturbance": disturbance, **sub, **kw})  # fmt: skip
     return plant, load_name
+
+
+def _valve_cylinder(ctx: _Ctx, data: Mapping, dist: Mapping):
+    """The ``valve-cylinder`` plant of a ``[plant]`` table (docs/plants.md, "File form")."""
+    from ..plants.valve_cylinder import ValveCylinder
+
+    if dist:
+        raise ctx.error("disturbance", "the valve-cylinder model has no velocity disturbance d(t); "
+                        "give its load an external force (plant.load.external_force [N]) "
+                        f"instead, got {dict(dist)!r}")  # fmt: skip
+    try:
+        return ValveCylinder.from_dict(dict(data))
+    except (TypeError, ValueError) as exc:
+        raise ctx.error("plant", str(exc)) from None
 
 
 def _references(ctx: _Ctx, items) -> tuple[Reference, ...]:
@@ -447,8 +486,9 @@ def _controller(ctx: _Ctx, data, plant: Plant):
     pfields = [f.name for f in dataclasses.fields(EHSSParams)]
     raw = data.get("design", {})
     ctx.keys("controller.design", raw, pfields)
-    # The design model defaults to the plant's nominal constants (never a sampled scenario).
-    design = dataclasses.asdict(plant.params)
+    # The design model defaults to the plant's nominal constants (never a sampled scenario):
+    # the paper plant's params, a valve-cylinder's reduction (docs/plants.md, "Design model").
+    design = dataclasses.asdict(plant.design_params)
     design.update({k: ctx.number(f"controller.design.{k}", v) for k, v in raw.items()})
     design = ctx.build("controller.design", EHSSParams, design)
     try:
@@ -544,7 +584,8 @@ def _objective(ctx: _Ctx, data, references):
     ctx.keys(
         "objective.integrator",
         raw,
-        ("method", "rtol", "max_steps", "max_step_rate", "bdf_startup", "h_max", "atol_scale"),
+        ("method", "rtol", "max_steps", "max_step_rate", "bdf_startup", "h_max", "atol_scale",
+         "zoh_substeps"),
     )
     ivals = {}
     if "method" in raw:
@@ -565,6 +606,9 @@ def _objective(ctx: _Ctx, data, references):
         ivals["h_max"] = ctx.number(
             "objective.integrator.h_max", raw["h_max"], low=0, strict=True, unit="s"
         )
+    if "zoh_substeps" in raw:
+        ivals["zoh_substeps"] = ctx.integer("objective.integrator.zoh_substeps",
+                                            raw["zoh_substeps"], 1)  # fmt: skip
     if "atol_scale" in raw:
         key = "objective.integrator.atol_scale"
         sc = raw["atol_scale"]

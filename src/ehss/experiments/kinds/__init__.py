@@ -13,5 +13,6 @@ from . import (
     response,  # noqa: F401
     robust_tuning,  # noqa: F401
     robustness,  # noqa: F401
+    spool_dynamics,  # noqa: F401
     table2,  # noqa: F401
 )
