@@ -47,7 +47,20 @@ def _evidence():
                 "ABC-BSC (paper)": {"success": True, "late_max_abs_e1": 6e-3, "nominal_late": 5e-3}
             }
         },  # fmt: skip
+        "spool": {"ABC-BSC (paper)": _spool()},
     }
+
+
+def _spool(nominal=0.2, worse_below=None, fail_below=None):
+    """Spool-sweep evidence: Obj = nominal x 1.1 at every bandwidth, 3x nominal below
+    ``worse_below`` [Hz], failed below ``fail_below``."""
+    rows = []
+    for bw in (30000.0, 3000.0, 300.0, 100.0, 50.0, 10.0):
+        ok = fail_below is None or bw >= fail_below
+        obj = 3.0 * nominal if worse_below is not None and bw < worse_below else 1.1 * nominal
+        rows.append((bw, ok, obj if ok else float("inf")))
+    return {"nominal_objective": nominal, "keeps_down_to_hz": None, "loses_at_hz": None,
+            "rows": rows}  # fmt: skip
 
 
 def _verdicts(ev):
@@ -56,7 +69,7 @@ def _verdicts(ev):
 
 def test_every_claim_holds_on_the_all_good_evidence():
     got = _verdicts(_evidence())
-    assert len(got) == len(CLAIMS) == 9
+    assert len(got) == len(CLAIMS) == 10
     assert set(got.values()) == {HOLDS}, got
 
 
@@ -81,6 +94,10 @@ FLIPS = [
     ("(8)", lambda e: e["robustness"]["step:0.2"]["ABC-BSC (paper)"].update(q95_late=0.1),
      FAILS),
     ("(9)", lambda e: e["varying"]["m(t)"]["ABC-BSC (paper)"].update(success=False), FAILS),
+    # a 2x loss inside the real valves' band (50-300 Hz): partly; at 300 Hz: does not hold
+    ("(10)", lambda e: e["spool"].update({"ABC-BSC (paper)": _spool(worse_below=200.0)}), PARTLY),
+    ("(10)", lambda e: e["spool"].update({"ABC-BSC (paper)": _spool(fail_below=1000.0)}), FAILS),
+    ("(10)", lambda e: e["spool"].update({"ABC-BSC (paper)": _spool(worse_below=40.0)}), HOLDS),
 ]  # fmt: skip
 
 
@@ -160,9 +177,9 @@ def test_a_verdict_that_changes_under_a_recheck_is_fragile_and_left_out_of_the_t
     assert "ISE inf vs BSC" in text and "ISE 0.0001 vs BSC" in v5.numbers
     # counted neither as holding nor as failing
     n = tally(verdicts)
-    assert (n[HOLDS], n[PARTLY], n[FAILS], n[FRAGILE]) == (7, 0, 0, 2)
+    assert (n[HOLDS], n[PARTLY], n[FAILS], n[FRAGILE]) == (8, 0, 0, 2)
     assert tally_sentence("paper", verdicts) == (
-        "paper: 7 of 9 claims hold, 0 partly, 0 do not, 2 fragile (counted in neither)"
+        "paper: 8 of 10 claims hold, 0 partly, 0 do not, 2 fragile (counted in neither)"
     )
     assert next(v for v in verdicts if v.claim.startswith("(1)")).verdict == FRAGILE
     # a claim that reads other runs keeps its verdict and lists the recheck
@@ -219,7 +236,7 @@ def test_degenerate_evidence_is_not_judged_and_says_why():
         "(2)", "(4)", "(6)", "(7)", "(8)", "(9)"}  # fmt: skip
     assert "end at t = 2 s, before the late window t > 10 s" in got["(2)"].numbers
     assert "2 runs of colony 6, 2 cycles, not the paper's 8 of colony 50" in got["(6)"].numbers
-    assert tally(verdicts)[HOLDS] == 3  # (1), (3), (5): measured over the whole run
+    assert tally(verdicts)[HOLDS] == 4  # (1), (3), (5), (10): measured over the whole run
 
 
 def test_a_failed_deciding_run_says_how_it_ended_and_how_the_tighter_setting_ends():
@@ -323,3 +340,15 @@ def test_status_table_prints_the_readme_rows_of_a_reproduction(quick_out, capsys
     assert f"{prov['wall_time_s']['total']:.0f} s" in wall and "at the quick budget" in wall
     assert "no beyond results" in err  # beyond was not run: its row is left out
     assert mod.main([str(quick_out / "nothing")]) == 2
+
+
+def test_a_spool_verdict_that_the_tighter_sweep_changes_is_fragile():
+    from ehss.experiments.ledger import FRAGILE
+
+    ev = _evidence()
+    ev["rechecks"] = [{"setting": "spool sweep at rtol x 0.1", "variant": None,
+                       "spool": {"ABC-BSC (paper)": _spool(fail_below=1000.0)}}]  # fmt: skip
+    v = next(x for x in judge(ev, ("paper",)) if x.claim.startswith("(10)"))
+    assert v.verdict == FRAGILE and v.as_run == HOLDS
+    assert v.outcomes[0][:2] == ("spool sweep at rtol x 0.1", FAILS)
+    assert "at 300 Hz failed" in v.outcomes[0][2] and "at 300 Hz Obj 0.22" in v.numbers
