@@ -90,6 +90,32 @@ def _check_landscape(out, key, spec, html):
     assert grid.shape == (4, 4)
 
 
+def _check_spool(out, key, spec, html):
+    from ehss.experiments.kinds.spool_dynamics import LOSS_FACTOR, threshold
+
+    s = json.loads((out / "spool_dynamics" / "summary.json").read_text())
+    assert set(s["controllers"]) == {"ABC-BSC (paper)", "ABC-BSC (CE)", "BSC", "SMC", "PID",
+                                     "ARC"}  # fmt: skip
+    for e in s["controllers"].values():
+        for key_ in ("sweep", "recheck"):
+            sw = e[key_]
+            assert [r["bandwidth_hz"] for r in sw["rows"]] == list(spec.spool_bandwidths_hz)
+            # the threshold is the one the rows give
+            got = threshold(sw["nominal"]["objective"], sw["rows"])
+            assert (got["loses_at_hz"], got["keeps_down_to_hz"]) == (
+                sw["loses_at_hz"], sw["keeps_down_to_hz"])  # fmt: skip
+            lost = sw["loses_at_hz"]
+            if lost is not None:
+                row = next(r for r in sw["rows"] if r["bandwidth_hz"] == lost)
+                assert not row["success"] or row["objective"] > LOSS_FACTOR * (
+                    sw["nominal"]["objective"])  # fmt: skip
+        assert e["retuned"]["nfev"] >= 4
+    rows = np.genfromtxt(out / "spool_dynamics" / "sweep.csv", delimiter=",", names=True,
+                         dtype=None, encoding="utf-8")  # fmt: skip
+    assert rows.size == 6 * 2 * (1 + len(spec.spool_bandwidths_hz))
+    assert "Spool dynamics: the paper" in html and "(10) the spool dynamics" in html
+
+
 # What each experiment kind's output must show at the tiny budget: kind -> check(out folder,
 # registry key, resolved spec, report HTML).
 KIND_CHECKS = {
@@ -102,6 +128,7 @@ KIND_CHECKS = {
     "robust-tuning": _check_robust_tuning,
     "pareto": _check_pareto,
     "landscape": _check_landscape,
+    "spool-dynamics": _check_spool,
 }
 
 
