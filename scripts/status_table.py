@@ -4,7 +4,8 @@
 
 Reads what ``ehss reproduce`` wrote (``table2/<variant>/summary.json``,
 ``beyond/<controller>/summary.json``, ``robustness/robustness.json``,
-``ledger/verdicts.json``, ``ledger/rechecks.json``, ``provenance.json``) and prints one
+``ledger/verdicts.json``, ``ledger/rechecks.json``, ``spool_dynamics/summary.json``,
+``provenance.json``) and prints one
 Markdown table row per result it finds, in the README's columns (result, value, reproduce
 with), so the README's status is what the code produces. A result whose files are missing
 is left out (and named on standard error). Exit status: 0, or 2 when the folder holds none
@@ -130,6 +131,21 @@ def ledger_rows(out: Path) -> list[str]:
     ]
 
 
+def spool_rows(out: Path) -> list[str]:
+    s = _read(out / "spool_dynamics" / "summary.json")
+    if s is None:
+        return []
+    cells = []
+    for lb, e in s["controllers"].items():
+        lost = e["sweep"]["loses_at_hz"]
+        cells.append(f"{lb} {lost:g} Hz" if lost is not None else f"{lb} never")
+    return [
+        f"| Spool bandwidth at which each controller loses 2x its Obj (swept "
+        f"{max(s['bandwidths_hz']):g} Hz to {min(s['bandwidths_hz']):g} Hz; real servo "
+        f"valves 50-300 Hz) | {'; '.join(cells)} | `ehss reproduce spool-dynamics` |"
+    ]
+
+
 def time_rows(out: Path) -> list[str]:
     p = _read(out / "provenance.json")
     if p is None:
@@ -150,6 +166,7 @@ ROWS = {
     "beyond": beyond_rows,
     "robustness": robustness_rows,
     "ledger": ledger_rows,
+    "spool dynamics": spool_rows,
     "wall time": time_rows,
 }
 

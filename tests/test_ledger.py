@@ -271,7 +271,7 @@ def test_a_failed_deciding_run_says_how_it_ended_and_how_the_tighter_setting_end
 # is empty at either horizon).
 SMALL = {"all": {"t_final": 0.5, "n_runs": 2, "colony_size": 4, "max_cycles": 1,
                  "tuning_max_steps": 3000, "n_scenarios": 4}}  # fmt: skip
-LEDGER_KEYS = ("table2", "fig5", "fig7", "fig9", "fig10", "robustness")
+LEDGER_KEYS = ("table2", "fig5", "fig7", "fig9", "fig10", "robustness", "spool-dynamics")
 
 
 @pytest.fixture(scope="module")
@@ -289,8 +289,8 @@ def test_the_quick_reproduction_judges_nothing_from_degenerate_evidence(quick_ou
     from ehss.experiments.ledger import FRAGILE, NOT_JUDGED
 
     saved = json.loads((quick_out / "ledger" / "verdicts.json").read_text())
-    got = {(v["claim"][:3], v["variant"]): v for v in saved["verdicts"]}
-    assert len(got) == 18
+    got = {(v["claim"].split(")")[0] + ")", v["variant"]): v for v in saved["verdicts"]}
+    assert len(got) == 20
     for claim in ("(2)", "(4)", "(6)", "(7)", "(8)", "(9)"):
         for variant in ("paper", "certainty-equivalence"):
             v = got[claim, variant]
@@ -298,12 +298,12 @@ def test_the_quick_reproduction_judges_nothing_from_degenerate_evidence(quick_ou
             why = "Table 2 ran 2 runs of colony 4, 1 cycles" if claim == "(6)" else (
                 "the runs end at t = 0.5 s, before the late window t > 10 s")  # fmt: skip
             assert why in v["numbers"]
-    for claim in ("(1)", "(3)", "(5)"):
+    for claim in ("(1)", "(3)", "(5)", "(10)"):
         for variant in ("paper", "certainty-equivalence"):
             assert got[claim, variant]["verdict"] in (HOLDS, PARTLY, FAILS, FRAGILE)
             assert got[claim, variant]["outcomes"], "the rechecks read the responses"
     for variant, n in saved["tally"].items():
-        assert n[NOT_JUDGED] == 6 and sum(n.values()) == 9, variant
+        assert n[NOT_JUDGED] == 6 and sum(n.values()) == 10, variant
     text = (quick_out / "report.md").read_text()
     assert "| not judged at the quick budget | the runs end at t = 0.5 s" in text
     assert "late max\\|e1\\| 0 vs 0 m" not in text and "max \\|\\|e\\|\\|^2 inf" not in text
@@ -338,6 +338,10 @@ def test_status_table_prints_the_readme_rows_of_a_reproduction(quick_out, capsys
     prov = json.loads((quick_out / "provenance.json").read_text())
     wall = next(r for r in rows if r.startswith("| Wall time"))
     assert f"{prov['wall_time_s']['total']:.0f} s" in wall and "at the quick budget" in wall
+    spool = json.loads((quick_out / "spool_dynamics" / "summary.json").read_text())
+    lost = spool["controllers"]["SMC"]["sweep"]["loses_at_hz"]
+    cell = "SMC never" if lost is None else f"SMC {lost:g} Hz"
+    assert cell in next(r for r in rows if r.startswith("| Spool bandwidth"))
     assert "no beyond results" in err  # beyond was not run: its row is left out
     assert mod.main([str(quick_out / "nothing")]) == 2
 
