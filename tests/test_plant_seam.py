@@ -245,3 +245,32 @@ def test_controllers_designed_on_the_reduction_track_the_full_axis(name, err):
     res = simulate(vc, c, "step:0.02", objective=SHORT)
     assert res.success and res.settings["plant"] == "valve-cylinder"
     assert abs(res.x[-1, 0] - 0.02) < err
+
+
+def test_model_jacobians_through_the_seam_match_the_analytic_and_closed_forms():
+    """Central differences through the compiled dispatch: the paper model's analytic
+    Jacobians (ehss.analysis.jacobians), the spool's eigenvalues -zeta w +- j w sqrt(1 -
+    zeta^2), and the axis's hydraulic natural frequency against the closed form
+    omega^2 = (beta_A A_A^2 / V_A + beta_B A_B^2 / V_B) / m (docs/plants.md)."""
+    from ehss.analysis import jacobians, model_jacobians
+
+    paper = plant_from_name("vibrator-ground")
+    for point in ((0.0, 0.0, 0.0, 0.0), (0.1, 0.05, 3e6, 2e-3), (-0.05, -0.2, -8e6, -4e-3)):
+        A, B = model_jacobians(paper, point[:3], point[3])
+        A0, B0 = jacobians(paper, point)
+        # each column to 1e-7 of its largest entry (the entries span 20 decades)
+        assert np.all(np.abs(A - A0) <= 1e-7 * np.abs(A0).max(axis=0)), (A, A0)
+        np.testing.assert_allclose(B, B0, rtol=1e-7, atol=1e-12)
+    sp = paper.replace(spool=Spool(bandwidth_hz=150.0, damping=0.4))
+    A, _ = model_jacobians(sp, [0.0, 0.0, 0.0, 1e-3, 0.0], 1e-3)
+    w = 2 * math.pi * 150.0
+    eig = np.sort_complex(np.linalg.eigvals(A[3:, 3:]))
+    np.testing.assert_allclose(eig, [-0.4 * w - 1j * w * math.sqrt(1 - 0.16),
+                                     -0.4 * w + 1j * w * math.sqrt(1 - 0.16)], rtol=1e-8)  # fmt: skip
+    vc = axis(valve=dataclasses.replace(axis().valve, spool="none"),
+              friction=dataclasses.replace(axis().friction, coulomb=0.0, stribeck_force=0.0))  # fmt: skip
+    A, _ = model_jacobians(vc, np.concatenate([vc.initial_signals(), vc.initial_tail()]), 0.0)
+    pair = max(np.linalg.eigvals(A), key=lambda z: z.imag)
+    assert abs(pair) == pytest.approx(float(vc.natural_frequency(vc.x0)), rel=1e-3)
+    with pytest.raises(ValueError, match="state must hold the model's 4 states"):
+        model_jacobians(vc, [0.0, 0.0, 0.0], 0.0)

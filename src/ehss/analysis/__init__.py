@@ -27,6 +27,7 @@ from .linearize import (
     hydraulic_natural_frequency,
     jacobians,
     linearize,
+    model_jacobians,
     plant_iosystem,
 )
 
@@ -50,5 +51,6 @@ __all__ = [
     "hydraulic_natural_frequency",
     "jacobians",
     "linearize",
+    "model_jacobians",
     "plant_iosystem",
 ]

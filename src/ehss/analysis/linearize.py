@@ -67,6 +67,7 @@ __all__ = [
     "hydraulic_natural_frequency",
     "hydraulic_damping",
     "plant_iosystem",
+    "model_jacobians",
     "STATE_LABELS",
 ]
 
@@ -383,3 +384,49 @@ def plant_iosystem(plant: Plant, *, full_state: bool = False):
         updfcn, outfcn, states=list(STATE_LABELS), inputs=["u"], outputs=outputs,
         name="ehss-plant",
     )  # fmt: skip
+
+
+# Relative step of model_jacobians' central differences (about the cube root of machine
+# epsilon: truncation and round-off errors of the same order, ~1e-11 relative).
+FD_STEP = 6e-6
+
+
+def model_jacobians(plant, state, u: float, *, t: float = 0.0, scale=None):
+    """Jacobians A = df/dx and B = df/du of any registered plant model (ehss.plants.registry)
+    at ``state`` and valve current ``u`` [A], by central differences through the compiled
+    dispatch the kernels call (docs/plants.md, "The plant seam").
+
+    ``state``: the model's own states, the measured block (xi1 [m], xi2 [m/s], xi3 [Pa])
+    followed by its tail (``plant.tail_labels``), e.g. ``np.concatenate([plant.initial_signals(),
+    plant.initial_tail()])``. ``scale``: a magnitude per state for the step (default 0.01 m,
+    0.1 m/s, 1e6 Pa and the model's ``tail_scale()``). Returns (A, B), n x n and n x 1; the
+    current limit is not applied (the model's own response to u).
+    """
+    from ..plants.registry import is_plant, plant_rates, plant_signals
+
+    if not is_plant(plant):
+        raise ValueError(f"plant must be a registered plant model, got {type(plant).__name__}")
+    x0 = np.asarray(state, dtype=float)
+    n = 3 + len(plant.tail_labels)
+    if x0.shape != (n,):
+        raise ValueError(f"state must hold the model's {n} states ({', '.join(STATE_LABELS)}, "
+                         f"{', '.join(plant.tail_labels)}), got shape {x0.shape}")  # fmt: skip
+    pp = plant.kernel_vector()
+    if scale is None:
+        scale = np.concatenate([[0.01, 0.1, 1e6], plant.tail_scale()])
+
+    def f(x, current):
+        out = np.empty(n)
+        plant_rates(float(t), x, float(current), plant_signals(float(t), x, pp)[3], pp, out)
+        return out
+
+    A = np.empty((n, n))
+    for j in range(n):
+        h = FD_STEP * max(abs(x0[j]), float(scale[j]))
+        xp, xm = x0.copy(), x0.copy()
+        xp[j] += h
+        xm[j] -= h
+        A[:, j] = (f(xp, u) - f(xm, u)) / (2.0 * h)
+    hu = FD_STEP * max(abs(u), 1e-3)
+    B = ((f(x0, u + hu) - f(x0, u - hu)) / (2.0 * hu))[:, None]
+    return A, B
