@@ -265,10 +265,10 @@ def test_model_jacobians_through_the_seam_match_the_analytic_and_closed_forms():
     A, _ = model_jacobians(sp, [0.0, 0.0, 0.0, 1e-3, 0.0], 1e-3)
     w = 2 * math.pi * 150.0
     eig = np.sort_complex(np.linalg.eigvals(A[3:, 3:]))
-    np.testing.assert_allclose(eig, [-0.4 * w - 1j * w * math.sqrt(1 - 0.16),
-                                     -0.4 * w + 1j * w * math.sqrt(1 - 0.16)], rtol=1e-8)  # fmt: skip
-    vc = axis(valve=dataclasses.replace(axis().valve, spool="none"),
-              friction=dataclasses.replace(axis().friction, coulomb=0.0, stribeck_force=0.0))  # fmt: skip
+    wd = w * math.sqrt(1 - 0.16)
+    np.testing.assert_allclose(eig, [-0.4 * w - 1j * wd, -0.4 * w + 1j * wd], rtol=1e-8)
+    smooth = dataclasses.replace(axis().friction, coulomb=0.0, stribeck_force=0.0)
+    vc = axis(valve=dataclasses.replace(axis().valve, spool="none"), friction=smooth)
     A, _ = model_jacobians(vc, np.concatenate([vc.initial_signals(), vc.initial_tail()]), 0.0)
     pair = max(np.linalg.eigvals(A), key=lambda z: z.imag)
     assert abs(pair) == pytest.approx(float(vc.natural_frequency(vc.x0)), rel=1e-3)
