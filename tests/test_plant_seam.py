@@ -274,3 +274,40 @@ def test_model_jacobians_through_the_seam_match_the_analytic_and_closed_forms():
     assert abs(pair) == pytest.approx(float(vc.natural_frequency(vc.x0)), rel=1e-3)
     with pytest.raises(ValueError, match="state must hold the model's 4 states"):
         model_jacobians(vc, [0.0, 0.0, 0.0], 0.0)
+
+
+def test_robust_tuning_over_valve_cylinder_fields_by_path(tmp_path):
+    """`ehss tune` with an [uncertainty] table over nested fields of the axis (load.mass,
+    fluid.air_fraction): every scenario is a valid axis, the units come from the model's
+    dataclasses, and the best cost is the mean over the scenarios' costs."""
+    import json
+
+    from ehss.cli import main
+    from ehss.tuning import load_problem
+    from ehss.uncertainty.space import unit_of
+
+    text = (ROOT / "examples" / "industrial_axis_pid.toml").read_text()
+    text = text.replace("colony = 20", "colony = 4").replace("max_cycles = 20", "max_cycles = 1")
+    text = text.replace("t_final = 2.0", "t_final = 0.5")
+    text += ('\n[uncertainty]\nsampler = "lhs"\nn = 4\nseed = 1\n'
+             '[uncertainty.aggregate]\nkind = "mean"\n'
+             '[[uncertainty.parameter]]\nname = "load.mass"\ndistribution = "uniform"\n'
+             'relative = 0.3\n'
+             '[[uncertainty.parameter]]\nname = "fluid.air_fraction"\ndistribution = "uniform"\n'
+             'low = 0.0\nhigh = 0.02\n'
+             '[uncertainty.out_of_sample]\nseed = 2\nn = 4\n')  # fmt: skip
+    path = tmp_path / "axis_robust.toml"
+    path.write_text(text)
+    p = load_problem(path)
+    assert [unit_of(p.plant, q) for q in ("load.mass", "fluid.air_fraction")] == ["kg", "1"]
+    plants = p.uncertainty.sample().plants(p.plant)
+    masses = sorted(q.load.mass for q in plants)
+    assert len(plants) == 4 and 140.0 <= masses[0] < masses[-1] <= 260.0
+    assert main(["tune", str(path), "--out", str(tmp_path / "out")]) == 0
+    best = json.loads((tmp_path / "out" / "best.json").read_text())
+    from ehss.tuning.robust import RobustObjective
+
+    x = [best["gains"][n] for n in p.names]
+    costs = RobustObjective(p, plants).scenario_costs(np.array([x]))[0]
+    assert best["objective"] == pytest.approx(float(np.mean(costs)), rel=1e-12)
+    assert best["out_of_sample"]["tuned"]

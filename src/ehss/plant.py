@@ -380,9 +380,10 @@ class Spool:
 
     bandwidth_hz: float = 100.0
     damping: float = 0.7
+    _UNITS: ClassVar[dict] = {"bandwidth_hz": "Hz", "damping": "1"}
 
     def __post_init__(self):
-        _check_positive(self, {"bandwidth_hz": "Hz", "damping": "1"})
+        _check_positive(self, self._UNITS)
 
     @property
     def omega(self) -> float:

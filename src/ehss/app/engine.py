@@ -142,6 +142,13 @@ class Engine:
     """
 
     def __init__(self, problem: TuningProblem, refine: int = 1):
+        if problem.plant.model != "paper":
+            # its plant sliders are the paper model's constants (docs/app.md)
+            raise ValueError(
+                f"plant.model: the live page drives the paper model (its sliders are "
+                f"EHSSParams fields), got {problem.plant.model!r}; tune this plant with "
+                "`ehss tune`"
+            )
         self.problem = problem
         self.refine = int(refine)
         self._base = problem.to_dict()
