@@ -10,8 +10,8 @@ current and, in the last :data:`LC_WINDOW` seconds of the run, the amplitude and
 of the oscillation of the applied current and of the load pressure (a limit cycle). The
 bandwidth at which a controller's Obj first exceeds :data:`LOSS_FACTOR` times its Obj
 without a spool (or its run fails) is the claims ledger's evidence for "spool dynamics can
-be neglected"; the sweep is repeated at a tenth of the tolerance, and a verdict that
-changes there is fragile.
+be neglected"; the sweep is repeated at a tenth of the tolerance (a digital loop: twice the
+substeps), and a verdict that changes there is fragile.
 """
 
 from __future__ import annotations
@@ -43,8 +43,10 @@ LC_FRACTION = 1e-3
 # The zero-order hold's RK4 substeps are chosen so that substep x spool natural frequency
 # stays below this (RK4 is stable to 2.8 on the imaginary axis; 0.5 keeps it accurate).
 SUBSTEP_OMEGA_H = 0.5
-# The second numerical setting of the sweep: rtol times this (the ledger's recheck).
+# The second numerical setting of the sweep (the ledger's recheck): rtol times this, and
+# for a digital loop (whose fixed step rtol does not touch) this many times the substeps.
 RECHECK_RTOL_FACTOR = 0.1
+RECHECK_SUBSTEP_FACTOR = 2
 
 _FIELDS = ("plant", "reference", "disturbance", "t_final", "spool_bandwidths_hz",
            "spool_damping", "spool_retune_hz", "spool_max_steps", "tuning_rtol",
@@ -78,10 +80,12 @@ def limit_cycle(t, y, t_end: float) -> tuple[float, float]:
 def _integrator(spec, controller, bandwidth_hz, rtol_factor: float):
     integ = spec.integrator(spec.spool_max_steps, math.inf)
     changes = {"rtol": integ.rtol * rtol_factor}
-    if controller.sample_period is not None and bandwidth_hz is not None:
-        omega = 2.0 * math.pi * bandwidth_hz
-        changes["zoh_substeps"] = max(integ.zoh_substeps,
-                                      math.ceil(controller.sample_period * omega / SUBSTEP_OMEGA_H))
+    if controller.sample_period is not None:
+        sub = integ.zoh_substeps
+        if bandwidth_hz is not None:
+            omega = 2.0 * math.pi * bandwidth_hz
+            sub = max(sub, math.ceil(controller.sample_period * omega / SUBSTEP_OMEGA_H))
+        changes["zoh_substeps"] = sub * (1 if rtol_factor == 1.0 else RECHECK_SUBSTEP_FACTOR)
     return dataclasses.replace(integ, **changes)
 
 
