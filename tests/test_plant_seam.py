@@ -62,7 +62,7 @@ def test_an_unknown_model_code_gives_nan_never_another_model():
 @pytest.mark.parametrize("friction", ["stribeck", "lugre"])
 def test_the_kernel_layout_gives_the_models_own_rates(spool, friction):
     """At random states, the kernels' rates (measured block, controller states, then the
-    tail) equal the standalone model's rates after the change of variables xi1 = x - x_start,
+    tail) equal the standalone model's rates under the change of variables xi1 = x - x_start,
     xi3 = p_A - (A_B / A_A) p_B."""
     vc = axis(valve=dataclasses.replace(axis().valve, spool=spool),
               friction=dataclasses.replace(axis().friction, model=friction))  # fmt: skip

@@ -315,8 +315,13 @@ def spool_negligible(ev, variant):
         for b in (hi, lo) if b in at
     )
     keeps, loses = s["keeps_down_to_hz"], s["loses_at_hz"]
-    numbers = (f"Obj without spool {_f(nominal)}; keeps it down to {_f(keeps)} Hz, loses "
-               f"{SPOOL_LOSS:g}x at {_f(loses)} Hz; {where}")  # fmt: skip
+    if loses is None:
+        span = "keeps it at every swept bandwidth"
+    elif keeps is None:
+        span = f"loses {SPOOL_LOSS:g}x already at the highest swept bandwidth, {loses:g} Hz"
+    else:
+        span = f"keeps it down to {keeps:g} Hz, loses {SPOOL_LOSS:g}x at {loses:g} Hz"
+    numbers = f"Obj without spool {_f(nominal)}; {span}; {where}"
     return Verdict(claim, variant, criterion, verdict, numbers)
 
 
