@@ -3,8 +3,8 @@
 The robust-tuning experiment's loop: ABC-BSC (certainty-equivalence reading) at its robust
 optimum (lambda ``--lam`` = 11.04, gamma_a 1e-10) under a zero-order hold at ``--period``
 (1e-4 s) with the robustness study's sensors (noise on every channel, a 1 um encoder), on
-the vibrator-ground plant, a 0.2 m step over ``--t-final`` seconds. Prints (this machine, compile time excluded, median of
-``--repeat``):
+the vibrator-ground plant, a 0.2 m step over ``--t-final`` seconds. Prints (this machine,
+compile time excluded, median of ``--repeat``):
 
 1. ms per run: the loop as tuned; without sensor noise; with 2 RK4 substeps; and the
    continuous loop (BDF at Table 2's tuning tolerance) for comparison, each as a ratio to
