@@ -63,9 +63,9 @@ def hydraulic_natural_frequency_hz(params=PAPER) -> float:
 
 def limit_cycle(t, y, t_end: float) -> tuple[float, float]:
     """(amplitude, frequency [Hz]) of ``y`` over the last :data:`LC_WINDOW` s before
-    ``t_end``: half its peak-to-peak, and the peak of its Hann-windowed spectrum (0 for a
-    constant signal)."""
-    w = (t > t_end - LC_WINDOW) & (t <= t_end) & np.isfinite(y)
+    ``t_end`` (the second half of a shorter run): half its peak-to-peak, and the peak of its
+    Hann-windowed spectrum (0 for a constant signal)."""
+    w = (t > t_end - min(LC_WINDOW, 0.5 * t_end)) & (t <= t_end) & np.isfinite(y)
     if w.sum() < 8:
         return math.nan, math.nan
     ts, ys = t[w], y[w] - np.mean(y[w])
@@ -331,13 +331,16 @@ def section(rep, produced):
                      _fmt(s["keeps_down_to_hz"], 4), _fmt(s["loses_at_hz"], 4),
                      _fmt(r2["keeps_down_to_hz"], 4), _fmt(r2["loses_at_hz"], 4)])  # fmt: skip
         for r in s["rows"]:
-            if r["limit_cycle"] or not r["success"]:
-                lrows.append([label, _fmt(r["bandwidth_hz"], 4),
-                              "yes" if r["success"] else f"no ({r['message']})",
+            if r["success"] and r["limit_cycle"]:
+                lrows.append([label, _fmt(r["bandwidth_hz"], 4), "limit cycle",
                               _fmt(r["objective"], 4), _fmt(r["max_abs_u"], 3),
                               _fmt(r["u_amplitude"], 3), _fmt(r["u_frequency_hz"], 4),
                               _fmt(r["xi3_amplitude"], 3),
                               _fmt(r["xi3_frequency_hz"], 4)])  # fmt: skip
+            elif not r["success"]:  # its end is a blow-up: no oscillation to measure
+                lrows.append([label, _fmt(r["bandwidth_hz"], 4),
+                              f"failed at t = {_fmt(r['failure_time_s'], 3)} s: {r['message']}",
+                              "-", _fmt(r["max_abs_u"], 3), "-", "-", "-", "-"])  # fmt: skip
         t = e["retuned"]
         at = next((r for r in s["rows"] if r["bandwidth_hz"] == value["retune_hz"]), None)
         trows.append([label, _fmt(at["objective"], 4) if at else "-", _fmt(t["objective"], 4),
@@ -366,7 +369,7 @@ def section(rep, produced):
              "rows": rows},
             {"caption": "Runs with a limit cycle or a failure (oscillation over the last "
                         f"{LC_WINDOW:g} s)",
-             "header": ["controller", "bandwidth [Hz]", "ran", "Obj", "max|u| [A]",
+             "header": ["controller", "bandwidth [Hz]", "end", "Obj", "max|u| [A]",
                         "u amplitude [A]", "u frequency [Hz]", "xi3 amplitude [Pa]",
                         "xi3 frequency [Hz]"], "rows": lrows},
             {"caption": f"Re-tuned by ABC on the plant with a {value['retune_hz']:g} Hz spool",
