@@ -311,3 +311,51 @@ def test_robust_tuning_over_valve_cylinder_fields_by_path(tmp_path):
     costs = RobustObjective(p, plants).scenario_costs(np.array([x]))[0]
     assert best["objective"] == pytest.approx(float(np.mean(costs)), rel=1e-12)
     assert best["out_of_sample"]["tuned"]
+
+
+def test_identify_recovers_valve_cylinder_fields_from_a_record(tmp_path):
+    """A noise-free record of the axis (load mass 250 kg, oil bulk modulus 1.3 GPa) under a
+    stepped current; fitting load.mass and fluid.bulk_modulus from a base of 200 kg and
+    1.6 GPa recovers both to 1e-4, and the CLI takes the plant from its file."""
+    from ehss.analysis.identify import Record, identify, simulate_open_loop
+    from ehss.uncertainty.space import apply
+
+    base = axis(friction=dataclasses.replace(axis().friction, coulomb=0.0, stribeck_force=0.0),
+                initial_position=0.2)  # fmt: skip
+    truth = apply(base, {"load.mass": 250.0, "fluid.bulk_modulus": 1.3e9})
+    t = np.arange(0.0, 0.6, 1e-3)
+    u = np.where(t < 0.05, 0.0, np.where(t < 0.3, 2e-3, -1.5e-3))
+    x0 = np.concatenate([truth.initial_signals(), truth.initial_tail()])
+    X = simulate_open_loop(truth, t, u, x0)
+    assert np.isfinite(X).all() and 0.01 < np.ptp(X[:, 0]) < 0.2  # it moved, inside the stroke
+    rec = Record(t=t, u=u, x=X[:, 0] + 0.2, p=X[:, 2], source="synthetic")
+    res = identify(rec, ["load.mass", "fluid.bulk_modulus"], plant=base, n_sources=6,
+                   max_cycles=4, rng=1)  # fmt: skip
+    assert res.values == pytest.approx([250.0, 1.3e9], rel=1e-4)
+    assert res.units == ["kg", "Pa"]
+    # the CLI: the same fit from the plant file (a problem file's [plant] table)
+    import csv
+
+    from ehss.cli import main
+
+    path = tmp_path / "rec.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "u_A", "x_m", "p_Pa"])
+        for row in zip(t, u, X[:, 0] + 0.2, X[:, 2], strict=True):
+            w.writerow([f"{v:.17g}" for v in row])
+    plant_file = tmp_path / "axis.toml"
+    # the axis with the record's oil: only the mass is left to fit
+    text = (AXIS.read_text().replace("coulomb = 200.0", "coulomb = 0.0")
+            .replace("stribeck_force = 300.0", "stribeck_force = 0.0")
+            .replace("bulk_modulus = 1.6e9", "bulk_modulus = 1.3e9"))  # fmt: skip
+    plant_file.write_text(text)
+    code = main(["identify", str(path), "--params", "load.mass", "--plant-file",
+                 str(plant_file), "--sources", "4", "--cycles", "3", "--out",
+                 str(tmp_path / "fit")])  # fmt: skip
+    fit = __import__("json").loads((tmp_path / "fit" / "fit.json").read_text())
+    assert code == 0 and fit["success"]
+    assert fit["parameters"]["load.mass"]["value"] == pytest.approx(250.0, rel=1e-4)
+    assert fit["parameters"]["load.mass"]["unit"] == "kg"
+    with pytest.raises(ValueError, match="unknown uncertain parameter 'load.mas'"):
+        identify(rec, ["load.mas"], plant=base)

@@ -59,6 +59,7 @@ import numba as nb
 import numpy as np
 
 from ..plant import Plant, plant_rhs, saturate_current
+from ..plants.registry import plant_only_rates
 
 __all__ = [
     "Record",
@@ -241,7 +242,13 @@ def load_record(path) -> Record:
 
 # ----------------------------------------------------------------------------- model run
 def apply_parameters(plant: Plant, values: dict) -> Plant:
-    """``plant`` with the named :data:`FITTABLE` fields replaced (SI units)."""
+    """``plant`` with the named parameters replaced (SI units): :data:`FITTABLE` names for
+    the paper model without a spool, dotted field paths (``load.mass``,
+    ``fluid.bulk_modulus``, docs/uncertainty.md) for every other registered model."""
+    if _by_path(plant):
+        from ..uncertainty.space import apply
+
+        return apply(plant, {k: float(v) for k, v in values.items()})
     params, load = {}, {}
     theta = list(plant.load.theta)
     for name, value in values.items():
@@ -260,7 +267,11 @@ def apply_parameters(plant: Plant, values: dict) -> Plant:
 
 
 def base_value(plant: Plant, name: str) -> float:
-    """Current value of a :data:`FITTABLE` field of ``plant``."""
+    """Current value of a parameter of ``plant`` (see :func:`apply_parameters`)."""
+    if _by_path(plant):
+        from ..uncertainty.space import get_value
+
+        return float(get_value(plant, name))
     if name not in FITTABLE:
         raise ValueError(f"unknown parameter {name!r}; fittable: {list(FITTABLE)}")
     owner = FITTABLE[name][0]
@@ -304,12 +315,65 @@ def _rk4_zoh(x0, t, u, pp, substeps, X):
     return n
 
 
-def default_substeps(plant: Plant, t) -> int:
-    """RK4 substeps per sample so that h omega_h <= 0.1 on the longest interval."""
+def _by_path(plant) -> bool:
+    """Whether the plant's parameters are named by field path and run through the plant
+    seam (every model but the paper's without a spool)."""
+    return plant.model != "paper" or plant.spool is not None
+
+
+def fastest_mode(plant) -> float:
+    """The open-loop plant's fastest mode [rad/s]: Merritt's hydraulic frequency (the paper
+    model; a valve-cylinder's highest over the stroke) or the spool's natural frequency."""
     from .linearize import hydraulic_natural_frequency
 
-    h_max = 0.1 / hydraulic_natural_frequency(plant)
+    if plant.model == "paper":
+        w = hydraulic_natural_frequency(plant)
+        return max(w, plant.spool.omega) if plant.spool is not None else w
+    c = plant.cylinder
+    w = float(np.max(plant.natural_frequency(np.linspace(0.0, c.stroke, 101))))
+    if plant.valve.spool != "none":
+        w = max(w, 2.0 * math.pi * plant.valve.bandwidth_hz)
+    return w
+
+
+def default_substeps(plant: Plant, t) -> int:
+    """RK4 substeps per sample so that h omega <= 0.1 on the longest interval, omega the
+    plant's fastest mode (:func:`fastest_mode`)."""
+    h_max = 0.1 / fastest_mode(plant)
     return max(1, int(math.ceil(float(np.max(np.diff(t))) / h_max)))
+
+
+@nb.njit(cache=True)
+def _rk4_zoh_model(x0, t, u, pp, substeps, X):
+    """:func:`_rk4_zoh` for any registered model (ehss.plants.registry): its measured block
+    and tail states, the rates from the compiled dispatch."""
+    n, m = t.size, x0.size
+    x = x0.copy()
+    k1, k2, k3, k4, y = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    X[0, :] = x
+    for i in range(n - 1):
+        h = (t[i + 1] - t[i]) / substeps
+        ui = saturate_current(u[i], pp)
+        tt = t[i]
+        for _ in range(substeps):
+            plant_only_rates(tt, x, ui, pp, k1)
+            for j in range(m):
+                y[j] = x[j] + 0.5 * h * k1[j]
+            plant_only_rates(tt + 0.5 * h, y, ui, pp, k2)
+            for j in range(m):
+                y[j] = x[j] + 0.5 * h * k2[j]
+            plant_only_rates(tt + 0.5 * h, y, ui, pp, k3)
+            for j in range(m):
+                y[j] = x[j] + h * k3[j]
+            plant_only_rates(tt + h, y, ui, pp, k4)
+            for j in range(m):
+                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            tt += h
+        for j in range(m):
+            if not math.isfinite(x[j]):
+                return i + 1
+            X[i + 1, j] = x[j]
+    return n
 
 
 def simulate_open_loop(
@@ -348,6 +412,16 @@ def simulate_open_loop(
     t = np.ascontiguousarray(t, dtype=float)
     u = np.ascontiguousarray(u, dtype=float)
     x0 = np.array(x0, dtype=float)
+    if _by_path(plant):
+        if method != "rk4":
+            raise ValueError(f"method must be 'rk4' for the {plant.model!r} model with its "
+                             f"states {x0.size}, got {method!r}")  # fmt: skip
+        X = np.full((t.size, x0.size), np.nan)
+        substeps = default_substeps(plant, t) if substeps is None else int(substeps)
+        if substeps < 1:
+            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+        _rk4_zoh_model(x0, t, u, plant.kernel_vector(), substeps, X)
+        return X
     X = np.full((t.size, 3), np.nan)
     pp = plant.to_vector()
     if method == "rk4":
@@ -379,13 +453,37 @@ def simulate_open_loop(
     return X
 
 
-def initial_state(record: Record) -> np.ndarray:
-    """xi(0): (mean x over the leading rest rows u = 0, 0, mean p there) or the first row."""
+def initial_state(record: Record, plant=None) -> np.ndarray:
+    """xi(0): (mean x over the leading rest rows u = 0, 0, mean p there) or the first row.
+
+    For a model whose parameters go by path (:func:`apply_parameters`), the state is its
+    own at rest: the measured block (0, 0, the load pressure of the rest pressures) and its
+    tail; the record's rest position becomes the model's start position
+    (:func:`record_plant`)."""
+    if plant is not None and _by_path(plant):
+        return np.concatenate([plant.initial_signals(), plant.initial_tail()])
     moving = np.nonzero(record.u != 0.0)[0]
     n_rest = int(moving[0]) if moving.size else record.u.size
     k = n_rest if n_rest >= 3 else 1
     p0 = float(np.mean(record.p[:k])) if record.p is not None else 0.0
     return np.array([float(np.mean(record.x[:k])), 0.0, p0])
+
+
+def record_plant(record: Record, plant):
+    """The base plant placed where the record starts: a valve-cylinder's start position is
+    the record's mean position over its leading rest rows (the record's x_m counts from the
+    fully retracted end); other models are returned as they are."""
+    if plant.model != "valve-cylinder":
+        return plant
+    moving = np.nonzero(record.u != 0.0)[0]
+    n_rest = int(moving[0]) if moving.size else record.u.size
+    k = n_rest if n_rest >= 3 else 1
+    return dataclasses.replace(plant, initial_position=float(np.mean(record.x[:k])))
+
+
+def _position_offset(plant) -> float:
+    """What the model's xi1 is counted from [m]: a valve-cylinder's start position."""
+    return plant.x0 if plant.model == "valve-cylinder" else 0.0
 
 
 # ----------------------------------------------------------------------------- fit
@@ -415,6 +513,14 @@ def parse_bounds(items, names) -> dict:
 def _nonnegative(name: str) -> bool:
     """EHSSParams and the friction fields are magnitudes; theta entries may take a sign."""
     return name in FITTABLE and FITTABLE[name][0] != "theta"
+
+
+def _unit(plant, name: str) -> str:
+    if _by_path(plant):
+        from ..uncertainty.space import unit_of
+
+        return unit_of(plant, name)
+    return FITTABLE[name][1]
 
 
 @dataclass
@@ -512,7 +618,7 @@ class _Problem:
             return None
         X = simulate_open_loop(plant, self.record.t, self.record.u, self.x0,
                                substeps=self.substeps)  # fmt: skip
-        return {"x_m": X[:, 0], "p_Pa": X[:, 2]}
+        return {"x_m": X[:, 0] + _position_offset(plant), "p_Pa": X[:, 2]}
 
     def residuals(self, z):
         sim = self.simulate(z)
@@ -593,8 +699,9 @@ def identify(
             lo[i], hi[i] = sorted((base[i] * (1 - rel_bounds), base[i] * (1 + rel_bounds)))
         if not (math.isfinite(lo[i]) and math.isfinite(hi[i]) and lo[i] < hi[i]):
             raise ValueError(f"bounds of {n!r} must satisfy low < high, got ({lo[i]}, {hi[i]})")
+    plant = record_plant(record, plant)
     substeps = default_substeps(plant, record.t) if substeps is None else int(substeps)
-    x0 = initial_state(record)
+    x0 = initial_state(record, plant)
     prob = _Problem(plant, record, names, lo, hi, substeps, x0)
     t0 = time.perf_counter()
     z_base = np.clip((base - prob.centre) / prob.half, -1.0, 1.0)
@@ -656,7 +763,7 @@ def identify(
         "channel_scales": dict(prob.scale),
     }  # fmt: skip
     return IdentificationResult(
-        names=names, units=[FITTABLE[nm][1] for nm in names], values=values, std=std,
+        names=names, units=[_unit(plant, nm) for nm in names], values=values, std=std,
         ci_low=values - q * std, ci_high=values + q * std, base=base,
         bounds=list(zip(lo.tolist(), hi.tolist(), strict=True)), correlation=corr,
         residual_rms=rms, residual_variance=s2, dof=dof, at_bound=at_bound,

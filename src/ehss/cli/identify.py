@@ -27,6 +27,10 @@ def add_parser(subparsers):
                      help="default box: base value +- this fraction (default 0.5)")  # fmt: skip
     idn.add_argument("--plant", choices=LOAD_MODELS, default="vibrator-ground",
                      help="base plant (values not fitted)")  # fmt: skip
+    idn.add_argument("--plant-file", default=None, metavar="FILE.toml",
+                     help="base plant from the [plant] table of a plant or problem file "
+                          "(valve-cylinder; --params then names field paths such as "
+                          "load.mass,fluid.bulk_modulus; docs/plants.md)")  # fmt: skip
     idn.add_argument("--disturbance", type=float, default=0.0,
                      help="d [m/s] in the model (default 0: a rig record)")  # fmt: skip
     idn.add_argument("--sources", type=int, default=10, help="ABC food sources")
@@ -52,11 +56,16 @@ def run(args) -> int:
     names = [n.strip() for n in args.params.split(",") if n.strip()]
     bounds = parse_bounds(args.bounds, names)
     record = load_record(args.record)
-    plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
+    if args.plant_file is not None:
+        from ..plants import load_plant_file
+
+        plant = load_plant_file(args.plant_file)
+    else:
+        plant = plant_from_name(args.plant, disturbance=Disturbance(offset=args.disturbance))
     res = identify(record, names, plant=plant, bounds=bounds, rel_bounds=args.rel_bounds,
                    n_sources=n_sources, max_cycles=cycles, rng=seed,
                    log=_log)  # fmt: skip
-    res.settings["plant"] = args.plant
+    res.settings["plant"] = args.plant if args.plant_file is None else args.plant_file
     res.settings["disturbance_m_s"] = args.disturbance
     write_identification(res, args.out, title=f"identify {', '.join(names)} ({args.record})")
     for i, n in enumerate(names):
