@@ -57,6 +57,13 @@ def add_parser(subparsers):
         help="connect to the problem file's [execution] scheduler (refused without this: a "
         "problem file is data, see docs/tuning.md)",
     )
+    tu.add_argument(
+        "--scheduler-timeout",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help="give up connecting to the scheduler after this many seconds (default 10)",
+    )
     tu.add_argument("--colony", type=int, default=None, help="override optimizer.colony")
     tu.add_argument("--cycles", type=int, default=None, help="override optimizer.max_cycles")
     tu.add_argument("--seed", type=int, default=None, help="override optimizer.seed")
@@ -93,7 +100,8 @@ def run(args) -> int:
                             workers=args.workers, scheduler=args.scheduler,
                             progress=sys.stderr.isatty(),
                             log=lambda m: print(m, file=sys.stderr, flush=True),
-                            scheduler_from_problem=args.scheduler_from_problem)  # fmt: skip
+                            scheduler_from_problem=args.scheduler_from_problem,
+                            scheduler_timeout=args.scheduler_timeout)  # fmt: skip
     if names_fmu(args.problem):  # [plant] fmu: the loop runs against that FMU (docs/export.md)
         from ..export.command import run_tune_fmu
 
@@ -108,7 +116,8 @@ def run(args) -> int:
     best = tune(problem, out, resume=args.resume, workers=args.workers,
                 scheduler=args.scheduler, progress=sys.stderr.isatty(),
                 log=lambda m: print(m, file=sys.stderr, flush=True),
-                scheduler_from_problem=args.scheduler_from_problem)  # fmt: skip
+                scheduler_from_problem=args.scheduler_from_problem,
+                scheduler_timeout=args.scheduler_timeout)  # fmt: skip
     gains = ", ".join(f"{k} = {v:.6g}" for k, v in best["gains"].items() if k in best["tuned"])
     print(
         f"best cost {best['objective']:.6g} at {gains} ({best['nfev']} evaluations, "

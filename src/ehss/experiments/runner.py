@@ -18,7 +18,6 @@ reloaded.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from pathlib import Path
 
 from ..io import OutputLock, read_json_strict
 from ..objective import Objective
+from ..optimize._backends import connect_scheduler
 from ..provenance import git_revision, version
 from ..references import parse_reference
 from ..simulate import SimulationResult, simulate
@@ -47,26 +47,6 @@ from .handlers import HANDLERS
 from .registry import REGISTRY, ExperimentSpec, resolve
 
 __all__ = ["Reproduction", "reproduce", "ultimate_bound", "PAPER_OPTIMUM", "fingerprint"]
-
-
-def connect_scheduler(address: str, timeout_s: float):
-    """A ``distributed.Client`` on ``address``, or a one-line ValueError after ``timeout_s``."""
-    if not (isinstance(timeout_s, int | float) and math.isfinite(timeout_s) and timeout_s > 0):
-        raise ValueError(f"--scheduler-timeout must be a number of seconds > 0, got {timeout_s!r}")
-    try:
-        import distributed
-    except ImportError:
-        raise ValueError(
-            f"--scheduler {address!r} needs dask.distributed; install with pip install 'ehss[dask]'"
-        ) from None
-    try:
-        return distributed.Client(address, timeout=timeout_s)
-    except (OSError, TimeoutError, ValueError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(
-            f"--scheduler {address!r}: no Dask scheduler answered within {timeout_s:g} s "
-            f"({first}); check the address or raise --scheduler-timeout"
-        ) from None
 
 
 def default_run_workers(quick: bool) -> int:

@@ -35,7 +35,8 @@ from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
-__all__ = ["SafeObjective", "SerialMap", "ProcessPoolMap", "DaskMap", "make_map"]
+__all__ = ["SafeObjective", "SerialMap", "ProcessPoolMap", "DaskMap", "make_map",
+           "connect_scheduler"]  # fmt: skip
 
 _DASK_HINT = "install with pip install 'ehss[dask]'"
 
@@ -257,6 +258,27 @@ class DaskMap:
         if self._owned and self._client is not None:
             self._client.close()
             self._client = None
+
+
+def connect_scheduler(address: str, timeout_s: float = 10.0):
+    """A ``distributed.Client`` on ``address``, or a one-line ValueError that names
+    ``--scheduler`` and the address after ``timeout_s`` seconds (the command line's
+    ``--scheduler``/``--scheduler-timeout`` of ``ehss tune`` and ``ehss reproduce``)."""
+    if not (isinstance(timeout_s, int | float) and not isinstance(timeout_s, bool)
+            and math.isfinite(timeout_s) and timeout_s > 0):  # fmt: skip
+        raise ValueError(f"--scheduler-timeout must be a number of seconds > 0, got {timeout_s!r}")
+    try:
+        import distributed
+    except ImportError:
+        raise ValueError(f"--scheduler {address!r} needs dask.distributed; {_DASK_HINT}") from None
+    try:
+        return distributed.Client(address, timeout=timeout_s)
+    except (OSError, TimeoutError, ValueError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(
+            f"--scheduler {address!r}: no Dask scheduler answered within {timeout_s:g} s "
+            f"({first}); check the address or raise --scheduler-timeout"
+        ) from None
 
 
 def _is_dask_client(obj) -> bool:

@@ -557,7 +557,7 @@ def _check_resume(problem: ParetoProblem, saved: Path) -> None:
 
 def run_pareto_tuning(problem: ParetoProblem, out, *, resume=False, workers=None,
                       scheduler=None, progress=False, log=print,
-                      scheduler_from_problem=False) -> dict:  # fmt: skip
+                      scheduler_from_problem=False, scheduler_timeout=10.0) -> dict:  # fmt: skip
     """Run a Pareto problem and write DIR (what ``ehss tune`` does for ``kind = "pareto"``):
 
     ``front.csv``, ``front.json`` (gains and objectives of every point, the knee, the
@@ -568,14 +568,16 @@ def run_pareto_tuning(problem: ParetoProblem, out, *, resume=False, workers=None
     Returns the front record (what ``front.json`` holds). Raises
     :class:`~ehss.optimize.pareto.ReferencePointError` after writing the front when the
     problem's reference point is dominated by no point of it (``hypervolume`` null).
+    A scheduler address is connected once, as by :func:`ehss.tuning.tune`.
     """
     from ..io import OutputLock
-    from .run import _execution
+    from .run import _execution, connected
 
     out = Path(out)
     workers, scheduler = _execution(problem.base, workers, scheduler, scheduler_from_problem)
-    with OutputLock(out, "tune"):  # one tune per folder, as for a single-objective problem
-        return _run_pareto_locked(problem, out, resume, workers, scheduler, progress, log)
+    # one tune per folder, as for a single-objective problem; connect first
+    with connected(scheduler, scheduler_timeout) as client, OutputLock(out, "tune"):
+        return _run_pareto_locked(problem, out, resume, workers, client, progress, log)
 
 
 def _run_pareto_locked(problem, out, resume, workers, scheduler, progress, log) -> dict:
@@ -775,11 +777,12 @@ def simulate_front_point(problem_path, front_path, point: int | None, out, *, re
 
 def tune_command(problem_path, out, *, colony=None, cycles=None, seed=None, resume=False,
                  workers=None, scheduler=None, progress=False, log=print,
-                 echo=print, scheduler_from_problem=False) -> int:  # fmt: skip
+                 echo=print, scheduler_from_problem=False,
+                 scheduler_timeout=10.0) -> int:  # fmt: skip
     """``ehss tune P --out DIR`` for a pareto problem (``is_pareto_file(P)``): the command
     line's ``--colony``, ``--cycles``, ``--seed``, ``--resume``, ``--workers``,
-    ``--scheduler``, ``--scheduler-from-problem``; ``log`` gets the progress lines, ``echo``
-    the one-line result.
+    ``--scheduler``, ``--scheduler-from-problem``, ``--scheduler-timeout``; ``log`` gets the
+    progress lines, ``echo`` the one-line result.
     Returns the exit code (0: a front was found)."""
     problem = load_pareto_problem(problem_path)
     changes = {k: v for k, v in (("colony", colony), ("max_cycles", cycles), ("seed", seed))
@@ -797,7 +800,8 @@ def tune_command(problem_path, out, *, colony=None, cycles=None, seed=None, resu
         problem = problem.with_optimizer(**changes)
     rec = run_pareto_tuning(problem, out, resume=resume, workers=workers, scheduler=scheduler,
                             progress=progress, log=log,
-                            scheduler_from_problem=scheduler_from_problem)  # fmt: skip
+                            scheduler_from_problem=scheduler_from_problem,
+                            scheduler_timeout=scheduler_timeout)  # fmt: skip
     knee = rec["points"][rec["knee"]]
     objs = ", ".join(f"{k} = {v:.6g}" for k, v in knee["objectives"].items())
     echo(f"{len(rec['points'])} points, hypervolume {rec['hypervolume']:.6g}; knee point "

@@ -31,6 +31,7 @@ from ..io import (
     refuse_symlinks,
     write_json_atomic,
 )
+from ..optimize._backends import _is_dask_client
 from .problem import TuningProblem, save_problem
 from .robust import RobustObjective, make_objective
 
@@ -147,8 +148,8 @@ def solve(problem: TuningProblem, plants, *, workers=1, scheduler=None, checkpoi
         Scenarios (the nominal plant alone for a nominal tuning).
     workers : int, map-like or distributed.Client
         ``1``: one vectorized batch per ABC phase; else a process pool, a map or Dask.
-    scheduler : str, optional
-        Dask scheduler address (overrides ``workers``).
+    scheduler : str or distributed.Client, optional
+        Dask scheduler address or client (overrides ``workers``).
     checkpoint, resume, progress
         As :func:`ehss.optimize.bee_colony` (ABC only).
     budget : int, optional
@@ -247,7 +248,8 @@ def _execution(problem: TuningProblem, workers, scheduler, scheduler_from_proble
             )
         scheduler = problem.scheduler
     workers = problem.workers if workers is None else workers
-    if scheduler is not None and not (isinstance(scheduler, str) and scheduler.strip()):
+    if scheduler is not None and not (isinstance(scheduler, str) and scheduler.strip()
+                                      or _is_dask_client(scheduler)):  # fmt: skip
         raise ValueError(f"--scheduler must be an address such as 'tcp://host:8786', got "
                          f"{scheduler!r}")  # fmt: skip
     if not scheduler and not (isinstance(workers, int) and not isinstance(workers, bool)
@@ -336,17 +338,40 @@ def _staged(out: Path):
         shutil.rmtree(stage, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def connected(scheduler, timeout_s: float = 10.0):
+    """The one Dask client of a run: a scheduler address is connected here (a one-line
+    ValueError naming ``--scheduler`` and the address after ``timeout_s`` seconds, see
+    :func:`ehss.optimize._backends.connect_scheduler`) and closed on exit; a client or
+    None passes through."""
+    if not isinstance(scheduler, str):
+        yield scheduler
+        return
+    from ..optimize._backends import connect_scheduler
+
+    client = connect_scheduler(scheduler, timeout_s)
+    try:
+        yield client
+    finally:
+        client.close()
+
+
 def tune(problem: TuningProblem, out, *, resume=False, workers=None, scheduler=None,
-         progress=False, log=print, scheduler_from_problem=False) -> dict:  # fmt: skip
+         progress=False, log=print, scheduler_from_problem=False,
+         scheduler_timeout=10.0) -> dict:  # fmt: skip
     """Run ``problem`` and write DIR (see the module docstring). The problem is validated
     already; ``workers``/``scheduler`` override the problem's ``[execution]`` (whose
     scheduler is used only with ``scheduler_from_problem``). One tune at a time writes into
     ``out`` (a lock file); every check runs before the folder changes, and the result is
-    staged and moved in with best.json last. Returns the best record (what best.json holds)."""
+    staged and moved in with best.json last. A scheduler (an address or a
+    ``distributed.Client``) serves the whole run; an address that does not answer within
+    ``scheduler_timeout`` seconds is a ValueError. Returns the best record (what best.json
+    holds)."""
     out = Path(out)
     workers, scheduler = _execution(problem, workers, scheduler, scheduler_from_problem)
-    with OutputLock(out, "tune"):  # a refused run into a new folder leaves none
-        return _tune_locked(problem, out, resume, workers, scheduler, progress, log)
+    # Connect first: an unreachable scheduler leaves no trace in ``out``.
+    with connected(scheduler, scheduler_timeout) as client, OutputLock(out, "tune"):
+        return _tune_locked(problem, out, resume, workers, client, progress, log)
 
 
 def _tune_locked(problem, out, resume, workers, scheduler, progress, log) -> dict:
