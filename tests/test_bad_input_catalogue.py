@@ -9,6 +9,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -167,6 +168,22 @@ def test_a_problem_files_scheduler_needs_an_opt_in(tmp_path, capsys):
     out = tmp_path / "P"
     assert main(["tune", str(prob), "--out", str(out)]) == 2
     one_line_error(capsys, "execution.scheduler", "--scheduler-from-problem")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("kind", ["scalar", "pareto"])
+def test_an_unreachable_scheduler_is_one_line_within_its_timeout(tmp_path, capsys, kind):
+    pytest.importorskip("distributed")
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    prob = _problem(tmp_path) if kind == "scalar" else examples / "pareto.toml"
+    out = tmp_path / "P"
+    t0 = time.monotonic()
+    argv = ["tune", str(prob), "--out", str(out), "--scheduler", "tcp://127.0.0.1:1",
+            "--scheduler-timeout", "1"]  # fmt: skip
+    assert main(argv) == 2
+    assert time.monotonic() - t0 < 20  # the timeout and the start, never a hang
+    one_line_error(capsys, "--scheduler 'tcp://127.0.0.1:1'", "within 1 s",
+                   "--scheduler-timeout")  # fmt: skip
     assert not out.exists()
 
 

@@ -375,6 +375,25 @@ def test_serial_equals_dask_local_cluster():
     same_run(serial, dask)
 
 
+@pytest.mark.slow
+def test_ehss_tune_on_a_scheduler_address_equals_serial(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    prob = tmp_path / "p.json"
+    prob.write_text(json.dumps(small(unc=True, updating="deferred")))
+    serial, dask = tmp_path / "serial", tmp_path / "dask"
+    assert main(["tune", str(prob), "--out", str(serial)]) == 0
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None, silence_logs=logging.ERROR) as cl:
+        address = cl.scheduler_address
+        assert address.startswith("tcp://")
+        assert main(["tune", str(prob), "--out", str(dask), "--scheduler", address]) == 0
+    a, b = strict_json(serial / "best.json"), strict_json(dask / "best.json")
+    for rec in (a, b, a["nominal_tuned"], b["nominal_tuned"]):
+        assert rec.pop("wall_time_s") > 0
+    for k in ("gains", "objective", "nfev", "history", "nominal_tuned", "out_of_sample"):
+        assert a[k] == b[k], k
+
+
 def test_differential_evolution_at_the_abc_budget():
     from ehss.tuning.run import abc_budget
 
