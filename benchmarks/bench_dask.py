@@ -15,18 +15,19 @@ Runs the robust tuning of ``examples/robust.toml`` (CVaR_0.9 over 32 scenarios, 
 2. a ``distributed.LocalCluster`` of each ``--workers`` size (processes, one thread each,
    ``NUMBA_NUM_THREADS=1`` in every worker), given to the optimizer as a client;
 3. an external ``dask scheduler`` on 127.0.0.1 with ``dask worker`` processes (started here
-   with subprocess and stopped at the end), given to the optimizer as its address
-   (``ehss.tuning.solve(..., scheduler=ADDRESS)``, the path of ``ehss tune --scheduler``).
+   with subprocess and stopped at the end), reached by its address: the ``DaskMap(ADDRESS)``
+   that ``ehss.tuning.solve(..., scheduler=ADDRESS)`` and ``ehss tune --scheduler`` build.
 
 Every run starts from warm workers (each evaluated one candidate first, which loads the
 compiled kernels from numba's cache) and must give the same result bit for bit (x, cost,
 history, nfev); the benchmark checks it and exits 1 otherwise.
 
-Prints the wall time, the speed-up against the serial run and the efficiency (speed-up /
-workers) of each run; the overhead (a trivial task's round trip, the scheduler's cost per
-task, and per ABC phase the wall time seen by the client minus the slowest chunk's compute
-time inside a worker); and the projection to N workers of the model in docs/optimizer.md,
-section "Scaling out":
+Prints the wall time, the speed-up against the serial run, the efficiency (speed-up /
+workers) and the compute time summed over the candidates where they ran (above the serial
+run's when the cores are shared with other work) of each run; the overhead (a trivial
+task's round trip, the scheduler's cost per task, and per ABC phase the wall time seen by
+the client minus the slowest chunk's compute time inside a worker); and the projection to
+N workers of the model in docs/optimizer.md, section "Scaling out":
 
     T(N) = T_driver + sum over phases b of [ C_b(N) + o + (min(N, n_b) - N_o) t_task ]
 
@@ -79,7 +80,8 @@ class Timed:
 
 
 class TimedMap:
-    """A map-like around a back-end that records, per batch (ABC phase), its size, its wall
+    """A map-like around a back-end (wrapping only the function it ships, so the back-end
+    runs as it does for the optimizer) that records, per batch (ABC phase), its size, its wall
     time seen here, the compute time of each candidate and the slowest chunk's compute time
     (the back-end's contiguous split, one chunk per worker)."""
 
@@ -235,14 +237,19 @@ def run_external(problem, plants, x0, n: int) -> dict:
                 warm_s = warm(client, func, x0, n)
                 threads = worker_threads(client)
                 trips = round_trips(client)
-            t0 = time.perf_counter()
-            res = solve(problem, plants, scheduler=address)
-            wall = time.perf_counter() - t0
+            dm = DaskMap(address)  # what solve(..., scheduler=address) builds, timed here
+            tm = TimedMap(dm, n)
+            try:
+                t0 = time.perf_counter()
+                res = solve(problem, plants, workers=tm)
+                wall = time.perf_counter() - t0
+            finally:
+                dm.close()
         finally:
             _stop(procs[::-1])
             log.close()
     return {"label": f"external scheduler, {n} worker(s)", "workers": n, "wall_s": wall,
-            "warm_s": warm_s, "numba_threads": threads, "res": res, "address": address,
+            "warm_s": warm_s, "numba_threads": threads, "res": res, "batches": tm.batches,
             **trips}  # fmt: skip
 
 
@@ -271,41 +278,51 @@ def report(runs: list[dict], budget: str, sizes) -> dict:
     identical = all(same(ref, r["res"]) for r in runs[1:])
     batches = serial["batches"]
     compute = sum(sum(b["times_s"]) for b in batches)
-    print(f"budget: {budget}; {ref.nfev} evaluations in {len(batches)} phases "
-          f"(at most {max(b['n'] for b in batches)} candidates each), best {ref.fun:.6g}")
-    print(f"serial compute {compute:.2f} s of {serial['wall_s']:.2f} s wall "
-          f"({1e3 * compute / max(1, sum(b['n'] for b in batches)):.1f} ms per candidate)")
+    print(
+        f"budget: {budget}; {ref.nfev} evaluations in {len(batches)} phases "
+        f"(at most {max(b['n'] for b in batches)} candidates each), best {ref.fun:.6g}"
+    )
+    print(
+        f"serial compute {compute:.2f} s of {serial['wall_s']:.2f} s wall "
+        f"({1e3 * compute / max(1, sum(b['n'] for b in batches)):.1f} ms per candidate)"
+    )
     print(f"\n{'run':<36} {'workers':>7} {'wall s':>8} {'speed-up':>9} {'efficiency':>10} "
-          f"{'warm-up s':>9} {'numba threads':>13}")  # fmt: skip
+          f"{'compute s':>9} {'warm-up s':>9} {'numba threads':>13}")  # fmt: skip
     rows = []
     for r in runs:
         sp = serial["wall_s"] / r["wall_s"]
+        comp = sum(sum(b["times_s"]) for b in r["batches"])  # inside the workers, summed
         rows.append({"run": r["label"], "workers": r["workers"], "wall_s": r["wall_s"],
-                     "speedup": sp, "efficiency": sp / r["workers"]})  # fmt: skip
+                     "speedup": sp, "efficiency": sp / r["workers"], "compute_s": comp,
+                     "numba_threads": r.get("numba_threads", [1])})  # fmt: skip
         print(f"{r['label']:<36} {r['workers']:>7} {r['wall_s']:>8.2f} {sp:>9.2f} "
-              f"{sp / r['workers']:>10.2f} {r['warm_s']:>9.2f} "
-              f"{str(r.get('numba_threads', 1)):>13}")  # fmt: skip
-    print(f"\nresults identical across all runs (x, cost, history, nfev): "
-          f"{'yes' if identical else 'NO'}")
+              f"{sp / r['workers']:>10.2f} {comp:>9.2f} {r['warm_s']:>9.2f} "
+              f"{str(r.get('numba_threads', [1])):>13}")  # fmt: skip
+    print(
+        f"\nresults identical across all runs (x, cost, history, nfev): "
+        f"{'yes' if identical else 'NO'}"
+    )
     print("\noverhead:")
     over = []
     for r in runs[1:]:
         line = (f"  {r['label']:<36} trivial task round trip {1e3 * r['round_trip_s']:.1f} ms, "
                 f"scheduler cost per task {1e3 * r['per_task_s']:.2f} ms")  # fmt: skip
-        if "batches" in r:
-            o = overhead_per_phase(r["batches"])
-            over.append((r["workers"], o))
-            line += f", per phase (wall - slowest chunk) {1e3 * o:.1f} ms (median)"
-        print(line)
-    n_o, o = max(over)
+        o = overhead_per_phase(r["batches"])
+        over.append((r["workers"], o))
+        print(f"{line}, per phase (wall - slowest chunk) {1e3 * o:.1f} ms (median)")
+    n_o = max(n for n, _ in over)
+    o = statistics.median(v for n, v in over if n == n_o)
     t_task = statistics.median(r["per_task_s"] for r in runs[1:])
     proj = projection(serial, o, n_o, t_task, sizes)
-    print(f"\nprojection (o = {1e3 * o:.1f} ms per phase at {n_o} worker(s), t_task = "
-          f"{1e3 * t_task:.2f} ms; docs/optimizer.md, 'Scaling out'):")
+    print(
+        f"\nprojection (o = {1e3 * o:.1f} ms per phase at {n_o} worker(s), t_task = "
+        f"{1e3 * t_task:.2f} ms; docs/optimizer.md, 'Scaling out'):"
+    )
     print(f"  {'workers':>7} {'wall s':>8} {'speed-up':>9} {'efficiency':>10}")
     for p in proj:
-        print(f"  {p['workers']:>7} {p['wall_s']:>8.2f} {p['speedup']:>9.2f} "
-              f"{p['efficiency']:>10.2f}")
+        print(
+            f"  {p['workers']:>7} {p['wall_s']:>8.2f} {p['speedup']:>9.2f} {p['efficiency']:>10.2f}"
+        )
     return {"budget": budget, "nfev": int(ref.nfev), "best": float(ref.fun),
             "identical": identical, "serial_compute_s": compute, "runs": rows,
             "overhead": [{"workers": n, "per_phase_s": v} for n, v in over],
@@ -315,15 +332,26 @@ def report(runs: list[dict], budget: str, sizes) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cycles", type=int, default=DEFAULT_CYCLES,
-                    help=f"ABC cycles (default {DEFAULT_CYCLES}, a reduced budget)")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--cycles",
+        type=int,
+        default=DEFAULT_CYCLES,
+        help=f"ABC cycles (default {DEFAULT_CYCLES}, a reduced budget)",
+    )
     ap.add_argument("--full", action="store_true", help="the problem file's budget")
-    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2],
-                    help="cluster sizes (default 1 2)")
-    ap.add_argument("--project", type=int, nargs="+", default=[1, 2, 4, 8, 13, 25, 50],
-                    help="worker counts of the projection")
+    ap.add_argument(
+        "--workers", type=int, nargs="+", default=[1, 2], help="cluster sizes (default 1 2)"
+    )
+    ap.add_argument(
+        "--project",
+        type=int,
+        nargs="+",
+        default=[1, 2, 4, 8, 13, 25, 50],
+        help="worker counts of the projection",
+    )
     ap.add_argument("--no-external", action="store_true", help="skip the external scheduler")
     ap.add_argument("--json", default=None, help="also write the numbers here")
     args = ap.parse_args(argv)  # fmt: skip
@@ -331,12 +359,17 @@ def main(argv=None) -> int:
     if not args.full:
         problem = problem.with_optimizer(max_cycles=args.cycles)
     o = problem.optimizer
-    budget = (f"{'full' if args.full else 'reduced'}: {ROBUST.relative_to(ROOT)}, colony "
-              f"{o.colony}, {o.max_cycles} cycles, {problem.uncertainty.n} scenarios")
+    budget = (
+        f"{'full' if args.full else 'reduced'}: {ROBUST.relative_to(ROOT)}, colony "
+        f"{o.colony}, {o.max_cycles} cycles, {problem.uncertainty.n} scenarios"
+    )
     _, plants = _scenarios(problem)
     x0 = np.array([(lo + hi) / 2 for lo, hi in problem.bounds])
-    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}", flush=True)
+    print(
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
+        f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}",
+        flush=True,
+    )
     runs = [run_serial(problem, plants, x0)]
     for n in args.workers:
         runs.append(run_local(problem, plants, x0, n))
