@@ -387,11 +387,15 @@ def test_ehss_tune_on_a_scheduler_address_equals_serial(tmp_path):
         address = cl.scheduler_address
         assert address.startswith("tcp://")
         assert main(["tune", str(prob), "--out", str(dask), "--scheduler", address]) == 0
+        with distributed.Client(cl) as client:  # the API takes a client too, left open
+            tune(load_problem(prob), tmp_path / "client", scheduler=client)
+            assert client.status == "running"
     a, b = strict_json(serial / "best.json"), strict_json(dask / "best.json")
-    for rec in (a, b, a["nominal_tuned"], b["nominal_tuned"]):
+    c = strict_json(tmp_path / "client" / "best.json")
+    for rec in (a, b, c, a["nominal_tuned"], b["nominal_tuned"], c["nominal_tuned"]):
         assert rec.pop("wall_time_s") > 0
     for k in ("gains", "objective", "nfev", "history", "nominal_tuned", "out_of_sample"):
-        assert a[k] == b[k], k
+        assert a[k] == b[k] == c[k], k
 
 
 def test_differential_evolution_at_the_abc_budget():
