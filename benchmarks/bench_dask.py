@@ -190,8 +190,8 @@ def run_local(problem, plants, x0, n: int) -> dict:
 
 def _start(cmd, env, log):
     # In this process's session, as LocalCluster's workers are: with the kernel's autogroup
-    # scheduling, a process in a session of its own gets a larger share of cores that
-    # other work uses too, which would favour these runs.
+    # scheduling, a process started with setsid forms a scheduling group by itself and gets
+    # a larger share of cores that other work uses too, which would favour these runs.
     return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
