@@ -35,12 +35,14 @@ N workers of the model in docs/optimizer.md, section "Scaling out":
 per-candidate compute times of the serial run; ``o``: the measured overhead per phase at
 ``N_o`` workers; ``t_task``: the scheduler's cost per task; ``T_driver``: the optimizer's
 own time between phases. A phase has at most 25 candidates, so beyond 25 workers nothing
-is gained.
+is gained. Beside it, the same model with one task per candidate handed to the first free
+worker (``n_b`` tasks per phase) instead of contiguous chunks: not what ``DaskMap`` does.
 """
 
 from __future__ import annotations
 
 import argparse
+import heapq
 import json
 import logging
 import os
@@ -262,16 +264,27 @@ def projection(serial: dict, o: float, n_o: int, t_task: float, sizes) -> list[d
     driver = serial["wall_s"] - sum(b["wall_s"] for b in batches)
     out = []
     for n in sizes:
-        t = driver
+        t, g = driver, driver
         for b in batches:
             if not b["n"]:
                 continue
             k = min(n, b["n"])
             t += max(sum(b["times_s"][i:j]) for i, j in _split(b["n"], k))
             t += o + (k - n_o) * t_task
+            g += greedy(b["times_s"], k) + o + (b["n"] - n_o) * t_task
         sp = serial["wall_s"] / t
-        out.append({"workers": n, "wall_s": t, "speedup": sp, "efficiency": sp / n})
+        out.append({"workers": n, "wall_s": t, "speedup": sp, "efficiency": sp / n,
+                    "per_candidate_wall_s": g})  # fmt: skip
     return out
+
+
+def greedy(times, n: int) -> float:
+    """Makespan of one task per candidate, each in turn to the first free of ``n`` workers
+    (what Dask does with unpinned tasks): the model's alternative to contiguous chunks."""
+    free = [0.0] * n
+    for t in times:
+        heapq.heapreplace(free, free[0] + t)
+    return max(free)
 
 
 def report(runs: list[dict], budget: str, sizes) -> dict:
@@ -320,11 +333,12 @@ def report(runs: list[dict], budget: str, sizes) -> dict:
         f"\nprojection (o = {1e3 * o:.1f} ms per phase at {n_o} worker(s), t_task = "
         f"{1e3 * t_task:.2f} ms; docs/optimizer.md, 'Scaling out'):"
     )
-    print(f"  {'workers':>7} {'wall s':>8} {'speed-up':>9} {'efficiency':>10}")
+    print(f"  {'workers':>7} {'wall s':>8} {'speed-up':>9} {'efficiency':>10}   "
+          f"{'one task per candidate: wall s':>30} {'speed-up':>9}")  # fmt: skip
     for p in proj:
-        print(
-            f"  {p['workers']:>7} {p['wall_s']:>8.2f} {p['speedup']:>9.2f} {p['efficiency']:>10.2f}"
-        )
+        g = p["per_candidate_wall_s"]
+        print(f"  {p['workers']:>7} {p['wall_s']:>8.2f} {p['speedup']:>9.2f} "
+              f"{p['efficiency']:>10.2f}   {g:>30.2f} {serial['wall_s'] / g:>9.2f}")  # fmt: skip
     return {"budget": budget, "nfev": int(ref.nfev), "best": float(ref.fun),
             "identical": identical, "serial_compute_s": compute, "runs": rows,
             "overhead": [{"workers": n, "per_phase_s": v} for n, v in over],
