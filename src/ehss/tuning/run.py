@@ -31,7 +31,7 @@ from ..io import (
     refuse_symlinks,
     write_json_atomic,
 )
-from ..optimize._backends import _is_dask_client
+from ..optimize._backends import _is_dask_client, connect_scheduler
 from .problem import TuningProblem, save_problem
 from .robust import RobustObjective, make_objective
 
@@ -342,13 +342,11 @@ def _staged(out: Path):
 def connected(scheduler, timeout_s: float = 10.0):
     """The one Dask client of a run: a scheduler address is connected here (a one-line
     ValueError naming ``--scheduler`` and the address after ``timeout_s`` seconds, see
-    :func:`ehss.optimize._backends.connect_scheduler`) and closed on exit; a client or
+    :func:`~ehss.optimize._backends.connect_scheduler`) and closed on exit; a client or
     None passes through."""
     if not isinstance(scheduler, str):
         yield scheduler
         return
-    from ..optimize._backends import connect_scheduler
-
     client = connect_scheduler(scheduler, timeout_s)
     try:
         yield client
