@@ -371,19 +371,20 @@ def main(argv=None) -> int:
     ap.add_argument("--no-external", action="store_true", help="skip the external scheduler")
     ap.add_argument("--json", default=None, help="also write the numbers here")
     args = ap.parse_args(argv)  # fmt: skip
-    problem = load_problem(ROBUST)
-    if not args.full:
-        problem = problem.with_optimizer(max_cycles=args.cycles)
+    base = load_problem(ROBUST)
+    problem = base if args.full else base.with_optimizer(max_cycles=args.cycles)
     o = problem.optimizer
     budget = (
-        f"{'full' if args.full else 'reduced'}: {ROBUST.relative_to(ROOT)}, colony "
-        f"{o.colony}, {o.max_cycles} cycles, {problem.uncertainty.n} scenarios"
+        f"{'full' if o.max_cycles == base.optimizer.max_cycles else 'reduced'}: "
+        f"{ROBUST.relative_to(ROOT)}, colony {o.colony}, {o.max_cycles} cycles, "
+        f"{problem.uncertainty.n} scenarios"
     )
     _, plants = _scenarios(problem)
     x0 = np.array([(lo + hi) / 2 for lo, hi in problem.bounds])
     print(
-        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-        f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}",
+        f"budget: {budget}\n{platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} cores; load average "
+        f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}",
         flush=True,
     )
     runs = [run_serial(problem, plants, x0)]
