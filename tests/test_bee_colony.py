@@ -838,3 +838,22 @@ def test_memo_forgets_its_oldest_points_and_stays_exact(monkeypatch):
     small = bee_colony(MemoSum("corner"), BOX_SUM, **kw)
     same_result(full, small)
     assert 0 < small.n_cached < full.n_cached
+
+
+def _numba_threads(_):
+    import numba
+
+    return numba.get_num_threads()
+
+
+def test_a_process_pool_gives_each_worker_its_share_of_the_cores():
+    """Two workers on this machine's cores: each runs its compiled batches with
+    cores // 2 numba threads (at least 1), not every core's (oversubscription)."""
+    from ehss.optimize._backends import ProcessPoolMap, _cores
+
+    pool = ProcessPoolMap(2)
+    try:
+        got = set(pool(_numba_threads, range(4)))
+    finally:
+        pool.close()
+    assert got == {max(1, _cores() // 2)}

@@ -117,12 +117,30 @@ def pool_context():
     )
 
 
+def _cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def _ignore_sigint() -> None:
     """In a pool worker: Ctrl-C reaches the whole process group; the parent handles it (one
     line, the pool shut down), so a worker does not print a traceback of its own."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _pool_worker(n_threads: int) -> None:
+    """A pool worker: Ctrl-C left to the parent, and its share of the cores as numba threads
+    (the pool is the parallelism: N processes each with every core's threads oversubscribe
+    the machine; each row's result is the same with any thread count)."""
+    import numba
+
+    _ignore_sigint()
+    numba.set_num_threads(max(1, min(n_threads, numba.config.NUMBA_NUM_THREADS)))
 
 
 class ProcessPoolMap:
@@ -136,17 +154,16 @@ class ProcessPoolMap:
 
     def __init__(self, n_workers: int):
         if n_workers == -1:
-            try:
-                n_workers = len(os.sched_getaffinity(0))
-            except AttributeError:  # pragma: no cover - not on Linux
-                n_workers = os.cpu_count() or 1
+            n_workers = _cores()
         self.n_workers = int(n_workers)
         self._pool: ProcessPoolExecutor | None = None
 
     def _ensure(self) -> ProcessPoolExecutor:
         if self._pool is None:
+            share = max(1, _cores() // self.n_workers)
             self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=pool_context(),
-                                             initializer=_ignore_sigint)  # fmt: skip
+                                             initializer=_pool_worker,
+                                             initargs=(share,))  # fmt: skip
         return self._pool
 
     def __call__(self, func: Callable, iterable: Iterable) -> list:
