@@ -235,6 +235,11 @@ class DaskMap:
             return self._worker_list
         workers = sorted(self._client.scheduler_info()["workers"])
         if not workers:
+            # Waiting is legitimate (batch jobs queued on a cluster), silence is not: say so.
+            import sys
+
+            print(f"[ehss] waiting for a Dask worker to join the scheduler at "
+                  f"{self._client.scheduler.address} ...", file=sys.stderr, flush=True)
             self._client.wait_for_workers(1)
             workers = sorted(self._client.scheduler_info()["workers"])
         self._worker_list, self._worker_time = workers, now
