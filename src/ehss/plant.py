@@ -520,6 +520,9 @@ class Plant:
 
     def rhs(self, t: float, x, u: float) -> np.ndarray:
         """xi' at time t [s], state x, valve current u [A] (MyEq4)."""
+        if self.spool is not None:
+            raise ValueError("Plant.rhs gives MyEq4's three rates; a plant with a spool has "
+                             "five states: use ehss.plants.registry.plant_rates")  # fmt: skip
         out = np.empty(N_PLANT_STATES)
         p = self.to_vector()
         plant_rhs(float(t), np.asarray(x, dtype=float), saturate_current(float(u), p), p, out)
