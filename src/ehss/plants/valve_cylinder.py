@@ -152,6 +152,7 @@ class Cylinder:
         ``mid-stroke`` freezes both chamber volumes at their mid-stroke values (Merritt's
         linearisation assumption, and the paper's model).
     """
+
     # SI unit of each numeric field (what the uncertainty paths show)
     _UNITS: ClassVar[dict] = {
         "bore": "m", "rod": "m", "rod_a": "m", "stroke": "m", "dead_volume_a": "m^3",
@@ -159,7 +160,6 @@ class Cylinder:
         "cross_port_leakage": "m^3/(s Pa)", "external_leakage_a": "m^3/(s Pa)",
         "external_leakage_b": "m^3/(s Pa)",
     }
-
 
     bore: float = 0.063
     rod: float = 0.036
@@ -256,13 +256,13 @@ class Valve:
         Pressure drop below which each orifice's root law turns laminar (C1, the paper
         model's regularisation) [Pa]; 0 is the pure root.
     """
+
     # SI unit of each numeric field (what the uncertainty paths show)
     _UNITS: ClassVar[dict] = {
         "rated_flow": "m^3/s", "rated_pressure_drop": "Pa", "rated_current": "A",
         "overlap": "1", "leakage_flow": "m^3/s", "leakage_pressure": "Pa", "bandwidth_hz": "Hz",
         "damping": "1", "laminar_pressure": "Pa",
     }
-
 
     rated_flow: float = 6.667e-4
     rated_pressure_drop: float = 35e5
@@ -361,12 +361,12 @@ class Fluid:
     cavitation_pressure : float
         Absolute pressure below which no chamber pressure falls [Pa] (vapour pressure).
     """
+
     # SI unit of each numeric field (what the uncertainty paths show)
     _UNITS: ClassVar[dict] = {
         "bulk_modulus": "Pa", "air_fraction": "1", "polytropic_index": "1",
         "cavitation_pressure": "Pa",
     }
-
 
     bulk_modulus: float = 1.6e9
     air_fraction: float = 0.0
@@ -409,12 +409,12 @@ class Friction:
     bristle_stiffness, bristle_damping : float
         LuGre sigma0 [N/m] and sigma1 [N s/m].
     """
+
     # SI unit of each numeric field (what the uncertainty paths show)
     _UNITS: ClassVar[dict] = {
         "viscous": "N s/m", "coulomb": "N", "stribeck_force": "N", "stribeck_velocity": "m/s",
         "smoothing_velocity": "m/s", "bristle_stiffness": "N/m", "bristle_damping": "N s/m",
     }
-
 
     model: str = "stribeck"
     viscous: float = 0.0
@@ -455,11 +455,11 @@ class EndStops:
     damping : float
         [N s/m], acting only while the piston is beyond an end.
     """
+
     # SI unit of each numeric field (what the uncertainty paths show)
     _UNITS: ClassVar[dict] = {
         "stiffness": "N/m", "damping": "N s/m",
     }
-
 
     enabled: bool = True
     stiffness: float = 1e8
@@ -487,11 +487,11 @@ class Load:
     external_force : float
         Constant external force on the rod [N], positive in the extending direction.
     """
+
     # SI unit of each numeric field (what the uncertainty paths show)
     _UNITS: ClassVar[dict] = {
         "mass": "kg", "spring": "N/m", "spring_position": "m", "external_force": "N",
     }
-
 
     mass: float = 200.0
     spring: float = 0.0
@@ -539,12 +539,12 @@ class ValveCylinder:
         What a digital controller measures of the block (xi1, v, xi3, v') of the closed
         loop (docs/plants.md, "The plant seam").
     """
+
     # SI unit of each numeric field (what the uncertainty paths show)
     _UNITS: ClassVar[dict] = {
         "supply_pressure": "Pa", "tank_pressure": "Pa", "relief_pressure": "Pa",
         "relief_gain": "m^3/(s Pa)", "initial_position": "m", "current_limit": "A",
     }
-
 
     supply_pressure: float = 210e5
     tank_pressure: float = 0.0
