@@ -35,7 +35,8 @@ from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
-__all__ = ["SafeObjective", "SerialMap", "ProcessPoolMap", "DaskMap", "make_map"]
+__all__ = ["SafeObjective", "SerialMap", "ProcessPoolMap", "DaskMap", "make_map",
+           "connect_scheduler"]  # fmt: skip
 
 _DASK_HINT = "install with pip install 'ehss[dask]'"
 
@@ -116,12 +117,30 @@ def pool_context():
     )
 
 
+def _cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def _ignore_sigint() -> None:
     """In a pool worker: Ctrl-C reaches the whole process group; the parent handles it (one
     line, the pool shut down), so a worker does not print a traceback of its own."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _pool_worker(n_threads: int) -> None:
+    """A pool worker: Ctrl-C left to the parent, and its share of the cores as numba threads
+    (the pool is the parallelism: N processes each with every core's threads oversubscribe
+    the machine; each row's result is the same with any thread count)."""
+    import numba
+
+    _ignore_sigint()
+    numba.set_num_threads(max(1, min(n_threads, numba.config.NUMBA_NUM_THREADS)))
 
 
 class ProcessPoolMap:
@@ -135,17 +154,16 @@ class ProcessPoolMap:
 
     def __init__(self, n_workers: int):
         if n_workers == -1:
-            try:
-                n_workers = len(os.sched_getaffinity(0))
-            except AttributeError:  # pragma: no cover - not on Linux
-                n_workers = os.cpu_count() or 1
+            n_workers = _cores()
         self.n_workers = int(n_workers)
         self._pool: ProcessPoolExecutor | None = None
 
     def _ensure(self) -> ProcessPoolExecutor:
         if self._pool is None:
+            share = max(1, _cores() // self.n_workers)
             self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=pool_context(),
-                                             initializer=_ignore_sigint)  # fmt: skip
+                                             initializer=_pool_worker,
+                                             initargs=(share,))  # fmt: skip
         return self._pool
 
     def __call__(self, func: Callable, iterable: Iterable) -> list:
@@ -217,6 +235,11 @@ class DaskMap:
             return self._worker_list
         workers = sorted(self._client.scheduler_info()["workers"])
         if not workers:
+            # Waiting is legitimate (batch jobs queued on a cluster), silence is not: say so.
+            import sys
+
+            print(f"[ehss] waiting for a Dask worker to join the scheduler at "
+                  f"{self._client.scheduler.address} ...", file=sys.stderr, flush=True)
             self._client.wait_for_workers(1)
             workers = sorted(self._client.scheduler_info()["workers"])
         self._worker_list, self._worker_time = workers, now
@@ -257,6 +280,27 @@ class DaskMap:
         if self._owned and self._client is not None:
             self._client.close()
             self._client = None
+
+
+def connect_scheduler(address: str, timeout_s: float = 10.0):
+    """A ``distributed.Client`` on ``address``, or a one-line ValueError that names
+    ``--scheduler`` and the address after ``timeout_s`` seconds (the command line's
+    ``--scheduler``/``--scheduler-timeout`` of ``ehss tune`` and ``ehss reproduce``)."""
+    if not (isinstance(timeout_s, int | float) and not isinstance(timeout_s, bool)
+            and math.isfinite(timeout_s) and timeout_s > 0):  # fmt: skip
+        raise ValueError(f"--scheduler-timeout must be a number of seconds > 0, got {timeout_s!r}")
+    try:
+        import distributed
+    except ImportError:
+        raise ValueError(f"--scheduler {address!r} needs dask.distributed; {_DASK_HINT}") from None
+    try:
+        return distributed.Client(address, timeout=timeout_s)
+    except (OSError, TimeoutError, ValueError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(
+            f"--scheduler {address!r}: no Dask scheduler answered within {timeout_s:g} s "
+            f"({first}); check the address or raise --scheduler-timeout"
+        ) from None
 
 
 def _is_dask_client(obj) -> bool:
