@@ -359,3 +359,24 @@ def test_identify_recovers_valve_cylinder_fields_from_a_record(tmp_path):
     assert fit["parameters"]["load.mass"]["unit"] == "kg"
     with pytest.raises(ValueError, match="unknown uncertain parameter 'load.mas'"):
         identify(rec, ["load.mas"], plant=base)
+
+
+def test_every_shipped_example_loads():
+    """Each problem file under examples/ is a valid problem, each plant file a valid plant."""
+    from ehss.tuning import load_problem
+    from ehss.tuning.pareto import is_pareto_file, load_pareto_problem
+    from ehss.uncertainty import load_uncertainty
+
+    files = sorted((ROOT / "examples").glob("*.toml"))
+    plants = sorted((ROOT / "examples" / "plants").glob("*.toml"))
+    assert len(files) >= 7 and len(plants) >= 2
+    for path in files:
+        if path.name == "uncertainty.toml":  # an [uncertainty] table for ehss robustness
+            assert load_uncertainty(path, plant_from_name("vibrator-ground")).n > 0
+            continue
+        p = load_pareto_problem(path).base if is_pareto_file(path) else load_problem(path)
+        assert is_plant(p.plant), path
+    digital = load_problem(ROOT / "examples" / "robust_digital.toml")
+    assert digital.controller.sample_period == 1e-4 and not digital.plant.sensors.ideal
+    for path in plants:
+        assert load_plant_file(path).model == "valve-cylinder"
