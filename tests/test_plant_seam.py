@@ -380,3 +380,12 @@ def test_every_shipped_example_loads():
     assert digital.controller.sample_period == 1e-4 and not digital.plant.sensors.ideal
     for path in plants:
         assert load_plant_file(path).model == "valve-cylinder"
+
+
+def test_a_batch_refuses_plants_of_different_state_sizes():
+    plant = plant_from_name("vibrator-ground")
+    pid = PID()
+    with pytest.raises(ValueError, match="plants of one batch must be one model"):
+        simulate_batch(plant, pid, "step:0.1", pid.gains.to_vector()[None, :],
+                       plants=[plant, plant.replace(spool=Spool(200.0))],
+                       objective=SHORT)  # fmt: skip

@@ -688,6 +688,13 @@ def simulate_batch(
     if not plants:
         raise ValueError("plants must hold at least one Plant, got an empty list")
     prepared = [_prepare(p, controller, reference, objective, integrator) for p in plants]
+    shapes = {(q[0].size, q[4].size) for q in prepared}
+    if len(shapes) > 1:
+        raise ValueError(
+            "plants of one batch must be one model with the same states (the same model and "
+            f"the same spool and friction options), got kernel vectors and states of sizes "
+            f"{sorted(shapes)}"
+        )
     _, rp, cp, dp, _, atol = prepared[0]
     n_g, n_p = gains.shape[0], len(plants)
     n_rows = n_g * n_p
