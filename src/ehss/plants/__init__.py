@@ -16,8 +16,6 @@ __all__ = ["load_plant_file"]
 def load_plant_file(path):
     """The plant of the ``[plant]`` table of a TOML file, validated (ValueError names the
     file and the problem)."""
-    from .valve_cylinder import ValveCylinder
-
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
@@ -30,11 +28,15 @@ def load_plant_file(path):
     table = data.get("plant")
     if not isinstance(table, dict):
         raise ValueError(f"{str(path)!r} has no [plant] table")
+    from .registry import REGISTRY
+
     model = table.get("model", "valve-cylinder")
-    if model != "valve-cylinder":
-        raise ValueError(f"{str(path)!r}: plant.model must be 'valve-cylinder', got {model!r}")
+    others = [m for m in REGISTRY if m != "paper"]
+    if model not in others:
+        raise ValueError(f"{str(path)!r}: plant.model must be one of {others} (the paper model "
+                         f"is a problem file's [plant] table), got {model!r}")  # fmt: skip
     try:
-        return ValveCylinder.from_dict(table)
+        return REGISTRY[model].from_dict(table)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{str(path)!r}: {exc}") from None
 

@@ -370,8 +370,8 @@ def _plant(ctx: _Ctx, data: Mapping, dist: Mapping) -> tuple[Plant, str]:
     from ..plants.registry import REGISTRY as PLANTS
 
     model = ctx.choice("plant.model", data.get("model", "paper"), tuple(PLANTS))
-    if model == "valve-cylinder":
-        return _valve_cylinder(ctx, data, dist), model
+    if model != "paper":
+        return _other_model(ctx, PLANTS[model], data, dist), model
     ctx.keys("plant", data, PLANT_KEYS)
     load_name = ctx.choice("plant.load", data.get("load", "vibrator-ground"),
                            ("vibrator-ground", "nominal"))  # fmt: skip
@@ -421,16 +421,16 @@ def _plant(ctx: _Ctx, data: Mapping, dist: Mapping) -> tuple[Plant, str]:
     return plant, load_name
 
 
-def _valve_cylinder(ctx: _Ctx, data: Mapping, dist: Mapping):
-    """The ``valve-cylinder`` plant of a ``[plant]`` table (docs/plants.md, "File form")."""
-    from ..plants.valve_cylinder import ValveCylinder
-
+def _other_model(ctx: _Ctx, cls, data: Mapping, dist: Mapping):
+    """A registered model other than the paper's from its ``[plant]`` table (its class's
+    ``from_dict``; docs/plants.md, "File form"). Only the paper model has the velocity
+    disturbance d(t) of ``[disturbance]``."""
     if dist:
-        raise ctx.error("disturbance", "the valve-cylinder model has no velocity disturbance d(t); "
-                        "give its load an external force (plant.load.external_force [N]) "
-                        f"instead, got {dict(dist)!r}")  # fmt: skip
+        raise ctx.error("disturbance", f"the {cls.model} model has no velocity disturbance "
+                        "d(t); give its load an external force (plant.load.external_force "
+                        f"[N]) instead, got {dict(dist)!r}")  # fmt: skip
     try:
-        return ValveCylinder.from_dict(dict(data))
+        return cls.from_dict(dict(data))
     except (TypeError, ValueError) as exc:
         raise ctx.error("plant", str(exc)) from None
 
