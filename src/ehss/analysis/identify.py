@@ -282,39 +282,6 @@ def base_value(plant: Plant, name: str) -> float:
     return float(plant.load.theta[int(name[-1])])
 
 
-@nb.njit(cache=True)
-def _rk4_zoh(x0, t, u, pp, substeps, X):
-    """RK4 with ``substeps`` steps per interval, u[i] held on [t[i], t[i+1]); returns the
-    number of rows filled (fewer if the state became non-finite)."""
-    n = t.size
-    x = x0.copy()
-    k1, k2, k3, k4, y = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    X[0, :] = x
-    for i in range(n - 1):
-        h = (t[i + 1] - t[i]) / substeps
-        ui = saturate_current(u[i], pp)
-        tt = t[i]
-        for _ in range(substeps):
-            plant_rhs(tt, x, ui, pp, k1)
-            for j in range(3):
-                y[j] = x[j] + 0.5 * h * k1[j]
-            plant_rhs(tt + 0.5 * h, y, ui, pp, k2)
-            for j in range(3):
-                y[j] = x[j] + 0.5 * h * k2[j]
-            plant_rhs(tt + 0.5 * h, y, ui, pp, k3)
-            for j in range(3):
-                y[j] = x[j] + h * k3[j]
-            plant_rhs(tt + h, y, ui, pp, k4)
-            for j in range(3):
-                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            tt += h
-        for j in range(3):
-            if not math.isfinite(x[j]):
-                return i + 1
-            X[i + 1, j] = x[j]
-    return n
-
-
 def _by_path(plant) -> bool:
     """Whether the plant's parameters are named by field path and run through the plant
     seam (every model but the paper's without a spool)."""
@@ -344,9 +311,11 @@ def default_substeps(plant: Plant, t) -> int:
 
 
 @nb.njit(cache=True)
-def _rk4_zoh_model(x0, t, u, pp, substeps, X):
-    """:func:`_rk4_zoh` for any registered model (ehss.plants.registry): its measured block
-    and tail states, the rates from the compiled dispatch."""
+def _rk4_zoh(x0, t, u, pp, substeps, X):
+    """RK4 with ``substeps`` steps per interval, u[i] held on [t[i], t[i+1]), over the
+    states of any registered model (its measured block and tail; the rates from the
+    compiled dispatch of ehss.plants.registry, for the paper model exactly MyEq4's); returns
+    the number of rows filled (fewer if the state became non-finite)."""
     n, m = t.size, x0.size
     x = x0.copy()
     k1, k2, k3, k4, y = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
@@ -412,26 +381,20 @@ def simulate_open_loop(
     t = np.ascontiguousarray(t, dtype=float)
     u = np.ascontiguousarray(u, dtype=float)
     x0 = np.array(x0, dtype=float)
-    if _by_path(plant):
-        if method != "rk4":
-            raise ValueError(f"method must be 'rk4' for the {plant.model!r} model with its "
-                             f"states {x0.size}, got {method!r}")  # fmt: skip
+    if method == "rk4":
         X = np.full((t.size, x0.size), np.nan)
         substeps = default_substeps(plant, t) if substeps is None else int(substeps)
         if substeps < 1:
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-        _rk4_zoh_model(x0, t, u, plant.kernel_vector(), substeps, X)
-        return X
-    X = np.full((t.size, 3), np.nan)
-    pp = plant.to_vector()
-    if method == "rk4":
-        substeps = default_substeps(plant, t) if substeps is None else int(substeps)
-        if substeps < 1:
-            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-        _rk4_zoh(x0, t, u, pp, substeps, X)
+        _rk4_zoh(x0, t, u, plant.kernel_vector(), substeps, X)
         return X
     if method != "radau":
         raise ValueError(f"method must be 'rk4' or 'radau', got {method!r}")
+    if _by_path(plant):
+        raise ValueError(f"method 'radau' runs the paper model without a spool only, got the "
+                         f"{plant.model!r} model with {x0.size} states")  # fmt: skip
+    X = np.full((t.size, 3), np.nan)
+    pp = plant.to_vector()
     from scipy.integrate import solve_ivp
 
     atol = rtol * np.array([0.01, 0.1, 1e6])
