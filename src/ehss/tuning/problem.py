@@ -752,8 +752,14 @@ EXAMPLE = """\
 # Every quantity is SI; the unit is beside each key. Only [controller] is required.
 
 [plant]
+# model = "paper"               # or "valve-cylinder": a real axis (docs/plants.md,
+#                               # examples/industrial_axis_pid.toml)
 load = "vibrator-ground"        # load model: "vibrator-ground" (MyEq85) or "nominal" spring
 # current_limit = 10.0          # valve current limit [A]; absent = none
+
+# [plant.spool]                 # the valve's spool (the paper neglects it, Assumption 3)
+# bandwidth_hz = 100.0          # -90 deg frequency [Hz]
+# damping = 0.7                 # [1]
 
 [plant.params]                  # EHSSParams (Table 1); absent keys keep Table 1's values
 mass = 70.0                     # m_t [kg]
