@@ -425,9 +425,7 @@ def initial_state(record: Record, plant=None) -> np.ndarray:
     (:func:`record_plant`)."""
     if plant is not None and _by_path(plant):
         return np.concatenate([plant.initial_signals(), plant.initial_tail()])
-    moving = np.nonzero(record.u != 0.0)[0]
-    n_rest = int(moving[0]) if moving.size else record.u.size
-    k = n_rest if n_rest >= 3 else 1
+    k = _rest_rows(record)
     p0 = float(np.mean(record.p[:k])) if record.p is not None else 0.0
     return np.array([float(np.mean(record.x[:k])), 0.0, p0])
 
@@ -438,10 +436,16 @@ def record_plant(record: Record, plant):
     fully retracted end); other models are returned as they are."""
     if plant.model != "valve-cylinder":
         return plant
+    k = _rest_rows(record)
+    return dataclasses.replace(plant, initial_position=float(np.mean(record.x[:k])))
+
+
+def _rest_rows(record: Record) -> int:
+    """How many leading rows the initial state averages: those before the current first
+    leaves 0 when there are at least 3, else the first row alone."""
     moving = np.nonzero(record.u != 0.0)[0]
     n_rest = int(moving[0]) if moving.size else record.u.size
-    k = n_rest if n_rest >= 3 else 1
-    return dataclasses.replace(plant, initial_position=float(np.mean(record.x[:k])))
+    return n_rest if n_rest >= 3 else 1
 
 
 def _position_offset(plant) -> float:

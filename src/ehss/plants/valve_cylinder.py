@@ -959,7 +959,7 @@ def vc_flows(x, u, p, f):
     f[5] = ff
     f[13] = zdot
     f[6] = _stop_force(pos, vel, p)
-    f[7] = p[V_KSPRING] * (pos - p[V_XSPRING]) - p[V_FEXT]
+    f[7] = _load_force(pos, p)
     va, vb = _volumes(pos, p)
     f[8] = va
     f[9] = vb
@@ -987,12 +987,40 @@ def _floored(rate, pressure, floor):
 
 
 @nb.njit(**LEAF, inline="always")
+def _load_force(pos, p):
+    """Force of the load's spring and the external force on the rod [N] at ``pos`` [m]."""
+    return p[V_KSPRING] * (pos - p[V_XSPRING]) - p[V_FEXT]
+
+
+@nb.njit(**LEAF, inline="always")
+def _acceleration(f_hyd, f_fric, f_stop, f_load, p):
+    """Piston acceleration [m/s^2] from the hydraulic, friction, end-stop and load forces [N]."""
+    return (f_hyd - f_fric - f_stop - f_load) / p[V_MASS]
+
+
+@nb.njit(**LEAF, inline="always")
+def _chamber_rates(vel, q_a, q_b, v_a, v_b, b_a, b_b, p):
+    """(p_A', p_B') [Pa/s] before the cavitation floor, from the net flows [m^3/s], the
+    volumes [m^3] and the effective bulk moduli [Pa] at velocity ``vel`` [m/s]."""
+    return b_a / v_a * (q_a - p[V_AA] * vel), b_b / v_b * (q_b + p[V_AB] * vel)
+
+
+@nb.njit(**LEAF, inline="always")
+def _spool_rates(cmd, s, s_dot, p):
+    """(s', s_dot') of the spool at position ``s`` [1] and velocity ``s_dot`` [1/s] under
+    the command ``cmd`` [1]: first order (s_dot' = 0) or second order."""
+    if int(p[V_SPOOL]) == 1:
+        return (cmd - s) / p[V_TAU], 0.0
+    w = p[V_OMEGA]
+    return s_dot, w * w * (cmd - s) - 2.0 * p[V_ZETA] * w * s_dot
+
+
+@nb.njit(**LEAF, inline="always")
 def _motion(vel, p, f):
     """(piston acceleration [m/s^2], p_A' [Pa/s], p_B' [Pa/s]) from the flows and forces of
     :func:`vc_flows` in ``f``, before the cavitation floor."""
-    acc = (f[15] - f[5] - f[6] - f[7]) / p[V_MASS]
-    dpa = f[10] / f[8] * (f[0] - p[V_AA] * vel)
-    dpb = f[11] / f[9] * (f[1] + p[V_AB] * vel)
+    acc = _acceleration(f[15], f[5], f[6], f[7], p)
+    dpa, dpb = _chamber_rates(vel, f[0], f[1], f[8], f[9], f[10], f[11], p)
     return acc, dpa, dpb
 
 
@@ -1010,13 +1038,12 @@ def vc_rhs(t, x, u, p, f, out):
     out[2] = _floored(dpa, x[2], p[V_PFLOOR])
     out[3] = _floored(dpb, x[3], p[V_PFLOOR])
     ns = int(p[V_SPOOL])
-    cmd = min(max(u / p[V_IRATED], -1.0), 1.0)
-    if ns == 1:
-        out[4] = (cmd - x[4]) / p[V_TAU]
-    elif ns == 2:
-        w = p[V_OMEGA]
-        out[4] = x[5]
-        out[5] = w * w * (cmd - x[4]) - 2.0 * p[V_ZETA] * w * x[5]
+    if ns > 0:
+        cmd = min(max(u / p[V_IRATED], -1.0), 1.0)
+        rate, accel = _spool_rates(cmd, x[4], x[5] if ns == 2 else 0.0, p)
+        out[4] = rate
+        if ns == 2:
+            out[5] = accel
     if int(p[V_FRIC]) == 1:
         out[4 + ns] = f[13]
 
@@ -1070,9 +1097,9 @@ def signals(t, x, pp):
     ns = int(p[V_SPOOL])
     z = x[k + 1 + ns] if int(p[V_FRIC]) == 1 else 0.0
     ff, _ = _friction(x[1], z, p)
-    force = p[V_AA] * pa - p[V_AB] * pb - ff - _stop_force(pos, x[1], p)
-    force -= p[V_KSPRING] * (pos - p[V_XSPRING]) - p[V_FEXT]
-    return x[0], x[1], x[2], force / p[V_MASS]
+    acc = _acceleration(p[V_AA] * pa - p[V_AB] * pb, ff, _stop_force(pos, x[1], p),
+                        _load_force(pos, p), p)  # fmt: skip
+    return x[0], x[1], x[2], acc
 
 
 @nb.njit(**LEAF, inline="always")
@@ -1087,19 +1114,19 @@ def rates(t, x, u, acc, pp, out):
     q_a, q_b, _, _, _, _ = _flows(pa, pb, s, p)
     va, vb = _volumes(pos, p)
     ba, bb = _moduli(pa, pb, p)
-    dpa = _floored(ba / va * (q_a - p[V_AA] * vel), pa, p[V_PFLOOR])
-    dpb = _floored(bb / vb * (q_b + p[V_AB] * vel), pb, p[V_PFLOOR])
+    dpa, dpb = _chamber_rates(vel, q_a, q_b, va, vb, ba, bb, p)
+    dpa = _floored(dpa, pa, p[V_PFLOOR])
+    dpb = _floored(dpb, pb, p[V_PFLOOR])
     out[0] = vel
     out[1] = acc
     out[2] = dpa - p[V_AB] / p[V_AA] * dpb
     out[k] = dpb
-    cmd = min(max(u / p[V_IRATED], -1.0), 1.0)
-    if ns == 1:
-        out[k + 1] = (cmd - x[k + 1]) / p[V_TAU]
-    elif ns == 2:
-        w = p[V_OMEGA]
-        out[k + 1] = x[k + 2]
-        out[k + 2] = w * w * (cmd - x[k + 1]) - 2.0 * p[V_ZETA] * w * x[k + 2]
+    if ns > 0:
+        cmd = min(max(u / p[V_IRATED], -1.0), 1.0)
+        rate, accel = _spool_rates(cmd, x[k + 1], x[k + 2] if ns == 2 else 0.0, p)
+        out[k + 1] = rate
+        if ns == 2:
+            out[k + 2] = accel
     if int(p[V_FRIC]) == 1:
         _, zdot = _friction(vel, x[k + 1 + ns], p)
         out[k + 1 + ns] = zdot

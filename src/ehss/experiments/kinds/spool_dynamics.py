@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from ...plant import PAPER, Spool
-from ..common import _fmt, _log, _write_json, fingerprint, in_processes, make_plant
+from ..common import _fmt, _log, _write_json, call, fingerprint, in_processes, make_plant
 from ..handlers import register_kind
 from ..registry import COMPARED
 
@@ -200,12 +200,8 @@ def _compute(rep, spec, items, objective) -> dict:
     for label, _, name, settings in items:
         jobs[("retune", label)] = (_retune, retune_problem(spec, name, settings))
     if rep.run_workers > 1:
-        return dict(in_processes(_call, jobs, rep.run_workers))
-    return {k: _call(*a) for k, a in jobs.items()}
-
-
-def _call(fn, *args):
-    return fn(*args)
+        return dict(in_processes(call, jobs, rep.run_workers))
+    return {k: call(*a) for k, a in jobs.items()}
 
 
 def _summarize(spec, items, done, objective) -> dict:
