@@ -117,6 +117,12 @@ def _number(owner: str, name: str, value, *, low=None, low_open=False, high=None
     return x
 
 
+def _field(obj, owner: str, name: str, **bounds) -> float:
+    """:func:`_number` on the field ``name`` of ``obj``, in the unit its class's ``_UNITS``
+    declares (one table of units per part)."""
+    return _number(owner, name, getattr(obj, name), unit=type(obj)._UNITS[name], **bounds)
+
+
 def _choice(owner: str, name: str, value, options) -> str:
     if value not in options:
         raise ValueError(f"{owner}.{name} must be one of {list(options)}, got {value!r}")
@@ -153,7 +159,7 @@ class Cylinder:
         linearisation assumption, and the paper's model).
     """
 
-    # SI unit of each numeric field (what the uncertainty paths show)
+    # SI unit of each numeric field: what its range check and the uncertainty paths show
     _UNITS: ClassVar[dict] = {
         "bore": "m", "rod": "m", "rod_a": "m", "stroke": "m", "dead_volume_a": "m^3",
         "dead_volume_b": "m^3", "hose_volume_a": "m^3", "hose_volume_b": "m^3",
@@ -176,18 +182,18 @@ class Cylinder:
 
     def __post_init__(self):
         o = "plant.cylinder"
-        _number(o, "bore", self.bore, low=0.0, low_open=True, unit="m")
+        _field(self, o, "bore", low=0.0, low_open=True)
         for name in ("rod", "rod_a"):
-            d = _number(o, name, getattr(self, name), low=0.0, unit="m")
+            d = _field(self, o, name, low=0.0)
             if d >= self.bore:
                 raise ValueError(
                     f"{o}.{name} must be smaller than the bore {self.bore:g} m, got {d!r}"
                 )
-        _number(o, "stroke", self.stroke, low=0.0, low_open=True, unit="m")
+        _field(self, o, "stroke", low=0.0, low_open=True)
         for name in ("dead_volume_a", "dead_volume_b", "hose_volume_a", "hose_volume_b"):
-            _number(o, name, getattr(self, name), low=0.0, unit="m^3")
+            _field(self, o, name, low=0.0)
         for name in ("cross_port_leakage", "external_leakage_a", "external_leakage_b"):
-            _number(o, name, getattr(self, name), low=0.0, unit="m^3/(s Pa)")
+            _field(self, o, name, low=0.0)
         _choice(o, "volumes", self.volumes, VOLUME_MODELS)
         if self.volume_a(0.0) <= 0.0 or self.volume_b(self.stroke) <= 0.0:
             raise ValueError(
@@ -257,7 +263,7 @@ class Valve:
         model's regularisation) [Pa]; 0 is the pure root.
     """
 
-    # SI unit of each numeric field (what the uncertainty paths show)
+    # SI unit of each numeric field: what its range check and the uncertainty paths show
     _UNITS: ClassVar[dict] = {
         "rated_flow": "m^3/s", "rated_pressure_drop": "Pa", "rated_current": "A",
         "overlap": "1", "leakage_flow": "m^3/s", "leakage_pressure": "Pa", "bandwidth_hz": "Hz",
@@ -278,18 +284,17 @@ class Valve:
 
     def __post_init__(self):
         o = "plant.valve"
-        _number(o, "rated_flow", self.rated_flow, low=0.0, low_open=True, unit="m^3/s")
-        _number(o, "rated_pressure_drop", self.rated_pressure_drop, low=0.0, low_open=True,
-                unit="Pa")  # fmt: skip
+        _field(self, o, "rated_flow", low=0.0, low_open=True)
+        _field(self, o, "rated_pressure_drop", low=0.0, low_open=True)
         _choice(o, "rating", self.rating, RATINGS)
-        _number(o, "rated_current", self.rated_current, low=0.0, low_open=True, unit="A")
+        _field(self, o, "rated_current", low=0.0, low_open=True)
         _number(o, "overlap", self.overlap, low=-1.0, low_open=True, high=1.0, high_open=True)
-        _number(o, "leakage_flow", self.leakage_flow, low=0.0, unit="m^3/s")
-        _number(o, "leakage_pressure", self.leakage_pressure, low=0.0, low_open=True, unit="Pa")
+        _field(self, o, "leakage_flow", low=0.0)
+        _field(self, o, "leakage_pressure", low=0.0, low_open=True)
         _choice(o, "spool", self.spool, SPOOL_MODELS)
-        _number(o, "bandwidth_hz", self.bandwidth_hz, low=0.0, low_open=True, unit="Hz")
-        _number(o, "damping", self.damping, low=0.0, low_open=True, unit="1")
-        _number(o, "laminar_pressure", self.laminar_pressure, low=0.0, unit="Pa")
+        _field(self, o, "bandwidth_hz", low=0.0, low_open=True)
+        _field(self, o, "damping", low=0.0, low_open=True)
+        _field(self, o, "laminar_pressure", low=0.0)
 
     @property
     def land_coefficient(self) -> float:
@@ -362,7 +367,7 @@ class Fluid:
         Absolute pressure below which no chamber pressure falls [Pa] (vapour pressure).
     """
 
-    # SI unit of each numeric field (what the uncertainty paths show)
+    # SI unit of each numeric field: what its range check and the uncertainty paths show
     _UNITS: ClassVar[dict] = {
         "bulk_modulus": "Pa", "air_fraction": "1", "polytropic_index": "1",
         "cavitation_pressure": "Pa",
@@ -375,12 +380,10 @@ class Fluid:
 
     def __post_init__(self):
         o = "plant.fluid"
-        _number(o, "bulk_modulus", self.bulk_modulus, low=0.0, low_open=True, unit="Pa")
-        _number(o, "air_fraction", self.air_fraction, low=0.0, high=1.0, high_open=True,
-                unit="1")  # fmt: skip
-        _number(o, "polytropic_index", self.polytropic_index, low=1.0, high=1.4, unit="1")
-        _number(o, "cavitation_pressure", self.cavitation_pressure, low=0.0,
-                high=ATMOSPHERE, high_open=True, unit="Pa")  # fmt: skip
+        _field(self, o, "bulk_modulus", low=0.0, low_open=True)
+        _field(self, o, "air_fraction", low=0.0, high=1.0, high_open=True)
+        _field(self, o, "polytropic_index", low=1.0, high=1.4)
+        _field(self, o, "cavitation_pressure", low=0.0, high=ATMOSPHERE, high_open=True)
 
     def effective_bulk_modulus(self, p):
         """beta_e(p) [Pa] at gauge pressure p [Pa] (docs/plants.md, "Equations")."""
@@ -410,7 +413,7 @@ class Friction:
         LuGre sigma0 [N/m] and sigma1 [N s/m].
     """
 
-    # SI unit of each numeric field (what the uncertainty paths show)
+    # SI unit of each numeric field: what its range check and the uncertainty paths show
     _UNITS: ClassVar[dict] = {
         "viscous": "N s/m", "coulomb": "N", "stribeck_force": "N", "stribeck_velocity": "m/s",
         "smoothing_velocity": "m/s", "bristle_stiffness": "N/m", "bristle_damping": "N s/m",
@@ -428,19 +431,18 @@ class Friction:
     def __post_init__(self):
         o = "plant.friction"
         _choice(o, "model", self.model, FRICTION_MODELS)
-        _number(o, "viscous", self.viscous, low=0.0, unit="N s/m")
-        _number(o, "coulomb", self.coulomb, low=0.0, unit="N")
-        _number(o, "stribeck_force", self.stribeck_force, low=0.0, unit="N")
+        _field(self, o, "viscous", low=0.0)
+        _field(self, o, "coulomb", low=0.0)
+        _field(self, o, "stribeck_force", low=0.0)
         if self.stribeck_force and self.stribeck_force < self.coulomb:
             raise ValueError(
                 f"{o}.stribeck_force must be >= coulomb ({self.coulomb:g} N) or 0, "
                 f"got {self.stribeck_force!r}"
             )
         for name in ("stribeck_velocity", "smoothing_velocity"):
-            _number(o, name, getattr(self, name), low=0.0, low_open=True, unit="m/s")
-        _number(o, "bristle_stiffness", self.bristle_stiffness, low=0.0, low_open=True,
-                unit="N/m")  # fmt: skip
-        _number(o, "bristle_damping", self.bristle_damping, low=0.0, unit="N s/m")
+            _field(self, o, name, low=0.0, low_open=True)
+        _field(self, o, "bristle_stiffness", low=0.0, low_open=True)
+        _field(self, o, "bristle_damping", low=0.0)
 
 
 @dataclass(frozen=True)
@@ -456,7 +458,7 @@ class EndStops:
         [N s/m], acting only while the piston is beyond an end.
     """
 
-    # SI unit of each numeric field (what the uncertainty paths show)
+    # SI unit of each numeric field: what its range check and the uncertainty paths show
     _UNITS: ClassVar[dict] = {
         "stiffness": "N/m", "damping": "N s/m",
     }
@@ -468,8 +470,8 @@ class EndStops:
     def __post_init__(self):
         if not isinstance(self.enabled, bool):
             raise ValueError(f"plant.end_stops.enabled must be true or false, got {self.enabled!r}")
-        _number("plant.end_stops", "stiffness", self.stiffness, low=0.0, unit="N/m")
-        _number("plant.end_stops", "damping", self.damping, low=0.0, unit="N s/m")
+        _field(self, "plant.end_stops", "stiffness", low=0.0)
+        _field(self, "plant.end_stops", "damping", low=0.0)
 
 
 @dataclass(frozen=True)
@@ -488,7 +490,7 @@ class Load:
         Constant external force on the rod [N], positive in the extending direction.
     """
 
-    # SI unit of each numeric field (what the uncertainty paths show)
+    # SI unit of each numeric field: what its range check and the uncertainty paths show
     _UNITS: ClassVar[dict] = {
         "mass": "kg", "spring": "N/m", "spring_position": "m", "external_force": "N",
     }
@@ -499,10 +501,10 @@ class Load:
     external_force: float = 0.0
 
     def __post_init__(self):
-        _number("plant.load", "mass", self.mass, low=0.0, low_open=True, unit="kg")
-        _number("plant.load", "spring", self.spring, low=0.0, unit="N/m")
-        _number("plant.load", "spring_position", self.spring_position, unit="m")
-        _number("plant.load", "external_force", self.external_force, unit="N")
+        _field(self, "plant.load", "mass", low=0.0, low_open=True)
+        _field(self, "plant.load", "spring", low=0.0)
+        _field(self, "plant.load", "spring_position")
+        _field(self, "plant.load", "external_force")
 
 
 _PARTS = {
@@ -540,7 +542,7 @@ class ValveCylinder:
         loop (docs/plants.md, "The plant seam").
     """
 
-    # SI unit of each numeric field (what the uncertainty paths show)
+    # SI unit of each numeric field: what its range check and the uncertainty paths show
     _UNITS: ClassVar[dict] = {
         "supply_pressure": "Pa", "tank_pressure": "Pa", "relief_pressure": "Pa",
         "relief_gain": "m^3/(s Pa)", "initial_position": "m", "current_limit": "A",
@@ -566,20 +568,15 @@ class ValveCylinder:
 
     def __post_init__(self):
         o = "plant"
-        lim = self.current_limit
-        if lim is not None:
-            _number(o, "current_limit", lim, low=0.0, low_open=True, unit="A")
-        ps = _number(o, "supply_pressure", self.supply_pressure, low=0.0, low_open=True,
-                     unit="Pa")  # fmt: skip
-        _number(o, "tank_pressure", self.tank_pressure, low=-ATMOSPHERE, high=ps,
-                high_open=True, unit="Pa")  # fmt: skip
+        if self.current_limit is not None:
+            _field(self, o, "current_limit", low=0.0, low_open=True)
+        ps = _field(self, o, "supply_pressure", low=0.0, low_open=True)
+        _field(self, o, "tank_pressure", low=-ATMOSPHERE, high=ps, high_open=True)
         if self.relief_pressure is not None:
-            _number(o, "relief_pressure", self.relief_pressure, low=self.tank_pressure,
-                    low_open=True, unit="Pa")  # fmt: skip
-        _number(o, "relief_gain", self.relief_gain, low=0.0, unit="m^3/(s Pa)")
+            _field(self, o, "relief_pressure", low=self.tank_pressure, low_open=True)
+        _field(self, o, "relief_gain", low=0.0)
         if self.initial_position is not None:
-            _number(o, "initial_position", self.initial_position, low=0.0,
-                    high=self.cylinder.stroke, unit="m")  # fmt: skip
+            _field(self, o, "initial_position", low=0.0, high=self.cylinder.stroke)
         for name, cls in {**_PARTS, "sensors": Sensors}.items():
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"plant.{name} must be a {cls.__name__}")
