@@ -164,10 +164,12 @@ def resolve_method(controller, integrator: Integrator) -> str:
     return controller.auto_method
 
 
-def default_atol(controller, integrator: Integrator) -> np.ndarray:
+def default_atol(controller, integrator: Integrator, plant=None) -> np.ndarray:
     """Absolute tolerance per state: rtol times a typical magnitude (the controller states'
-    magnitudes come from ``controller.state_scale()``)."""
-    scale = np.concatenate([integrator.atol_scale, controller.state_scale()])
+    magnitudes come from ``controller.state_scale()``, those of the plant's states after the
+    controller's from ``plant.tail_scale()``; no plant: none of those)."""
+    tail = np.zeros(0) if plant is None else plant.tail_scale()
+    scale = np.concatenate([integrator.atol_scale, controller.state_scale(), tail])
     return integrator.rtol * scale.astype(float)
 
 
@@ -363,8 +365,7 @@ def _prepare(plant, controller, reference, objective, integrator):
     dp = controller.design_vector()
     x0 = np.concatenate([np.array(plant.initial_signals()), controller.initial_state(plant),
                          plant.initial_tail()])  # fmt: skip
-    atol = np.concatenate([default_atol(controller, integrator),
-                           integrator.rtol * plant.tail_scale()])  # fmt: skip
+    atol = default_atol(controller, integrator, plant)
     n_obj = int(round(objective.t_final / objective.sample_dt))
     if abs(n_obj * objective.sample_dt - objective.t_final) > 1e-9 * objective.t_final:
         raise ValueError(
