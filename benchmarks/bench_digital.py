@@ -15,7 +15,11 @@ compile time excluded, median of ``--repeat``):
    sample;
 3. the accuracy of the 1-substep hold against a 16-substep reference (the plant's
    integration between samples; the law and the noise are the same): max position error
-   and relative Obj error.
+   and relative Obj error;
+4. the batch: ``--rows`` scenarios (the mass spread over +-20 %) at the same gains as one
+   ``simulate_batch`` call (rows in lockstep, ``ehss.kernels.LANES`` at a time, the shared
+   sensor-noise table) against as many single runs, ns per row and sample, on one thread
+   and on every thread, and whether the rows' metrics equal the single runs' bit for bit.
 """
 
 from __future__ import annotations
@@ -31,11 +35,11 @@ import numpy as np
 from ehss.controllers import AdaptiveBackstepping
 from ehss.experiments.kinds.robustness import SENSORS
 from ehss.kernels import control_only
-from ehss.objective import Objective
+from ehss.objective import METRICS, Objective
 from ehss.plant import Disturbance, hash_normal, plant_from_name
 from ehss.plants.registry import plant_only_rates
 from ehss.references import step
-from ehss.simulate import Integrator, simulate
+from ehss.simulate import Integrator, simulate, simulate_batch
 
 
 @nb.njit(cache=True)
@@ -81,6 +85,7 @@ def main(argv=None) -> None:
     ap.add_argument("--t-final", type=float, default=5.0, help="horizon [s]")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--lam", type=float, default=11.04, help="the law's lambda [1]")
+    ap.add_argument("--rows", type=int, default=16, help="scenarios of the batch")
     a = ap.parse_args(argv)
     plant = plant_from_name("vibrator-ground", disturbance=Disturbance(offset=0.1))
     noisy = plant.replace(sensors=SENSORS)
@@ -116,6 +121,7 @@ def main(argv=None) -> None:
           f"{1e9 * t_law / n:6.1f} ns, 4 sensor draws {1e9 * t_noise / n:6.1f} ns, one RK4 "
           f"step of the plant {1e9 * t_plant / n:6.1f} ns; the rest (storage, metrics, "
           f"checks, the estimates' update) {1e9 * (base - t_law - t_noise - t_plant) / n:6.1f} ns")
+    _batch(noisy, ctrl, ref, obj, n, a)
     one = simulate(noisy, ctrl, ref, objective=obj)
     fine = simulate(noisy, ctrl, ref, objective=obj, integrator=Integrator(zoh_substeps=16))
     if not (one.success and fine.success):
@@ -124,6 +130,32 @@ def main(argv=None) -> None:
         return
     print(f"1 substep against 16: max |dx1| {np.max(np.abs(one.x[:, 0] - fine.x[:, 0])):.2e} m, "
           f"Obj {abs(one.objective / fine.objective - 1):.2e} relative")
+
+
+def _batch(noisy, ctrl, ref, obj, n, a):
+    """Section 4: one batch of scenarios against single runs."""
+    from ehss.kernels import LANES
+
+    masses = np.linspace(0.8, 1.2, a.rows) * noisy.params.mass
+    plants = [noisy.replace(params=dataclasses.replace(noisy.params, mass=m)) for m in masses]
+    g = np.array([[a.lam, 1e-10]])  # (lambda, gamma_a) as in main
+    singles = [simulate(p, ctrl, ref, objective=obj) for p in plants]
+    b = simulate_batch(plants[0], ctrl, ref, g, plants=plants, objective=obj)
+    same = all(np.array_equal(b.metrics[i], [s.metrics[name] for name, _, _ in METRICS],
+                              equal_nan=True) for i, s in enumerate(singles))  # fmt: skip
+    threads = nb.get_num_threads()
+    print(f"batch of {a.rows} scenarios (lockstep {LANES} rows, shared noise table), "
+          f"ns per row and sample; identical to the single runs: {same}")
+    for label, k in (("one thread", 1), (f"{threads} threads", threads)):
+        nb.set_num_threads(k)
+        t_single = _median(lambda: [simulate(p, ctrl, ref, objective=obj) for p in plants],
+                           a.repeat)
+        t_batch = _median(lambda: simulate_batch(plants[0], ctrl, ref, g, plants=plants,
+                                                 objective=obj, grid=False), a.repeat)
+        per = 1e9 / (n * a.rows)
+        print(f"  {label:<11} single runs {t_single * per:7.1f}   batch {t_batch * per:7.1f}"
+              f"   x {t_batch / t_single:5.2f}")
+    nb.set_num_threads(threads)
 
 
 if __name__ == "__main__":

@@ -605,6 +605,33 @@ def _radau(x0, objective, pp, rp, cp, dp, integrator, atol, refine, X, U, m):
     m[_k.M_NRHS] = solver.nfev
 
 
+# The largest shared sensor-noise table [rows of 4 standard normals]: 2^21 rows (64 MiB)
+# cover 209 s at a 1e-4 s period; the draws of later samples are computed in the run.
+NOISE_TABLE_ROWS = 2**21
+_noise_tables: dict = {}
+
+
+def _noise_table(PP: np.ndarray, settings: np.ndarray) -> np.ndarray:
+    """The sensor-noise table the rows of a zero-order-hold batch share (docs/tuning.md,
+    "The digital loop's cost"): drawn once per (seed, length) in this process, when every
+    row has the same noise seed and some noise; else an empty table. Sets the settings'
+    ``S_NSEED`` to the table's seed (-1 for none)."""
+    from .plant import P_SNA, P_SNP, P_SNV, P_SNX, P_SSEED
+
+    settings[_k.S_NSEED] = -1.0
+    seeds = np.unique(PP[:, P_SSEED])
+    if (settings[_k.S_METHOD] != _k.METHOD_FIXED or settings[_k.S_HOLD] == 0.0
+            or seeds.size != 1 or not PP[:, [P_SNX, P_SNV, P_SNP, P_SNA]].any()):  # fmt: skip
+        return np.empty((0, 4))
+    seed = int(seeds[0])
+    n = min(int(round(settings[_k.S_T_FINAL] / settings[_k.S_DT])) + 1, NOISE_TABLE_ROWS)
+    if (seed, n) not in _noise_tables:
+        _noise_tables.clear()  # one table at a time: a new horizon or seed replaces it
+        _noise_tables[seed, n] = _k.noise_table(seed, n)
+    settings[_k.S_NSEED] = seed
+    return _noise_tables[seed, n]
+
+
 def _refused_rows(controller, gains: np.ndarray, names) -> np.ndarray:
     """Rows of ``gains`` whose gain values the controller's gains type refuses (a negative
     gain, a zero lambda): such a row is a recorded failure (``Status.INVALID``), not a run.
@@ -742,12 +769,13 @@ def simulate_batch(
         sub = np.empty((run.size, _k.N_METRICS))
         xg = np.full((run.size, n_grid), np.nan)
         ug = np.full((run.size, n_grid), np.nan)
+        noise = _noise_table(PP[run], settings)
         S = np.tile(settings, (run.size, 1))  # one settings row per run, with its cap
         S[:, _k.S_CAP] = caps[run]
         _k.batch_run(
             np.ascontiguousarray(X0[run]), np.ascontiguousarray(PP[run]), rp,
             np.ascontiguousarray(CP[run]), np.ascontiguousarray(DP[run]), atol, S, xg, ug, sub,
-            _k.size_tag(X0.shape[1]),
+            noise, _k.size_tag(X0.shape[1]),
         )  # fmt: skip
         out[run] = sub
         XG[run], UG[run] = xg, ug

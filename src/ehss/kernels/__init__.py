@@ -45,7 +45,7 @@ from .common import (
     closed_loop,
     control_only,
 )
-from .fixed import fixed_run
+from .fixed import LANES, fixed_run, noise_table, zoh_lanes
 from .linalg import SPECIALISED_SIZES, size_tag
 from .rodas import rodas_run
 from .sdirk import sdirk_run
@@ -57,6 +57,11 @@ from .settings import (
     METHOD_RODAS,
     METHOD_SDIRK,
     S_CAP,
+    S_DT,
+    S_HOLD,
+    S_METHOD,
+    S_NSEED,
+    S_T_FINAL,
     run_settings,
 )
 from .status import MESSAGES, Status
@@ -68,7 +73,8 @@ __all__ = [
     "batch_run", "sdirk_run", "bdf_run", "rodas_run", "fixed_run", "closed_loop", "control_only",
     "Status", "MESSAGES", "N_METRICS", "PRESSURE_MARGIN", "SPECIALISED_SIZES", "size_tag",
     "METHOD_SDIRK", "METHOD_FIXED", "METHOD_RODAS", "METHOD_BDF", "ADAPTIVE_METHODS",
-    "METHOD_CODES", "ADAPTIVE_KERNELS", "run_settings", "S_CAP",
+    "METHOD_CODES", "ADAPTIVE_KERNELS", "run_settings", "S_CAP", "S_DT", "S_HOLD", "S_METHOD",
+    "S_NSEED", "S_T_FINAL", "LANES", "noise_table", "zoh_lanes",
     "M_OBJ", "M_SE1", "M_SU2", "M_ISE", "M_IAE", "M_LATE", "M_SS", "M_UMAX", "M_TV", "M_PMAX",
     "M_NSTEP", "M_NREJ", "M_NRHS", "M_STATUS", "M_TFAIL", "M_UPREV",
     "_check_state", "_init_metrics", "_record", "_track_u",

@@ -8,6 +8,10 @@ kernels set it (a division by zero gives inf or NaN, which the run's checks repo
 status NONFINITE, instead of raising); every count and flag of a row reaches the kernels
 in its settings row (kernels/settings.py), so no literal argument is typed differently
 here (docs/numerics.md).
+
+Rows under a zero-order hold run :data:`~ehss.kernels.fixed.LANES` at a time in lockstep
+(:func:`~ehss.kernels.fixed.zoh_lanes`), each the same operations in the same order as it
+would alone.
 """
 
 from __future__ import annotations
@@ -17,14 +21,36 @@ import numpy as np
 
 from .bdf import bdf_run
 from .common import N_METRICS
-from .fixed import fixed_run
+from .fixed import LANES, fixed_run, zoh_lanes
 from .rodas import rodas_run
 from .sdirk import sdirk_run
-from .settings import METHOD_BDF, METHOD_RODAS, METHOD_SDIRK, S_METHOD, S_STORE
+from .settings import (
+    METHOD_BDF,
+    METHOD_FIXED,
+    METHOD_RODAS,
+    METHOD_SDIRK,
+    N_SETTINGS,
+    S_CAP,
+    S_HOLD,
+    S_METHOD,
+    S_STORE,
+)
+
+
+@nb.njit(cache=True)
+def _lockstep(S):
+    """True when every row is a zero-order hold with row 0's settings but for the cap."""
+    for i in range(S.shape[0]):
+        if S[i, S_METHOD] != METHOD_FIXED or S[i, S_HOLD] == 0.0:
+            return False
+        for c in range(N_SETTINGS):
+            if c != S_CAP and S[i, c] != S[0, c]:
+                return False
+    return True
 
 
 @nb.njit(cache=True, parallel=True)
-def batch_run(X0, PP, rp, CP, DP, atol, S, XG, UG, out, dim=None):
+def batch_run(X0, PP, rp, CP, DP, atol, S, XG, UG, out, noise, dim=None):
     """Run row i with initial state X0[i], plant PP[i], controller CP[i], design DP[i] and
     settings S[i] (kernels/settings.py: the method ``S[i, S_METHOD]``, its objective cap
     ``S[i, S_CAP]``, inf for none, and ``S[i, S_STORE]``, whether the grid is kept).
@@ -32,10 +58,29 @@ def batch_run(X0, PP, rp, CP, DP, atol, S, XG, UG, out, dim=None):
     ``out[i]`` gets the metrics; where the grid is kept the position [m] and applied
     current [A] on the objective grid go into XG[i], UG[i] (rows of a failed run hold what
     was reached, the rest is left as passed in). ``dim``: the state size as a compile-time
-    constant for SDIRK and BDF (:func:`ehss.kernels.linalg.size_tag`) or None.
+    constant for SDIRK and BDF (:func:`ehss.kernels.linalg.size_tag`) or None. ``noise``:
+    the zero-order hold's sensor-noise table (:func:`ehss.kernels.fixed.noise_table` of
+    seed ``S[i, S_NSEED]``; an empty (0, 4) array with -1 for none).
     """
     n_rows = X0.shape[0]
     n = X0.shape[1]
+    if n_rows > 0 and _lockstep(S):
+        grid = S[0, S_STORE] != 0.0
+        ns = XG.shape[1] if grid else 1
+        for c in nb.prange((n_rows + LANES - 1) // LANES):
+            lo = c * LANES
+            hi = min(lo + LANES, n_rows)
+            X = np.full((hi - lo, ns, n), np.nan)  # NaN: as below
+            U = np.full((hi - lo, ns), np.nan)
+            M = np.empty((hi - lo, N_METRICS))
+            zoh_lanes(X0[lo:hi], PP[lo:hi], rp, CP[lo:hi], DP[lo:hi], S[lo:hi], X, U, M, noise)
+            for r in range(hi - lo):
+                out[lo + r, :] = M[r]
+                if grid:
+                    for j in range(ns):
+                        XG[lo + r, j] = X[r, j, 0]
+                        UG[lo + r, j] = U[r, j]
+        return
     for i in nb.prange(n_rows):
         s = S[i]
         grid = s[S_STORE] != 0.0

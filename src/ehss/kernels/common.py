@@ -165,24 +165,36 @@ def control_only(t, x, pp, rp, cp, dp, scratch):
     return saturate_current(u, pp)
 
 
-@nb.njit(**LEAF)
-def sampled_control(k, t, x, pp, rp, cp, dp, zdot, held):
+@nb.njit(**LEAF, inline="always")
+def sensor_draw(seed, k, channel, noise, nseed):
+    """hash_normal(seed, k, channel): read from ``noise[k, channel]`` where the table was
+    drawn with this seed (``nseed``) and reaches sample k, else computed (the same number
+    either way; docs/tuning.md, "The digital loop's cost")."""
+    if seed == nseed and k < noise.shape[0]:
+        return noise[k, channel]
+    return hash_normal(seed, k, channel)
+
+
+@nb.njit(**LEAF, inline="always")
+def sampled_control(k, t, x, pp, rp, cp, dp, zdot, held, noise, nseed):
     """The digital controller at sample k: measure (noise, quantisation), compute, apply.
 
     ``held[0]`` carries the current computed one sample earlier (computation delay); the
     rates of the controller states (from the measured signals) go into ``zdot[NP:]``.
     Every sensor term is skipped when 0, so the ideal sensor is the exact continuous law.
+    ``noise``, ``nseed``: a table of the sensors' standard normals and its seed
+    (:func:`sensor_draw`; an empty table and -1 when there is none).
     """
     y1, y2, y3, acc = plant_signals(t, x, pp)
     seed = int(pp[P_SSEED])
     if pp[P_SNX] != 0.0:
-        y1 += pp[P_SNX] * hash_normal(seed, k, 0)
+        y1 += pp[P_SNX] * sensor_draw(seed, k, 0, noise, nseed)
     if pp[P_SNV] != 0.0:
-        y2 += pp[P_SNV] * hash_normal(seed, k, 1)
+        y2 += pp[P_SNV] * sensor_draw(seed, k, 1, noise, nseed)
     if pp[P_SNP] != 0.0:
-        y3 += pp[P_SNP] * hash_normal(seed, k, 2)
+        y3 += pp[P_SNP] * sensor_draw(seed, k, 2, noise, nseed)
     if pp[P_SNA] != 0.0:
-        acc += pp[P_SNA] * hash_normal(seed, k, 3)
+        acc += pp[P_SNA] * sensor_draw(seed, k, 3, noise, nseed)
     if pp[P_SQX] != 0.0:
         y1 = pp[P_SQX] * math.floor(y1 / pp[P_SQX] + 0.5)
     r, r1, r2, r3 = reference_eval(t, rp)

@@ -23,7 +23,10 @@ S_RTOL, S_H_INIT, S_H_MAX, S_MAX_STEPS, S_MAX_RATE, S_STARTUP = range(8, 14)
 # Fixed-step kernel: step [s], zero-order hold (1) or RK4 with the law in every stage (0),
 # RK4 substeps of the plant per hold period; the method's code (``METHOD_CODES``).
 S_DT, S_HOLD, S_NSUB, S_METHOD = range(14, 18)
-N_SETTINGS = 18
+# The zero-order hold's shared sensor-noise table: the seed its draws were made with (-1:
+# none, every draw computed in the run; kernels/fixed.py).
+S_NSEED = 18
+N_SETTINGS = 19
 
 # Codes of the compiled kernels (kernels/batch.py dispatches on them).
 METHOD_SDIRK, METHOD_FIXED, METHOD_RODAS, METHOD_BDF = 0, 1, 2, 3
@@ -74,4 +77,5 @@ def run_settings(
     s[S_HOLD] = 1.0 if hold else 0.0
     s[S_NSUB] = int(integrator.zoh_substeps)
     s[S_METHOD] = -1 if method is None else method
+    s[S_NSEED] = -1.0
     return s
