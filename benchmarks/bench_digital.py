@@ -10,9 +10,10 @@ compile time excluded, median of ``--repeat``):
    continuous loop (BDF at Table 2's tuning tolerance) for comparison, each as a ratio to
    the first;
 2. the cost split of one sample period, from compiled loops over the same number of
-   samples: the control law (``control_only``), the four sensor draws (``hash_normal``) and
-   one RK4 step of the plant (four ``plant_only_rates``), against the whole run's time per
-   sample;
+   samples whose iterations do not wait on each other: the control law (``control_only``),
+   one RK4 step of the plant (four ``plant_only_rates``) and, for scale, the four sensor
+   draws (``hash_normal``) that the shared noise table saves after a process's first run,
+   against the whole run's time per sample (its table drawn already);
 3. the accuracy of the 1-substep hold against a 16-substep reference (the plant's
    integration between samples; the law and the noise are the same): max position error
    and relative Obj error;
@@ -118,9 +119,10 @@ def main(argv=None) -> None:
     t_noise = _median(lambda: _noise_loop(n, 7), a.repeat)
     t_plant = _median(lambda: _plant_loop(n, a.period, x, 1e-3, pp, scratch), a.repeat)
     print(f"per sample ({n} samples): whole run {1e9 * base / n:7.1f} ns; law "
-          f"{1e9 * t_law / n:6.1f} ns, 4 sensor draws {1e9 * t_noise / n:6.1f} ns, one RK4 "
-          f"step of the plant {1e9 * t_plant / n:6.1f} ns; the rest (storage, metrics, "
-          f"checks, the estimates' update) {1e9 * (base - t_law - t_noise - t_plant) / n:6.1f} ns")
+          f"{1e9 * t_law / n:6.1f} ns, one RK4 step of the plant {1e9 * t_plant / n:6.1f} ns; "
+          f"the rest (storage, metrics, checks, the estimates' update, the stages' wait on "
+          f"each other) {1e9 * (base - t_law - t_plant) / n:6.1f} ns; 4 sensor draws, read "
+          f"from the table instead, {1e9 * t_noise / n:6.1f} ns")
     _batch(noisy, ctrl, ref, obj, n, a)
     one = simulate(noisy, ctrl, ref, objective=obj)
     fine = simulate(noisy, ctrl, ref, objective=obj, integrator=Integrator(zoh_substeps=16))

@@ -141,3 +141,18 @@ def test_serial_equals_parallel(threads):
     finally:
         nb.set_num_threads(before)
     np.testing.assert_array_equal(ref.metrics, b.metrics)
+
+
+def test_single_run_reads_the_table_or_draws_the_same(monkeypatch):
+    """`simulate` of a noisy digital loop: from the shared table, or drawing every sample
+    (a table of one row), the same run."""
+    ce = AdaptiveBackstepping(variant="certainty-equivalence", sample_period=1e-4)
+    plant = BASE.replace(sensors=NOISY)
+    table = simulate(plant, ce, STEP, objective=OBJ)
+    monkeypatch.setattr(S, "NOISE_TABLE_ROWS", 1)
+    monkeypatch.setattr(S, "_noise_tables", {})
+    drawn = simulate(plant, ce, STEP, objective=OBJ)
+    assert list(S._noise_tables) == [(7, 1)]
+    np.testing.assert_array_equal(_metrics(table), _metrics(drawn))
+    np.testing.assert_array_equal(table.x, drawn.x)
+    np.testing.assert_array_equal(table.u, drawn.u)
