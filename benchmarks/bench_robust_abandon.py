@@ -13,6 +13,11 @@ python benchmarks/bench_robust_abandon.py abandon [--cycles 100] [--other-cycles
     be smaller with abandonment, a trial stopped before it would fail is a loss).
     --fresh-copies evaluates one candidate at a time on a fresh copy of the objective per
     half batch, as a process pool of 2 gets it, in this process (so the counters add up).
+python benchmarks/bench_robust_abandon.py count [--problem FILE] [--cycles N]
+    Where the runs go with abandonment on, for any robust problem file (default
+    examples/robust.toml; --cycles overrides its budget): the candidates evaluated, those
+    stopped at their cap and those that ran every scenario (the ones that win, and the
+    initial sources and scouts), their share of the runs, and the wall time.
 python benchmarks/bench_robust_abandon.py layout [--repeat 3]
     One compiled batch of candidates x scenarios against one batch of scenarios per
     candidate, for the full evaluation (``scenario_costs``) and for the bounded one, on 50
@@ -114,6 +119,24 @@ def abandon(cycles: int, other_cycles: int, kinds, chunk: int, copies: bool) -> 
               f"saved)")  # fmt: skip
 
 
+def count(path: str, cycles: int | None) -> None:
+    p = load_problem(Path(path))
+    if cycles is not None:
+        p = p.with_optimizer(max_cycles=cycles)
+    _, plants = _scenarios(p)
+    tune(p.with_optimizer(colony=4, max_cycles=0), plants[:2], True, 4)  # compile
+    res, wall, f = tune(p, plants, True, 4)
+    full = f.n_calls - f.n_abandoned  # candidates whose every scenario ran
+    runs_full = full * len(plants)
+    print(f"{path}: {len(plants)} scenarios, colony {p.optimizer.colony}, "
+          f"{p.optimizer.max_cycles} cycles; best {res.fun:.6g} at {res.x.tolist()}")
+    print(f"  {f.n_calls} candidates evaluated, {f.n_abandoned} stopped at their cap, {full} "
+          f"ran every scenario; runs {f.n_runs} ({runs_full} of them, {runs_full / f.n_runs:.1%},"
+          f" by the candidates that ran every scenario; {f.n_abandoned_runs} stopped at a run "
+          f"cap); simulated {f.simulated_time:.0f} s = {f.simulated_time / p.objective.t_final:.0f}"
+          f" full runs; wall {wall:.1f} s, CPU {f.cpu_time:.1f} s")  # fmt: skip
+
+
 def best_of(repeat: int, fn):
     out, best = None, np.inf
     for _ in range(repeat):
@@ -163,11 +186,16 @@ def main(argv=None):
     a.add_argument("--fresh-copies", action="store_true",
                    help="evaluate as a process pool of 2 would (a fresh copy of the objective "
                         "per half batch), in this process")  # fmt: skip
+    c = sub.add_parser("count")
+    c.add_argument("--problem", default=str(ROBUST), help="a robust problem file")
+    c.add_argument("--cycles", type=int, default=None, help="ABC cycles (default: the file's)")
     lay = sub.add_parser("layout")
     lay.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     if args.cmd == "abandon":
         abandon(args.cycles, args.other_cycles, args.aggregates, args.chunk, args.fresh_copies)
+    elif args.cmd == "count":
+        count(args.problem, args.cycles)
     else:
         layout(args.repeat)
 

@@ -245,7 +245,7 @@ void {prefix}_set_states({prefix}_state *s, const {R} *z);
         f"{R} {prefix}_step({prefix}_state *s, {R} position, {R} velocity, {R} pressure,",
         f"    {R} acceleration, {R} r, {R} r1, {R} r2, {R} r3)",
         "{",
-        "    /* t = k T as the kernel computes it (ehss.kernels.fixed.fixed_run) */",
+        "    /* t = k T as the kernel computes it (ehss.kernels.fixed.zoh_lanes) */",
         f"    {R} t = ({R})s->k * {prefix.upper()}_SAMPLE_PERIOD;",
         f"    {R} u = {prefix}_digital_step(t, position, velocity, pressure, acceleration, "
         f"s->z, CP, DP, r, r1, r2, r3, s->zdot, {prefix.upper()}_SAMPLE_PERIOD, {n});",

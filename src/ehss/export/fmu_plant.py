@@ -3,7 +3,7 @@
 A model-exchange FMU with an input for the valve current and outputs for the measured
 signals (an exported ehss plant, or a Simscape or Hopsan model with those variables) takes
 the place of the compiled plant: :func:`simulate_fmu` runs the registered controller's
-compiled law under the zero-order hold of :func:`ehss.kernels.fixed.fixed_run` (the same
+compiled law under the zero-order hold of :func:`ehss.kernels.fixed.zoh_lanes` (the same
 order: measure, law, current limit, record, RK4 substeps of the plant with u held, one
 Euler step and the projection of the controller states), the FMU's derivatives giving the
 plant's rates; the metrics are accumulated as the kernel's ``_record`` and ``_track_u`` do.

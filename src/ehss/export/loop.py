@@ -1,7 +1,7 @@
 """The digital loop's one sample, written once for the exported C (docs/export.md).
 
 :func:`digital_step` is the order of operations of the zero-order-hold kernel
-(:func:`ehss.kernels.fixed.fixed_run` with :func:`ehss.kernels.common.sampled_control`) at
+(:func:`ehss.kernels.fixed.zoh_lanes` with :func:`ehss.kernels.common.sampled_control`) at
 one sample, once the measured signals are given: the law's u and controller-state rates,
 the valve current limit, one Euler step of the controller states and their projection.
 It calls ``law`` and ``project``, names the translator binds to one controller's functions
