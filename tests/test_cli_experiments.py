@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -77,6 +78,31 @@ def _check_robust_tuning(out, key, spec, html):
         best = json.loads((out / "robust_tuning" / name / "best.json").read_text())
         assert 9 <= best["gains"]["lam"] <= 16 and "out_of_sample" in best
     assert "Robust tuning" in html
+    assert f"colony {spec.colony_size}, {spec.max_cycles} cycles: a reduced budget" in html
+
+
+def test_robust_tuning_section_names_its_budget(tmp_path):
+    """The report calls the budget the paper's only at Table 2's colony and cycles (as
+    examples/robust_tuning_paper_budget.toml sets them)."""
+    from ehss.experiments.kinds import robust_tuning as rt
+    from ehss.experiments.registry import load_config, resolve
+
+    class Rep:
+        out = tmp_path
+
+        def __init__(self, spec):
+            self._spec = spec
+
+        def spec(self, key):
+            return self._spec
+
+    config = load_config(Path(__file__).parents[1] / "examples" / "robust_tuning_paper_budget.toml")
+    for spec, words in ((resolve("robust-tuning"), "a reduced budget"),
+                        (resolve("robust-tuning", config=config), "the paper's budget")):
+        body = rt.section(Rep(spec), {"robust-tuning": {"problems": {}, "check": {}}})["body"]
+        assert f"colony {spec.colony_size}, {spec.max_cycles} cycles: {words})" in body
+    assert (resolve("robust-tuning", config=config).colony_size, config["robust-tuning"]
+            ["n_scenarios"]) == (50, 32)  # fmt: skip
 
 
 def _check_pareto(out, key, spec, html):

@@ -24,6 +24,7 @@ from ...simulate import simulate_batch
 from ...tuning import problem_from_dict, tune
 from ..common import _fmt, _log, make_plant, tuning_problem_dict
 from ..handlers import register_kind
+from ..registry import REGISTRY
 from .robustness import SENSORS
 
 
@@ -133,12 +134,15 @@ def section(rep, produced):
         f"The optimum leaves the lambda = {spec.lam_bounds[1]:g} bound in {len(leaves)} of "
         f"{len(rows)} tunings.{why}"
     )
+    paper = REGISTRY["table2"]  # the paper's ABC budget, as Table 2 runs it
+    budget = ("the paper's budget" if (spec.colony_size, spec.max_cycles)
+              == (paper.colony_size, paper.max_cycles) else "a reduced budget")  # fmt: skip
     return {
         "title": "Robust tuning: uncertain plant, digital controller",
         "body": (
             f"Certainty-equivalence backstepping under a zero-order hold of "
             f"{spec.robust_sample_period:g} s with sensor noise, tuned by ABC (colony "
-            f"{spec.colony_size}, {spec.max_cycles} cycles: a reduced budget) for the nominal "
+            f"{spec.colony_size}, {spec.max_cycles} cycles: {budget}) for the nominal "
             f"plant and for CVaR_0.9 over {spec.n_scenarios} Latin-hypercube scenarios, then "
             f"scored on {spec.oos_scenarios} fresh scenarios (another seed). " + verdict
             + " Full per-problem reports: robust_tuning/*/report.html."
