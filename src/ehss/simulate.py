@@ -632,11 +632,13 @@ def _noise_table(PP: np.ndarray, settings: np.ndarray) -> np.ndarray:
         return np.empty((0, 4))
     seed = int(seeds[0])
     n = min(int(round(settings[_k.S_T_FINAL] / settings[_k.S_DT])) + 1, NOISE_TABLE_ROWS)
-    if (seed, n) not in _noise_tables:
+    table = _noise_tables.get((seed, n))
+    if table is None:  # (threads that race draw the same table twice: harmless)
+        table = _k.noise_table(seed, n)
         _noise_tables.clear()  # one table at a time: a new horizon or seed replaces it
-        _noise_tables[seed, n] = _k.noise_table(seed, n)
+        _noise_tables[seed, n] = table
     settings[_k.S_NSEED] = seed
-    return _noise_tables[seed, n]
+    return table
 
 
 def _refused_rows(controller, gains: np.ndarray, names) -> np.ndarray:
