@@ -374,6 +374,11 @@ def test_every_shipped_example_loads():
         if path.name == "uncertainty.toml":  # an [uncertainty] table for ehss robustness
             assert load_uncertainty(path, plant_from_name("vibrator-ground")).n > 0
             continue
+        if path.name == "robust_tuning_paper_budget.toml":  # overrides for ehss reproduce
+            from ehss.experiments.registry import load_config, resolve
+
+            assert resolve("robust-tuning", config=load_config(path)).max_cycles == 100
+            continue
         p = load_pareto_problem(path).base if is_pareto_file(path) else load_problem(path)
         assert is_plant(p.plant), path
     digital = load_problem(ROOT / "examples" / "robust_digital.toml")
