@@ -493,14 +493,8 @@ def simulate(
         s = _k.run_settings(
             integrator, objective, method=_k.METHOD_FIXED, refine=refine, dt=dt, hold=hold
         )
-        if hold:  # one row of the lockstep kernel, its noise from the shared table
-            M = np.empty((1, _k.N_METRICS))
-            noise = _noise_table(pp[None, :], s)
-            _k.zoh_lanes(x0[None, :], pp[None, :], rp, cp[None, :], dp[None, :], s[None, :],
-                         X[None], U[None], M, noise)  # fmt: skip
-            m[:] = M[0]
-        else:
-            _k.fixed_run(x0, pp, rp, cp, dp, s, X, U, m)
+        # a digital loop reads its sensors' noise from the shared table (empty for RK4)
+        _k.fixed_run(x0, pp, rp, cp, dp, s, X, U, m, _noise_table(pp[None, :], s))
         method = "zoh" if hold else "rk4"
     elif resolve_method(controller, integrator) == "radau":
         _radau(x0, objective, pp, rp, cp, dp, integrator, atol, refine, X, U, m)

@@ -98,7 +98,7 @@ def batch_run(X0, PP, rp, CP, DP, atol, S, XG, UG, out, noise, dim=None):
         elif method == METHOD_RODAS:
             rodas_run(X0[i], PP[i], rp, CP[i], DP[i], atol, s, X, U, m)
         else:
-            fixed_run(X0[i], PP[i], rp, CP[i], DP[i], s, X, U, m)
+            fixed_run(X0[i], PP[i], rp, CP[i], DP[i], s, X, U, m, noise)
         out[i, :] = m
         if grid:
             for j in range(ns):

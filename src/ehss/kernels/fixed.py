@@ -169,12 +169,13 @@ def zoh_lanes(X0, PP, rp, CP, DP, S, X, U, M, noise):
 
 
 @nb.njit(cache=True, error_model="numpy")  # as in the batch: see kernels/batch.py
-def fixed_run(x0, pp, rp, cp, dp, s, X, U, m):
+def fixed_run(x0, pp, rp, cp, dp, s, X, U, m, noise):
     """Fixed-step RK4 (continuous law) or zero-order hold (``s[S_HOLD]``) of period
-    ``s[S_DT]`` [s]; the other arguments are :func:`ehss.kernels.sdirk.sdirk_run`'s.
+    ``s[S_DT]`` [s]; ``noise`` is the hold's sensor-noise table (:func:`zoh_lanes`); the
+    other arguments are :func:`ehss.kernels.sdirk.sdirk_run`'s.
 
     The step must divide the storage step dt_obj / refine (checked by the caller). The hold
-    is :func:`zoh_lanes` with one row, its sensor draws computed (``s[S_NSEED]`` is -1).
+    is :func:`zoh_lanes` with one row.
     """
     n = x0.shape[0]
     if s[S_HOLD] != 0.0:
@@ -182,7 +183,7 @@ def fixed_run(x0, pp, rp, cp, dp, s, X, U, m):
         zoh_lanes(x0.reshape((1, n)), pp.reshape((1, pp.shape[0])), rp,
                   cp.reshape((1, cp.shape[0])), dp.reshape((1, dp.shape[0])),
                   s.reshape((1, s.shape[0])), X.reshape((1, X.shape[0], n)),
-                  U.reshape((1, U.shape[0])), M, np.empty((0, 4)))  # fmt: skip
+                  U.reshape((1, U.shape[0])), M, noise)  # fmt: skip
         m[:] = M[0]
         return
     _init_metrics(m)
