@@ -46,7 +46,7 @@ from . import kernels as _k
 from .io import OutputSet, atomic_path, dumps_strict
 from .kernels.status import MESSAGES, Status
 from .objective import METRICS, Objective
-from .plant import N_PLANT_STATES, P_PD, STATE_LABELS, Plant
+from .plant import N_PLANT_STATES, P_PD, P_SNA, P_SNP, P_SNV, P_SNX, P_SSEED, STATE_LABELS, Plant
 from .plants.registry import REGISTRY as PLANTS
 from .plants.registry import is_plant
 
@@ -617,8 +617,6 @@ def _noise_table(PP: np.ndarray, settings: np.ndarray) -> np.ndarray:
     "The digital loop's cost"): drawn once per (seed, length) in this process, when every
     row has the same noise seed and some noise; else an empty table. Sets the settings'
     ``S_NSEED`` to the table's seed (-1 for none)."""
-    from .plant import P_SNA, P_SNP, P_SNV, P_SNX, P_SSEED
-
     settings[_k.S_NSEED] = -1.0
     seeds = np.unique(PP[:, P_SSEED])
     if (settings[_k.S_METHOD] != _k.METHOD_FIXED or settings[_k.S_HOLD] == 0.0
